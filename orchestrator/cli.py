@@ -155,6 +155,7 @@ def cmd_run(args) -> int:
     from orchestrator.progress import step_progress
     from orchestrator.results import human_summary, write_run
     from orchestrator.runner import run_in_process
+    from orchestrator.viewing import keep_serving, viewer_report
 
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "run")
@@ -165,22 +166,25 @@ def cmd_run(args) -> int:
             output = run_in_process(scenario, progress=tick, view=view)
     finally:
         if view is not None:
-            view.rec.flush()
-            view.rec.disconnect()
-    result = write_run(out_dir, output)
+            view.close()
+    steps_logged, failure = (0, None) if view is None else (view.steps_logged, view.failure)
+    report = viewer_report(
+        args.viewer, failure, steps_logged, scenario.run.steps + 1, target.save_path
+    )
+    result = write_run(out_dir, output, {"viewer": report})
     print(human_summary(result))
-    recorded = f", {target.save_path.name}" if target.save_path else ""
+    recorded = f", {target.save_path.name}" if target.save_path and failure is None else ""
     print(f"  wrote            {out_dir}/result.json, traces.csv{recorded}")
-    from orchestrator.viewing import keep_serving
-
-    keep_serving(target)
+    if failure is None:
+        keep_serving(target)
     target.stop()
     return 0
 
 
 def open_view(mode: str, scenario: Scenario, out_dir: Path):
-    """(RingLogger or None, ViewerTarget) for ``--viewer``; imports Rerun only when used."""
-    from orchestrator.viewing import prepare
+    """(GuardedView or None, ViewerTarget) for ``--viewer``; imports Rerun only when used.
+    A viewer that cannot start is a warning and a failed GuardedView, never a failed run."""
+    from orchestrator.viewing import GuardedView, prepare
 
     (out_dir / "logs").mkdir(exist_ok=True)
     target = prepare(mode, out_dir)
@@ -188,10 +192,13 @@ def open_view(mode: str, scenario: Scenario, out_dir: Path):
         print(f"ringmpc: {target.note}", file=sys.stderr)
     if mode == "none":
         return None, target
-    from orchestrator.ring_view import RingLogger, open_recording
+    try:
+        from orchestrator.ring_view import RingLogger, open_recording
 
-    rec = open_recording(f"run-{out_dir.name}", target.save_path, target.grpc_url)
-    view = RingLogger(rec, scenario.reference_orbit(), scenario.controller.dt_s)
+        rec = open_recording(f"run-{out_dir.name}", target.save_path, target.grpc_url)
+    except Exception as exc:  # Rerun missing or broken, an unwritable recording path
+        return GuardedView.failed(f"{type(exc).__name__}: {exc}"), target
+    view = GuardedView(RingLogger(rec, scenario.reference_orbit(), scenario.controller.dt_s))
     view.log_static(scenario.ring.satellites, scenario.survivor_ids(), scenario.deorbited_ids())
     return view, target
 

@@ -58,7 +58,9 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[1, 1],
         ),
-        rrb.TimePanel(timeline="step", play_state="following"),  # live: show the latest step
+        # The play state left the blueprint in rerun-sdk 0.45; a viewer fed live follows the
+        # newest step by itself, so only the timeline is named here.
+        rrb.TimePanel(timeline="step"),
         collapse_panels=True,
     )
 

@@ -43,7 +43,7 @@ from messages.transport import (
 from orchestrator.results import write_run
 from orchestrator.runner import RunOutput
 from orchestrator.scenario import Scenario
-from orchestrator.viewing import ViewerTarget, keep_serving, prepare
+from orchestrator.viewing import ViewerTarget, keep_serving, prepare, viewer_report, warn
 from plant.record import Traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
@@ -59,6 +59,7 @@ class SwarmOptions:
     extra_agent_args: dict = field(default_factory=dict)  # tests: per-sat argument overrides
     viewer: str = "save"  # none | save | spawn | serve (see orchestrator.viewing)
     secure: bool = False  # per-run Zenoh users and an access-control list (messages.security)
+    observer_grace_s: float = 10.0  # plant: wait for the viewer's token after the controllers'
 
 
 @dataclass
@@ -119,6 +120,7 @@ class Swarm:
         self.own_counters: dict = {}  # the orchestrator's own bus (rejected truths, stats)
         self.credentials: RunCredentials | None = None
         self.secret_dir: str | None = None  # the router's user dictionary (secure), deleted
+        self.viewer_failure: str | None = None  # the viewer is an observer: noted, not fatal
 
     # Processes -------------------------------------------------------------------------
     def child_env(self, name: str) -> dict[str, str]:
@@ -179,7 +181,10 @@ class Swarm:
         return args + ["--max-plan-age", str(s.faults.max_plan_age)]
 
     def world(self) -> dict:
-        return world_spec(self.scenario, ("viewer",) if self.viewer.mode != "none" else ())
+        observers = ("viewer",) if self.viewer.mode != "none" else ()
+        return world_spec(self.scenario, observers) | {
+            "observer_grace_s": self.options.observer_grace_s
+        }
 
     def viewer_args(self, endpoint: str) -> list[str] | None:
         v = self.viewer
@@ -301,15 +306,33 @@ class Swarm:
                 self.spawn(f"agent-{sat}-restarted", args)
 
     def failed_child(self) -> str | None:
-        """A child that died with an error while the plant still runs, described, or None."""
+        """A controller (or router) that died with an error while the plant still runs,
+        described, or None. A dead viewer is only noted (see watch_viewer)."""
         for child in self.children:
             code = child.proc.poll()
-            if child.name != "plant" and not child.killed and code not in (None, 0):
-                return f"{child.name} exited with status {code} (see {child.log})"
+            if child.name in ("plant", "viewer") or child.killed or code in (None, 0):
+                continue
+            return f"{child.name} exited with status {code} (see {child.log})"
         return None
 
+    def watch_viewer(self, run_going: bool) -> None:
+        """Note a viewer that died while the run goes on (or that failed after it): one
+        warning, and result.json says so. After the run it exits 0 by itself."""
+        if self.viewer_failure is not None or self.closing:
+            return
+        for child in self.children:
+            code = child.proc.poll()
+            if child.name == "viewer" and code is not None and (run_going or code != 0):
+                how = f"signal {-code}" if code < 0 else f"status {code}"
+                self.viewer_failure = f"exited with {how} (see {child.log})"
+                warn("ringmpc swarm", self.viewer_failure)
+
     def expected_stats(self) -> int:
-        return sum(not c.killed and not c.router for c in self.children)
+        viewer_gone = self.viewer_failure is not None
+        return sum(
+            not c.killed and not c.router and not (c.name == "viewer" and viewer_gone)
+            for c in self.children
+        )
 
     # The run ---------------------------------------------------------------------------
     def execute(self, stop: StopFlag, progress=None) -> tuple[str, float]:
@@ -346,6 +369,7 @@ class Swarm:
             dead = None
             while plant.proc.poll() is None and not stop.stopped and dead is None:
                 self.pump(bus, 0.1, progress)
+                self.watch_viewer(run_going=True)
                 dead = self.failed_child()
             if stop.stopped:
                 status = "interrupted"
@@ -357,6 +381,7 @@ class Swarm:
                 until = time.monotonic() + STOP_GRACE_S
                 while len(self.stats) < self.expected_stats() and time.monotonic() < until:
                     self.pump(bus, 0.05)
+                    self.watch_viewer(run_going=False)
                 self.wait_children(max(until - time.monotonic(), 0.0), bus)
         finally:
             self.stop_all()
@@ -460,7 +485,17 @@ def run_swarm(
         scenario, scenario.deorbited_ids(), traces, wall_s, meta["rhs_evaluations"], faults,
         run_faults,
     )  # fmt: skip
-    extra = {"messaging": messaging_section(swarm, meta, wall_s), "complete": status == "complete"}
+    viewer_stats = swarm.stats.get("viewer-0")
+    logged = viewer_stats.counters.get("truths", 0) if viewer_stats is not None else 0
+    expected = meta["steps_completed"] + (status == "complete")  # and the final state
+    viewer = viewer_report(
+        swarm.options.viewer, swarm.viewer_failure, logged, expected, swarm.viewer.save_path
+    )
+    extra = {
+        "messaging": messaging_section(swarm, meta, wall_s),
+        "complete": status == "complete",
+        "viewer": viewer,
+    }
     if stop.stopped:
         extra["interrupted_by"] = signal.Signals(stop.signal).name
     return write_run(out_dir, output, extra)

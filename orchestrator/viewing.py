@@ -122,3 +122,81 @@ def keep_serving(target: ViewerTarget) -> None:
         target.server.wait()
     except KeyboardInterrupt:
         pass
+
+
+def warn(prog: str, reason: str) -> None:
+    """The one stderr line a viewer failure gets: the run itself goes on."""
+    reason = " ".join(reason.split())  # one line, whatever the exception said
+    print(
+        f"{prog}: warning: the viewer failed ({reason}); the run goes on without it",
+        file=sys.stderr,
+    )
+
+
+def viewer_report(
+    mode: str, failure: str | None, steps_logged: int, steps_expected: int, save_path=None
+) -> dict:
+    """result.json's ``viewer`` section: the viewer is an observer, so its failure is reported
+    here, never turned into a failed run. The recording is complete when every step's truth
+    made it in (``steps_expected`` = steps simulated + the final state)."""
+    if mode == "none":
+        return {"mode": "none", "status": "off"}
+    return {
+        "mode": mode,
+        "status": "ok" if failure is None else "failed",
+        "reason": failure,
+        "recording": None if save_path is None else str(save_path),
+        "steps_logged": steps_logged,
+        "recording_complete": failure is None and steps_logged >= steps_expected,
+    }
+
+
+class GuardedView:
+    """The in-process run's view (a RingLogger) behind a guard: the first exception any of
+    its calls raises is remembered and warned about once, and every later call is skipped."""
+
+    def __init__(self, view, prog: str = "ringmpc"):
+        self.view, self.prog = view, prog
+        self.failure: str | None = None
+        self.steps_logged = 0  # truths logged (the recording's steps)
+
+    @classmethod
+    def failed(cls, reason: str, prog: str = "ringmpc") -> GuardedView:
+        guard = cls(None, prog)
+        guard.fail(reason)
+        return guard
+
+    def fail(self, reason: str) -> None:
+        if self.failure is None:
+            self.failure = reason
+            warn(self.prog, reason)
+
+    def call(self, name: str, *args) -> None:
+        if self.failure is not None:
+            return
+        try:
+            getattr(self.view, name)(*args)
+        except Exception as exc:  # an observer's fault of any kind must not stop the run
+            self.fail(f"{type(exc).__name__}: {exc}")
+            return
+        self.steps_logged += name == "log_truth"
+
+    def log_static(self, *args) -> None:
+        self.call("log_static", *args)
+
+    def log_truth(self, *args) -> None:
+        self.call("log_truth", *args)
+
+    def log_commands(self, *args) -> None:
+        self.call("log_commands", *args)
+
+    def log_plans(self, *args) -> None:
+        self.call("log_plans", *args)
+
+    def close(self) -> None:
+        if self.view is not None and self.failure is None:
+            try:
+                self.view.rec.flush()
+                self.view.rec.disconnect()
+            except Exception as exc:
+                self.fail(f"{type(exc).__name__}: {exc}")

@@ -46,7 +46,10 @@ class WorldSpec:
     per_side: int  # satellites sensed on each side
     integrator: dict  # IntegratorSettings fields
     controller: str  # who answers: "central" for CentMPC, else one agent per satellite
-    observers: tuple[str, ...] = ()  # roles that must be listening before step 0 ("viewer")
+    observers: tuple[str, ...] = ()  # roles that should be listening before step 0 ("viewer")
+    # once the controllers are ready, how long step 0 waits for the observers: an observer is
+    # never the critical path, so one that failed to start cannot hold the run
+    observer_grace_s: float = 10.0
     events: dict = field(default_factory=dict)  # plant.events.RunEvents as JSON
 
     def plant(self) -> Plant:
@@ -85,11 +88,13 @@ class PlantNode:
         self.announce: list[tuple[str, object]] = []  # this step's deorbit notice
         self.rejoined_sats: list[int] = []  # restarted agents that answered at their step
 
-    def expected_tokens(self) -> set[str]:
-        observers = {keys.alive(self.run, role, 0) for role in self.spec.observers}
+    def controller_tokens(self) -> set[str]:
         if self.spec.controller == "central":
-            return observers | {keys.alive(self.run, "central", 0)}
-        return observers | {keys.alive(self.run, "agent", sat) for sat in self.ids}
+            return {keys.alive(self.run, "central", 0)}
+        return {keys.alive(self.run, "agent", sat) for sat in self.ids}
+
+    def observer_tokens(self) -> set[str]:
+        return {keys.alive(self.run, role, 0) for role in self.spec.observers}
 
     def declare(self) -> None:
         self.bus.subscribe(keys.command_all(self.run), "cmd")
@@ -149,13 +154,21 @@ class PlantNode:
             event = next_event(self.bus, 0.0)
 
     def wait_ready(self, stop: StopFlag) -> bool:
-        expected = self.expected_tokens()
-        until = time.monotonic() + self.ready_s
+        """Every controller's token (up to ready_s), then the observers' (a grace more)."""
+        if not self.wait_for(self.controller_tokens(), self.ready_s, stop):
+            return False
+        observers = self.observer_tokens()
+        if not self.wait_for(observers, self.spec.observer_grace_s, stop) and not stop.stopped:
+            self.counts["observers_missing"] = len(observers - self.alive)
+        return not stop.stopped
+
+    def wait_for(self, tokens: set[str], timeout_s: float, stop: StopFlag) -> bool:
+        until = time.monotonic() + timeout_s
         while not stop.stopped and time.monotonic() < until:
-            if expected <= self.alive:
+            if tokens <= self.alive:
                 return True
             self.pump(POLL_S)
-        return False
+        return tokens <= self.alive
 
     def publish_step(self) -> np.ndarray:
         """The truth (ring members only) and each answering satellite's sensing."""

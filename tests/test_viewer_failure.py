@@ -1,0 +1,140 @@
+"""The viewer is an observer: when it cannot start or dies, the run goes on to the end.
+
+Each test breaks the viewer for real (a recording path that cannot be created, a SIGKILL of
+the viewer process mid-run) and checks the run's metrics against a run without a viewer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from orchestrator.runner import run_in_process
+from orchestrator.scenario import Scenario
+from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
+from tests.test_swarm import kill_all, processes_with
+
+ROOT = Path(__file__).resolve().parents[1]
+FLAGS = ["--sats", "8", "--deorbit-ids", "2,5", "--steps", "6", "--controller", "dmpc-is"]
+
+
+def small(steps: int) -> Scenario:
+    return (
+        Scenario()
+        .replace("ring", satellites=8, deorbit_ids=[2, 5], deorbit=2)
+        .replace("controller", kind="dmpc-is")
+        .replace("run", steps=steps)
+    )
+
+
+def block_recording(out: Path) -> None:
+    """A directory where the recording file should go: Rerun cannot create the file."""
+    (out / "recording.rrd").mkdir(parents=True)
+
+
+def metrics(result: dict) -> tuple:
+    return (result["position_error_km"]["mean"], result["total_input"], result["delta_v_m_s"])
+
+
+def warnings(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if "warning: the viewer failed" in line]
+
+
+def test_run_with_a_viewer_that_cannot_record_still_writes_complete_results(tmp_path):
+    out = tmp_path / "run"
+    block_recording(out)
+    cmd = [sys.executable, "-m", "orchestrator", "run", *FLAGS, "--viewer", "save"]
+    proc = subprocess.run(
+        [*cmd, "--out", str(out)], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert len(warnings(proc.stderr)) == 1, proc.stderr
+    result = json.loads((out / "result.json").read_text())
+    viewer = result["viewer"]
+    assert viewer["status"] == "failed" and "Failed to create file" in viewer["reason"]
+    assert viewer["recording_complete"] is False
+    expected = run_in_process(small(6))
+    from orchestrator.results import summarize
+
+    assert metrics(result) == pytest.approx(metrics(summarize(expected)), rel=1e-12)
+
+
+def test_run_with_a_working_viewer_reports_a_complete_recording(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "orchestrator", "run", *FLAGS, "--viewer", "save"]
+    proc = subprocess.run(
+        [*cmd, "--out", str(out)], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert proc.returncode == 0 and not warnings(proc.stderr), proc.stderr
+    viewer = json.loads((out / "result.json").read_text())["viewer"]
+    assert viewer == {
+        "mode": "save",
+        "status": "ok",
+        "reason": None,
+        "recording": str(out / "recording.rrd"),
+        "steps_logged": 7,
+        "recording_complete": True,
+    }
+
+
+def test_swarm_with_a_viewer_that_cannot_start_runs_to_the_end(tmp_path, capfd):
+    out = tmp_path / "swarm"
+    block_recording(out)
+    scenario = small(6)
+    result = run_swarm(scenario, out, SwarmOptions(observer_grace_s=2.0))
+    try:
+        assert result["complete"] is True
+        assert result["messaging"]["steps_completed"] == 6
+        viewer = result["viewer"]
+        assert viewer["status"] == "failed" and "status 1" in viewer["reason"], viewer
+        assert viewer["recording_complete"] is False
+        assert len(warnings(capfd.readouterr().err)) == 1
+        from orchestrator.results import summarize
+
+        expected = summarize(run_in_process(scenario))
+        assert metrics(result) == pytest.approx(metrics(expected), rel=1e-12)
+    finally:
+        kill_all(processes_with(result["messaging"]["run_id"]))
+
+
+def test_swarm_whose_viewer_is_killed_mid_run_runs_to_the_end(tmp_path, capfd):
+    scenario = small(30)
+    out = tmp_path / "swarm"
+    swarm = Swarm(scenario, out, SwarmOptions())
+    killed: list[int] = []
+
+    def kill_the_viewer_at_step_5():
+        until = time.monotonic() + 120
+        while time.monotonic() < until and not killed:
+            viewer = [c for c in swarm.children if c.name == "viewer"]
+            if viewer and swarm.last_truth_step >= 5:
+                os.kill(viewer[0].proc.pid, signal.SIGKILL)
+                killed.append(viewer[0].proc.pid)
+            time.sleep(0.01)
+
+    watcher = threading.Thread(target=kill_the_viewer_at_step_5, daemon=True)
+    watcher.start()
+    try:
+        result = run_swarm(scenario, out, SwarmOptions(), swarm=swarm)
+    finally:
+        watcher.join(5)
+        kill_all(processes_with(swarm.run_id))
+    assert killed, "the viewer was never seen"
+    assert result["complete"] is True and result["messaging"]["steps_completed"] == 30
+    viewer = result["viewer"]
+    assert viewer["status"] == "failed" and "signal 9" in viewer["reason"], viewer
+    assert viewer["recording_complete"] is False
+    assert len(warnings(capfd.readouterr().err)) == 1
+    from orchestrator.results import summarize
+
+    expected = summarize(run_in_process(scenario))
+    assert metrics(result) == pytest.approx(metrics(expected), rel=1e-12)
+    assert not processes_with(swarm.run_id)
