@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 SCHEMA_VERSION = 1
+MAX_AHEAD = 100  # lockstep window: a node refuses a message further ahead of it than this
 
 
 def _array(values, shape_tail: tuple[int, ...]) -> np.ndarray:

@@ -22,6 +22,7 @@ import zenoh
 
 from messages import codec
 from messages.liveness import Liveness
+from messages.schemas import MAX_AHEAD
 
 
 def free_loopback_port() -> int:
@@ -231,7 +232,6 @@ def next_event(bus: Bus, timeout_s: float):
 POLL_S = 0.1  # how often a waiting node looks at its stop flag
 # A node behind the plant (it missed deadlines) skips ahead to the newest step; a message this
 # many steps ahead of a node's newest is refused as impossible (or hostile).
-MAX_AHEAD = 100
 
 
 class Lifecycle:

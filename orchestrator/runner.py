@@ -7,14 +7,18 @@ to it at k-1; the plant integrates Ts with the commands.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from agents.central import CentralController
-from agents.controllers import CENTMPC, DMPC_IS, Decision, LocalController
-from agents.plans import PlanMemory
+from agents.controllers import CENTMPC, DMPC_IS, Decision
+from agents.protocol import AgentConfig, AgentProtocol
 from agents.qp import ScaledModel
-from messages.links import count_plan_fallbacks, fault_counters
+from messages.links import fault_counters
+from messages.schemas import Sensing
 from orchestrator.scenario import Scenario
 from plant.record import PATH_CODES, Traces
 from plant.world import Plant, ring_plant
@@ -62,63 +66,90 @@ def show_step(view, k: int, traces: Traces, decisions: dict[int, Decision], plan
 
 
 class LocalSwarm:
-    """FD-MPC / DMPC-IS: one independent controller per satellite, called in id order.
-
-    Plans travel on simulated links with the scenario's seeded faults, into each receiver's
-    PlanMemory, exactly as the swarm's agents do it.
-    """
+    """FD-MPC / DMPC-IS: one AgentProtocol per satellite (the swarm's agents run the same
+    object), fed in id order. Their plans go through an in-memory bus: delivered once every
+    agent has decided, as the swarm's are; the link model inside the protocol drops them."""
 
     def __init__(self, scenario: Scenario, ids):
         self.params = scenario.mpc_params()
-        self.model = ScaledModel(self.params)
-        self.kind, self.neighbors = scenario.controller.kind, scenario.controller.neighbors
-        self.faults = scenario.link_faults()
-        self.max_age = scenario.faults.max_plan_age
-        self.controllers = {i: self._controller() for i in ids}
-        self.memory = {i: self._memory() for i in ids}
-        self.counts = {i: fault_counters() for i in ids}
+        self.model = ScaledModel(self.params)  # read-only, shared by every agent here
+        self.scenario = scenario
+        self.agents = {i: self._agent(i, 0) for i in ids}
+        for sat, agent in self.agents.items():
+            for peer in self.agents:
+                if peer != sat:
+                    agent.on_peer(peer, appeared=True, alive=True)
+        self.lives = {i: [agent] for i, agent in self.agents.items()}  # every process, by sat
+        self.events = {i: {} for i in ids}  # crashes and restarts, per satellite
 
-    def _controller(self) -> LocalController:
-        return LocalController(self.params, self.kind, self.neighbors, self.model)
+    def _agent(self, sat: int, from_step: int) -> AgentProtocol:
+        c = self.scenario.controller
+        cfg = AgentConfig(
+            sat=sat,
+            kind=c.kind,
+            neighbors=c.neighbors,
+            params=self.params,
+            from_step=from_step,
+            faults=self.scenario.link_faults(),
+            max_plan_age=self.scenario.faults.max_plan_age,
+        )
+        return AgentProtocol(cfg, time.perf_counter, self.model)
 
-    def _memory(self) -> PlanMemory:
-        return PlanMemory(self.max_age, self.faults.delay_steps)
+    @property
+    def counts(self) -> dict[int, dict]:
+        """Per-satellite fault counters, summed over the agent's lives, and its events."""
+        out = {}
+        for sat, lives in self.lives.items():
+            row = fault_counters()
+            for agent in lives:
+                for name in row:
+                    row[name] += agent.faults[name]
+            out[sat] = row | self.events[sat]
+        return out
 
-    def restart(self, sat: int) -> None:
-        """A new agent process: a fresh controller with an empty plan memory."""
-        self.controllers[sat], self.memory[sat] = self._controller(), self._memory()
+    def _count(self, sat: int, event: str) -> None:
+        self.events[sat][event] = self.events[sat].get(event, 0) + 1
+
+    def crash(self, sat: int) -> None:
+        """The agent's process is gone: its peers see its token vanish."""
+        self._count(sat, "crashes")
+        for peer, agent in self.agents.items():
+            if peer != sat:
+                agent.on_peer(sat, appeared=False, alive=False)
+
+    def restart(self, sat: int, k: int) -> None:
+        """A new agent process from step k: a fresh protocol with an empty plan memory."""
+        self._count(sat, "restarts")
+        fresh = self.agents[sat] = self._agent(sat, k)
+        self.lives[sat].append(fresh)
+        for peer, agent in self.agents.items():
+            if peer != sat:
+                agent.on_peer(sat, appeared=True, alive=True)
+                fresh.on_peer(peer, appeared=True, alive=True)
 
     def leave(self, sat: int) -> None:
         """A deorbited satellite's agent is gone for good."""
-        self.controllers.pop(sat, None)
-        self.memory.pop(sat, None)
+        self.agents.pop(sat, None)
+        for agent in self.agents.values():
+            agent.on_peer(sat, appeared=False, alive=False)
 
     def decide(self, k: int, own: dict, sensed: dict) -> tuple[dict, dict, float]:
         """Decisions of the satellites in ``own`` (the ones whose agent answers at k)."""
-        decisions, times = {}, {}
+        decisions, times, plans = {}, {}, []
         for sat in own:
-            t0 = time.perf_counter()
-            plans, stale = self.memory[sat].usable(k, sensed[sat])
-            decisions[sat] = self.controllers[sat].decide(own[sat], sensed[sat], plans)
-            times[sat] = time.perf_counter() - t0
-            if self.kind == DMPC_IS:
-                count_plan_fallbacks(self.counts[sat], k, self.faults, decisions[sat], stale)
-        if self.kind == DMPC_IS:
-            self.send_plans(k, decisions)
+            agent = self.agents[sat]
+            seen = sensed[sat]
+            states = np.array([seen[j] for j in seen]).reshape(-1, 6)
+            agent.on_sense(Sensing(k, sat, own[sat], tuple(seen), states), sat, now_s=0.0)
+            # in one process every plan that can come has come: no reason to wait
+            out = agent.poll(now_s=math.inf)
+            command = next(o.message for o in out if o.kind == "cmd")
+            decisions[sat], times[sat] = agent.decision, command.solve_s
+            plans += [o for o in out if o.kind == "plan"]
+        for o in plans:  # the in-memory bus
+            if o.to in self.agents:
+                self.agents[o.to].on_plan(o.message, o.message.sender)
         return decisions, times, sum(times.values())
-
-    def send_plans(self, k: int, decisions: dict[int, Decision]) -> None:
-        for sender, d in decisions.items():
-            for to in d.neighbours.ids:
-                if to not in self.memory:
-                    continue
-                if self.faults.dropped(sender, to, k):
-                    self.counts[sender]["dropped"] += 1
-                    continue
-                self.counts[sender]["delayed"] += self.faults.delay_steps > 0
-                self.memory[to].receive(sender, k, d.plan)
-        for memory in self.memory.values():
-            memory.forget_before(k + 1)
 
 
 class CentralStation:
@@ -136,17 +167,16 @@ class CentralStation:
 
 
 def apply_events(events, k: int, plant: Plant, brain) -> None:
-    """Step k's deorbits, crashes and restarts (plant.events), counted per satellite."""
-    counts = getattr(brain, "counts", None)
+    """Step k's deorbits, crashes and restarts (plant.events); CentMPC has no agents."""
+    local = isinstance(brain, LocalSwarm)
     for sat in events.deorbits_at(k):
         plant.deorbit(sat)
-        if hasattr(brain, "leave"):
+        if local:
             brain.leave(sat)
     for sat in events.crashes_at(k):
-        counts[sat]["crashes"] = counts[sat].get("crashes", 0) + 1
+        brain.crash(sat)
     for sat in events.restarts_at(k):
-        brain.restart(sat)
-        counts[sat]["restarts"] = counts[sat].get("restarts", 0) + 1
+        brain.restart(sat, k)
 
 
 @dataclass

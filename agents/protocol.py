@@ -1,0 +1,233 @@
+"""One spacecraft's lockstep protocol, sans I/O: messages and the time in, messages out.
+
+Per step k the plant's sensing arrives; (DMPC-IS) the agent waits for the plans its chosen
+neighbours made at k-1, up to ``plan_wait_s``, then does without; it decides, and sends its
+plan to each chosen neighbour (unless the link model drops it) and its command to the plant.
+
+The protocol knows its own id and its controller's parameters, never the number of
+satellites. It never touches a transport or a clock: the caller decodes what arrived, passes
+the time (monotonic seconds) and puts what comes back. The Zenoh node (agents.node) and the
+in-process run (orchestrator.runner) drive this same object, so they cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from agents.controllers import DMPC_IS, FD_MPC, LocalController
+from agents.model import THETA
+from agents.neighbours import select_neighbours
+from agents.params import MpcParams
+from agents.plans import PlanMemory
+from agents.qp import ScaledModel
+from messages.links import NO_FAULTS, LinkFaults, count_plan_fallbacks, fault_counters
+from messages.schemas import MAX_AHEAD, Command, NeighbourPlan, Sensing
+
+RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    sat: int
+    kind: str
+    neighbors: int
+    params: MpcParams
+    plan_wait_s: float = 10.0  # how long to wait for a neighbour's plan before doing without
+    silent_from_step: int | None = None  # fault injection: stop answering from this step on
+    from_step: int = 0  # the first step this process may be asked about (a restart: later)
+    faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
+    max_plan_age: int = 3  # see agents.plans.PlanMemory
+
+
+@dataclass(frozen=True)
+class Outgoing:
+    """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``) or "plan" (to
+    neighbour ``to``'s inbox)."""
+
+    kind: str
+    to: int
+    message: Command | NeighbourPlan
+
+
+class AgentProtocol:
+    """The lockstep protocol around a LocalController.
+
+    ``timer`` measures the solve (seconds, any origin): the solve time is a measurement the
+    command carries, not an input of any decision.
+    """
+
+    def __init__(
+        self, cfg: AgentConfig, timer: Callable[[], float], model: ScaledModel | None = None
+    ):
+        self.cfg, self.timer = cfg, timer
+        self.controller = LocalController(cfg.params, cfg.kind, cfg.neighbors, model)
+        self.memory = PlanMemory(cfg.max_plan_age, cfg.faults.delay_steps)
+        self.faults = fault_counters()
+        self.rejected: dict[str, int] = {}
+        self.pending: Sensing | None = None
+        self.pending_since = 0.0
+        self.last_step = -1
+        self.first_step = 0  # the step of this process's first decision (a restart: later)
+        self.joined: dict[int, int] = {}  # peer -> our last step when its token appeared
+        self.alive_peers: set[int] = set()  # a dead neighbour's plan is not waited for
+        self.counts = {"steps": 0, "plan_timeouts": 0, "plans_missing": 0}
+        self.sent: dict[int, list[Outgoing]] = {}  # step -> what was sent (resends)
+        self.resent_at = -1.0
+        self.decision = None  # the latest Decision, for an in-process observer (the viewer)
+
+    # Inputs ----------------------------------------------------------------------------
+    def on_peer(self, peer: int, appeared: bool, alive: bool) -> None:
+        """A peer agent's token report: ``appeared`` for a token that came up, ``alive``
+        whether the peer has any live token now."""
+        if appeared:
+            self.joined[peer] = self.last_step  # its first plan comes after this step
+        (self.alive_peers.add if alive else self.alive_peers.discard)(peer)
+
+    def on_sense(self, msg: Sensing, key_sat: int, now_s: float) -> list[Outgoing]:
+        """The plant's sensing, as put on satellite ``key_sat``'s key."""
+        if msg.sat != self.cfg.sat or key_sat != self.cfg.sat:
+            self.reject("sense")
+        elif self.pending is not None and msg.step == self.pending.step:
+            self.counts["repeats"] = self.counts.get("repeats", 0) + 1
+        elif self.last_step >= 0 and msg.step == self.last_step:
+            return self.resend(now_s)  # the plant asks again: our answer may have been lost
+        elif not self.newest() < msg.step <= self.newest() + MAX_AHEAD:
+            self.reject("sense")  # long past, or further ahead than any plant can run
+        else:  # the next step; or a later one: the plant went on without us, so do we
+            if self.pending is not None:
+                self.counts["skipped"] = self.counts.get("skipped", 0) + 1
+            self.pending, self.pending_since = msg, now_s
+        return []
+
+    def on_plan(self, msg: NeighbourPlan, key_sender: int) -> None:
+        """A neighbour's plan, as put on the inbox key of sender ``key_sender``."""
+        horizon = self.cfg.params.horizon
+        if key_sender != msg.sender or msg.sender == self.cfg.sat:
+            self.reject("plan")
+        elif msg.states.shape[0] != horizon:
+            self.reject("plan")
+        elif msg.step < self.last_step - self.cfg.max_plan_age - self.cfg.faults.delay_steps:
+            self.reject("plan")
+        elif msg.step > self.newest() + MAX_AHEAD:
+            self.reject("plan")
+        else:
+            self.memory.receive(msg.sender, msg.step, msg.states)
+
+    def newest(self) -> int:
+        """The latest step we decided or are deciding (before any: the one before the first
+        we may be asked about, so a message from far ahead is refused from the start)."""
+        latest = self.last_step if self.pending is None else self.pending.step
+        return max(latest, self.cfg.from_step - 1)
+
+    def reject(self, tag: str) -> None:
+        self.rejected[tag] = self.rejected.get(tag, 0) + 1
+
+    # Deciding --------------------------------------------------------------------------
+    def plans_for(self, sense: Sensing) -> tuple[dict, set, bool]:
+        """The usable plans, the stale ones among them, and whether every plan the link
+        model says is due has arrived (a dropped one is not waited for)."""
+        k = sense.step
+        if self.cfg.kind == FD_MPC:
+            return {}, set(), True
+        sensed = sense.sensed()
+        thetas = {i: float(x[THETA]) for i, x in sensed.items()}
+        chosen = select_neighbours(float(sense.own[THETA]), thetas, self.cfg.neighbors)
+        due = k - 1 - self.cfg.faults.delay_steps
+        expected = [j for j in chosen.ids if due >= self.first_step and self.expects(j, due)]
+        complete = all(due in self.memory.plans.get(j, {}) for j in expected)
+        plans, stale = self.memory.usable(k, sensed)
+        return plans, stale, complete
+
+    def expects(self, j: int, due: int) -> bool:
+        """Will neighbour j's plan made at step ``due`` come? Not if the link model drops it,
+        not if j is dead, and not if j was not sending yet (it joined after due - 1)."""
+        me, faults = self.cfg.sat, self.cfg.faults
+        if j not in self.alive_peers or faults.dropped(j, me, due):
+            return False
+        # j's last plan before ``due`` that the links let through: did it come? Plans from
+        # before j's token last appeared are from an earlier life (a crashed agent's).
+        rejoined = self.joined.get(j, -1) >= self.first_step
+        floor = self.joined[j] + 1 if rejoined else self.first_step
+        s = due - 1
+        while s >= floor and faults.dropped(j, me, s):
+            s -= 1
+        if s < floor:  # no evidence since j (re)started: from the start, everyone sends
+            return not rejoined
+        return s in self.memory.plans.get(j, {})
+
+    def poll(self, now_s: float) -> list[Outgoing]:
+        """Decide the pending step if its plans are in or the wait is over: what to send."""
+        sense = self.pending
+        if sense is None:
+            return []
+        if self.cfg.silent_from_step is not None and sense.step >= self.cfg.silent_from_step:
+            self.counts["silenced"] = self.counts.get("silenced", 0) + 1
+            self.last_step, self.pending = sense.step, None
+            return []
+        if self.last_step < 0:  # the first step: a restarted agent starts afresh mid-run
+            self.first_step = sense.step
+            self.memory.drop_made_before(sense.step)
+        plans, stale, complete = self.plans_for(sense)
+        if not complete and now_s - self.pending_since < self.cfg.plan_wait_s:
+            return []
+        self.counts["plan_timeouts"] += not complete
+        t0 = self.timer()
+        decision = self.controller.decide(sense.own, sense.sensed(), plans)
+        solve_s = self.timer() - t0
+        sat, k = self.cfg.sat, sense.step
+        out = []
+        if self.cfg.kind == DMPC_IS:
+            count_plan_fallbacks(self.faults, k, self.cfg.faults, decision, stale)
+            out += self.plan_messages(k, decision)
+        command = Command(
+            step=k,
+            sat=sat,
+            accel_m_s2=decision.accel_m_s2,
+            setpoint_theta_rad=decision.setpoint_theta_rad,
+            solve_s=solve_s,
+            qp_path=decision.qp.path,
+            plans_missing=decision.plans_missing,
+        )
+        out.append(Outgoing("cmd", sat, command))
+        self.keep_for_resend(k, out)
+        self.counts["steps"] += 1
+        self.counts["plans_missing"] += decision.plans_missing
+        self.last_step, self.pending = k, None
+        self.memory.forget_before(k + 1)
+        self.decision = decision
+        return out
+
+    def plan_messages(self, k: int, decision) -> list[Outgoing]:
+        """To each chosen neighbour, unless the link model drops it."""
+        sat = self.cfg.sat
+        plan = NeighbourPlan(step=k, sender=sat, states=decision.plan)
+        out = []
+        for to in decision.neighbours.ids:
+            if self.cfg.faults.dropped(sat, to, k):
+                self.faults["dropped"] += 1
+                continue
+            self.faults["delayed"] += self.cfg.faults.delay_steps > 0
+            out.append(Outgoing("plan", to, plan))
+        return out
+
+    def keep_for_resend(self, k: int, out: list[Outgoing]) -> None:
+        """Keep what a neighbour may still wait for (plans made at k - 1 - delay or later)
+        and the last command."""
+        self.sent.setdefault(k, []).extend(out)
+        for old in [s for s in self.sent if s < k - 1 - self.cfg.faults.delay_steps]:
+            del self.sent[old]
+
+    def resend(self, now_s: float) -> list[Outgoing]:
+        """The plant asked again for a step we answered (the router restarted, say): the
+        recent plans and the command again; receivers keep one message per step and sender."""
+        if self.cfg.silent_from_step is not None and self.last_step >= self.cfg.silent_from_step:
+            return []
+        if now_s - self.resent_at < RESEND_EVERY_S:  # a replayed sensing is not amplified
+            return []
+        self.resent_at = now_s
+        self.counts["resent"] = self.counts.get("resent", 0) + 1
+        return [message for step in sorted(self.sent) for message in self.sent[step]]
+
+    def counters(self) -> dict:
+        return self.counts | self.faults

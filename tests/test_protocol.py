@@ -1,0 +1,163 @@
+"""The agent protocol (agents/protocol.py) without any transport: what the swarm's
+nondeterminism can do to it (messages in any order, polls before the plans are in) does not
+change a single decision, and what it waits for is what the link model and liveness say."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from agents.protocol import RESEND_EVERY_S, AgentConfig, AgentProtocol
+from messages.links import LinkFaults
+from messages.schemas import NeighbourPlan, Sensing
+from orchestrator.runner import make_plant, run_in_process
+from orchestrator.scenario import Scenario
+
+
+def scenario(drop: float = 0.0) -> Scenario:
+    s = (
+        Scenario()
+        .replace("ring", satellites=9, deorbit_ids=[2, 6], deorbit=2)
+        .replace("controller", kind="dmpc-is", neighbors=2)
+        .replace("run", steps=12)
+    )
+    return s.replace("faults", link_drop=drop) if drop else s
+
+
+def agents_for(s: Scenario, ids) -> dict[int, AgentProtocol]:
+    out = {}
+    for sat in ids:
+        cfg = AgentConfig(
+            sat, s.controller.kind, s.controller.neighbors, s.mpc_params(),
+            plan_wait_s=5.0, faults=s.link_faults(), max_plan_age=s.faults.max_plan_age,
+        )  # fmt: skip
+        out[sat] = AgentProtocol(cfg, timer=lambda: 0.0)
+    for sat, agent in out.items():
+        for peer in out:
+            if peer != sat:
+                agent.on_peer(peer, appeared=True, alive=True)
+    return out
+
+
+def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
+    """The run with an adversarial network: sensing and plans delivered in a random order,
+    each agent polled at random moments (well inside its plan wait) until it decides."""
+    rng = random.Random(seed)
+    plant = make_plant(s)
+    agents = agents_for(s, plant.ids)
+    accel = np.zeros((s.run.steps, len(plant.ids), 3))
+    in_flight: list = []  # plans on their way
+    per_side = s.controller.neighbors // 2
+    for k in range(s.run.steps):
+        cyl = plant.cylindrical()
+        col = {sat: c for c, sat in enumerate(plant.ids)}
+        events = [("plan", o) for o in in_flight]
+        for sat, seen in plant.sensing_from(cyl, per_side).items():
+            rows = [col[j] for j in seen]
+            sense = Sensing(k, sat, cyl[col[sat]], tuple(seen), cyl[rows].reshape(-1, 6))
+            events.append(("sense", sense))
+        rng.shuffle(events)
+        in_flight, undecided, now = [], set(agents), 0.0
+        while events or undecided:
+            if events and rng.random() < 0.7:
+                tag, item = events.pop()
+                if tag == "sense":
+                    assert agents[item.sat].on_sense(item, item.sat, now) == []
+                else:
+                    agents[item.to].on_plan(item.message, item.message.sender)
+            else:
+                assert events or undecided, "nothing left to deliver"
+                sat = rng.choice(sorted(undecided))
+                now += 0.001
+                assert now < 5.0, "an agent waited for a plan that never comes"
+                for o in agents[sat].poll(now):
+                    if o.kind == "cmd":
+                        accel[k, col[sat]] = o.message.accel_m_s2
+                        undecided.discard(sat)
+                    else:
+                        in_flight.append(o)
+        plant.advance(accel[k])
+    return accel
+
+
+@pytest.mark.parametrize("drop", [0.0, 0.3])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_any_delivery_order_gives_the_in_process_runs_commands(drop, seed):
+    s = scenario(drop)
+    expected = run_in_process(s).traces.accel
+    got = shuffled_network_run(s, seed)
+    np.testing.assert_array_equal(got, expected)
+
+
+def one_agent(**faults) -> AgentProtocol:
+    s = scenario()
+    cfg = AgentConfig(3, "dmpc-is", 2, s.mpc_params(), plan_wait_s=5.0, faults=LinkFaults(**faults))
+    agent = AgentProtocol(cfg, timer=lambda: 0.0)
+    for peer in (2, 4):
+        agent.on_peer(peer, appeared=True, alive=True)
+    return agent
+
+
+def sense(agent: AgentProtocol, k: int, now: float = 0.0) -> list:
+    own = np.zeros(6)
+    states = np.zeros((2, 6))
+    states[0, 1], states[1, 1] = -0.5, 0.5  # sat 2 behind, sat 4 ahead
+    return agent.on_sense(Sensing(k, 3, own, (2, 4), states), 3, now)
+
+
+def plan_from(agent: AgentProtocol, sender: int, k: int) -> None:
+    agent.on_plan(NeighbourPlan(k, sender, np.zeros((64, 6))), sender)
+
+
+def decided(out) -> bool:
+    return any(o.kind == "cmd" for o in out)
+
+
+def test_step_one_waits_for_both_neighbours_plans_until_the_plan_wait():
+    agent = one_agent()
+    sense(agent, 0)
+    assert decided(agent.poll(0.0)), "nothing is due at step 0"
+    sense(agent, 1, now=10.0)
+    plan_from(agent, 2, 0)
+    assert not decided(agent.poll(10.0)) and not decided(agent.poll(14.9))
+    assert decided(agent.poll(15.0)) and agent.counts["plan_timeouts"] == 1
+
+
+def test_a_dead_neighbour_is_not_waited_for():
+    agent = one_agent()
+    sense(agent, 0)
+    agent.poll(0.0)
+    sense(agent, 1)
+    plan_from(agent, 2, 0)
+    agent.on_peer(4, appeared=False, alive=False)
+    assert decided(agent.poll(0.0)) and agent.counts["plan_timeouts"] == 0
+
+
+def test_a_plan_the_link_model_drops_is_not_waited_for():
+    agent = one_agent(cuts=((4, 3, 0, 0),))  # 4 -> 3 lost at step 0
+    sense(agent, 0)
+    agent.poll(0.0)
+    sense(agent, 1)
+    plan_from(agent, 2, 0)
+    assert decided(agent.poll(0.0))
+
+
+def test_the_plant_asking_again_gets_the_answer_again_at_a_bounded_rate():
+    agent = one_agent()
+    sense(agent, 0)
+    first = agent.poll(0.0)
+    again = sense(agent, 0, now=1.0)
+    assert [o.message for o in again] == [o.message for o in first]
+    assert sense(agent, 0, now=1.0 + RESEND_EVERY_S / 2) == [], "not amplified"
+    assert agent.counts["resent"] == 1
+
+
+def test_the_in_process_run_never_waits():
+    out = one_agent()
+    sense(out, 0)
+    out.poll(0.0)
+    sense(out, 1)
+    assert decided(out.poll(math.inf)), "plans missing, wait over at once"
