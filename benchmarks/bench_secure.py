@@ -20,12 +20,13 @@ from _common import emit, machine  # noqa: E402
 from orchestrator.scenario import Scenario  # noqa: E402
 from orchestrator.swarm import SwarmOptions, run_swarm  # noqa: E402
 from plant.record import Traces  # noqa: E402
+from plant.trace_file import load_traces
 
 
 def one(scenario: Scenario, secure: bool, tmp: Path) -> tuple[dict, Traces]:
     out = tmp / ("secure" if secure else "open")
     result = run_swarm(scenario, out, SwarmOptions(viewer="none", secure=secure))
-    traces, _ = Traces.load(out / "swarm_traces.npz")
+    traces, _ = load_traces(out / "swarm_traces.npz")
     m = result["messaging"]
     row = {
         "complete": result["complete"],

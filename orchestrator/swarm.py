@@ -44,7 +44,7 @@ from orchestrator.results import write_run
 from orchestrator.runner import RunOutput
 from orchestrator.scenario import Scenario
 from orchestrator.viewing import ViewerTarget, keep_serving, prepare, viewer_report, warn
-from plant.record import Traces
+from plant.trace_file import load_traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
@@ -471,7 +471,7 @@ def run_swarm(
     traces_path = out_dir / "swarm_traces.npz"
     if not traces_path.exists():
         raise SwarmError(f"swarm {status}: the plant wrote no traces (see {out_dir / 'logs'})")
-    traces, meta = Traces.load(traces_path)
+    traces, meta = load_traces(traces_path)
     meta["fallbacks"] = int(np.sum(traces.qp_path == 2))
     faults = swarm_faults(swarm, meta)
     plant = meta.get("counters", {})

@@ -26,6 +26,7 @@ from plant.dynamics import IntegratorSettings
 from plant.events import RunEvents
 from plant.orbit import ReferenceOrbit
 from plant.record import Traces
+from plant.trace_file import save_traces
 from plant.world import Plant, ring_plant
 
 POLL_S = 0.1
@@ -305,7 +306,7 @@ class PlantNode:
             "rhs_evaluations": self.plant.rhs_evaluations,
             "counters": self.counts | self.bus.counters(),
         }
-        self.traces.save(traces_path, meta)
+        save_traces(self.traces, traces_path, meta)
         self.bus.put(keys.control(self.run), RunControl(done, "stop", status))
         counters = meta["counters"] | {"deadline_misses": int(self.missed.sum())}
         self.bus.put(keys.stats(self.run, "plant", 0), NodeStats(done, "plant", 0, counters))

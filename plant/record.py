@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,18 +71,3 @@ class Traces:
                 else full[:steps].copy(),
             )
         return out
-
-    def save(self, path, meta: dict) -> None:
-        arrays = {name: getattr(self, name) for name in ARRAYS}
-        meta = meta | {"ids": list(self.ids), "steps": self.steps}
-        np.savez(path, meta=np.array(json.dumps(meta)), **arrays)
-
-    @classmethod
-    def load(cls, path) -> tuple[Traces, dict]:
-        with np.load(path) as data:
-            meta = json.loads(str(data["meta"]))
-            out = cls(meta["ids"], meta["steps"])
-            for name in ARRAYS:
-                if name in data:  # older files have no "active": everyone stayed
-                    setattr(out, name, data[name].copy())
-        return out, meta

@@ -12,7 +12,7 @@ from pathlib import Path
 import zenoh
 
 from messages.transport import free_loopback_port, router_config
-from plant.record import Traces
+from plant.trace_file import load_traces
 from tests.test_swarm import stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,7 +65,7 @@ def test_anonymous_agents_get_distinct_satellites(tmp_path):
         finally:
             stop_processes(procs)
     assert sorted(ids) == [0, 1, 2, 3, 4, 7], "every survivor claimed exactly once"
-    _traces, meta = Traces.load(tmp_path / "swarm_traces.npz")
+    _traces, meta = load_traces(tmp_path / "swarm_traces.npz")
     assert meta["status"] == "complete" and sum(meta["deadline_misses"]) == 0
 
 
@@ -89,7 +89,7 @@ def test_a_restarted_agent_reclaims_the_orphaned_satellite(tmp_path):
             assert procs[0].wait(180) == 0
         finally:
             stop_processes(procs)
-    _traces, meta = Traces.load(tmp_path / "swarm_traces.npz")
+    _traces, meta = load_traces(tmp_path / "swarm_traces.npz")
     assert meta["status"] == "complete"
     assert meta["counters"]["claims"] == 7
     misses = dict(zip(meta["ids"], meta["deadline_misses"], strict=True))

@@ -11,7 +11,7 @@ import sys
 import zenoh
 
 from messages.transport import free_loopback_port
-from plant.record import Traces
+from plant.trace_file import load_traces
 from tests.test_claiming import ROOT, SCENARIO
 from tests.test_cli import ringmpc
 from tests.test_swarm import stop_processes
@@ -61,7 +61,7 @@ def test_generated_credentials_run_a_secured_swarm_by_hand(tmp_path):
             assert procs[0].wait(120) == 0, (tmp_path / "plant.log").read_text()[-800:]
         finally:
             stop_processes(procs)
-    _traces, meta = Traces.load(tmp_path / "out" / "swarm_traces.npz")
+    _traces, meta = load_traces(tmp_path / "out" / "swarm_traces.npz")
     assert meta["status"] == "complete" and sum(meta["deadline_misses"]) == 0
     for log in tmp_path.glob("*.log"):
         assert not any(p in log.read_text() for p in passwords), log

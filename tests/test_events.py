@@ -17,7 +17,8 @@ from orchestrator.results import summarize
 from orchestrator.runner import make_plant, run_in_process
 from orchestrator.scenario import Scenario, ScenarioError
 from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
-from plant.record import PATH_CODES, Traces
+from plant.record import PATH_CODES
+from plant.trace_file import load_traces
 from tests.test_cli import ringmpc
 from tests.test_faults import faulty
 from tests.test_swarm import ROOT, kill_all, port_open, processes_with, router_port
@@ -72,7 +73,7 @@ def test_swarm_equals_the_in_process_run_with_crash_restart_and_deorbit(tmp_path
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"]
-    got, meta = Traces.load(tmp_path / "swarm" / "swarm_traces.npz")
+    got, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     np.testing.assert_array_equal(got.eci, expected.traces.eci)
     np.testing.assert_array_equal(got.accel, expected.traces.accel)
     np.testing.assert_array_equal(got.active, expected.traces.active)
@@ -187,7 +188,7 @@ def test_a_router_restart_mid_run_loses_nothing(tmp_path):
     run_id = result["messaging"]["run_id"]
     try:
         assert result["complete"], result["messaging"]["status"]
-        got, _ = Traces.load(tmp_path / "swarm" / "swarm_traces.npz")
+        got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
         np.testing.assert_array_equal(got.eci, expected.traces.eci)
         np.testing.assert_array_equal(got.accel, expected.traces.accel)
         faults = result["faults"]
@@ -220,7 +221,7 @@ def test_a_crash_at_a_router_restart_is_still_a_crash_and_a_restart(tmp_path, se
     assert result["complete"] and result["faults"]["restarts_missed"] == 0
     assert result["faults"]["total"]["restarts"] == 1
     assert result["messaging"]["deadline_misses"] == 0
-    got, _ = Traces.load(tmp_path / "swarm" / "swarm_traces.npz")
+    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     np.testing.assert_array_equal(got.eci, expected.traces.eci)
     np.testing.assert_array_equal(got.accel, expected.traces.accel)
 

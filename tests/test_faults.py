@@ -13,7 +13,7 @@ from orchestrator.metrics import equal_spacing_error_rad
 from orchestrator.runner import run_in_process
 from orchestrator.scenario import Scenario, ScenarioError
 from orchestrator.swarm import SwarmOptions, run_swarm
-from plant.record import Traces
+from plant.trace_file import load_traces
 from tests.test_swarm import kill_all, processes_with
 
 
@@ -72,7 +72,7 @@ def test_run_and_swarm_agree_under_link_faults(tmp_path):
     expected = run_in_process(scenario)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
-    got, _meta = Traces.load(tmp_path / "swarm" / "swarm_traces.npz")
+    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     np.testing.assert_array_equal(got.eci, expected.traces.eci)
     np.testing.assert_array_equal(got.accel, expected.traces.accel)
     from orchestrator.results import summarize
@@ -87,7 +87,7 @@ def test_dmpc_is_with_30_percent_link_drop_completes_and_converges(tmp_path):
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"]
-    got, _ = Traces.load(tmp_path / "swarm" / "swarm_traces.npz")
+    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     err = np.degrees(np.max(np.abs(equal_spacing_error_rad(got.cyl[:, :, 1])), axis=1))
     assert err[-1] < 0.7 * err[0], f"{err[0]:.2f} deg -> {err[-1]:.2f} deg"
     assert result["faults"]["total"]["dropped"] > 0

@@ -15,7 +15,7 @@ from messages.schemas import Truth
 from messages.transport import Bus, client_config, next_event
 from orchestrator.runner import run_in_process
 from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
-from plant.record import Traces
+from plant.trace_file import load_traces
 from tests.hostile import MUTATIONS, payload
 from tests.test_swarm import kill_all, processes_with, small
 
@@ -102,7 +102,7 @@ def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_p
     assert sum(flood.sent.values()) == 12_000 and min(flood.sent.values()) >= 1000
     assert 5 <= flood.started_at and flood.finished_at < 400, "the flood hit a running swarm"
     assert result["complete"]
-    got, _ = Traces.load(tmp_path / "swarm_traces.npz")
+    got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
     np.testing.assert_array_equal(got.eci, expected.eci)
     np.testing.assert_array_equal(got.accel, expected.accel)

@@ -16,7 +16,7 @@ from messages.security import client_auth
 from messages.transport import Bus, client_config
 from orchestrator.runner import run_in_process
 from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
-from plant.record import Traces
+from plant.trace_file import load_traces
 from tests.test_cli import ringmpc
 from tests.test_swarm import kill_all, port_open, processes_with, small
 
@@ -72,7 +72,7 @@ def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
     assert result["messaging"]["secure"] is True
     assert reached == 0, "secured: agent-3 may not put on satellite 4 command key"
     # ... and the secured run is the in-process run, bit for bit
-    got, _ = Traces.load(swarm.out_dir / "swarm_traces.npz")
+    got, _ = load_traces(swarm.out_dir / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
     np.testing.assert_array_equal(got.eci, expected.eci)
     np.testing.assert_array_equal(got.accel, expected.accel)
@@ -93,7 +93,7 @@ def test_the_secured_swarm_equals_the_in_process_run(tmp_path, kind):
     result = run_swarm(scenario, tmp_path, SwarmOptions(viewer="save", secure=True))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"] and result["messaging"]["rejected"] == 0
-    got, _ = Traces.load(tmp_path / "swarm_traces.npz")
+    got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
     np.testing.assert_array_equal(got.eci, expected.eci)
     assert result["messaging"]["nodes"]["viewer-0"]["truths"] == 13, "the viewer may watch"

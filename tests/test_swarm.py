@@ -25,6 +25,7 @@ from messages.transport import Bus, free_loopback_port, next_event, router_confi
 from orchestrator.runner import run_in_process
 from orchestrator.scenario import Scenario
 from orchestrator.swarm import Swarm, SwarmOptions, agent_params_json, run_swarm, world_spec
+from plant.trace_file import load_traces
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -98,9 +99,8 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
     result = run_swarm(scenario, tmp_path / kind, SwarmOptions())
     try:
         assert result["complete"] is True
-        from plant.record import Traces
 
-        got, meta = Traces.load(tmp_path / kind / "swarm_traces.npz")
+        got, meta = load_traces(tmp_path / kind / "swarm_traces.npz")
         assert meta["steps_completed"] == scenario.run.steps
         np.testing.assert_allclose(
             got.eci[-1][:, :3], expected.traces.eci[-1][:, :3], rtol=0, atol=1e-9
