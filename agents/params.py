@@ -9,9 +9,9 @@ from dataclasses import dataclass
 class MpcParams:
     """Everything a satellite's MPC needs to know; nothing about the ring's size.
 
-    The paper gives its weights without units. Our convention (DESIGN.md section 1): the
-    weights apply to rho in units of ``rho_scale_m`` (1 km), theta in rad and the input as a
-    fraction of ``u_max_m_s2`` (so each component lies in [-1, 1]).
+    The paper gives its weights without units. Our convention (docs/ARCHITECTURE.md,
+    Conventions): the weights apply to rho in units of ``rho_scale_m`` (1 km), theta in rad
+    and the input as a fraction of ``u_max_m_s2`` (so each component lies in [-1, 1]).
     """
 
     radius_m: float  # reference (virtual chief) orbit radius R

@@ -2,7 +2,7 @@
 
 When a client loses its router, Zenoh reports every remote token as gone (within a few ms of
 the link loss, sometimes just before the link event itself) and, once reconnected, as back
-again (measured with eclipse-zenoh 1.10.2, see DESIGN.md). A node that believed those
+again (measured with eclipse-zenoh 1.10.2, see docs/ARCHITECTURE.md). A node that believed those
 reports would take a router restart for the death of everyone. So a token's loss counts
 only once it has lasted ``grace_s`` with the router link up and steady; a loss followed by
 the token's return across a router outage is no event at all (with the router steady it is

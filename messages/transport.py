@@ -1,6 +1,6 @@
 """Zenoh sessions and a counted publish/subscribe shell shared by every node.
 
-Facts this module is built on (measured with eclipse-zenoh 1.10.2, DESIGN.md section 5):
+Facts this module is built on (measured with eclipse-zenoh 1.10.2, docs/ARCHITECTURE.md):
 sessions are always closed (an open callback subscriber hangs interpreter exit); multicast
 scouting is off and endpoints are explicit loopback ones; no Publisher objects are declared
 (a declared publisher drops puts for ~1 ms after a new remote subscriber appears, a plain
