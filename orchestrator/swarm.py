@@ -315,14 +315,15 @@ class Swarm:
             return f"{child.name} exited with status {code} (see {child.log})"
         return None
 
-    def watch_viewer(self, run_going: bool) -> None:
-        """Note a viewer that died while the run goes on (or that failed after it): one
-        warning, and result.json says so. After the run it exits 0 by itself."""
+    def watch_viewer(self) -> None:
+        """Note a viewer that failed (a non-zero status, a signal) while the run goes on: one
+        warning, and result.json says so. It exits 0 by itself when told the run is over; one
+        that stopped recording early is caught by its step count (see run_swarm)."""
         if self.viewer_failure is not None or self.closing:
             return
         for child in self.children:
             code = child.proc.poll()
-            if child.name == "viewer" and code is not None and (run_going or code != 0):
+            if child.name == "viewer" and code not in (None, 0):
                 how = f"signal {-code}" if code < 0 else f"status {code}"
                 self.viewer_failure = f"exited with {how} (see {child.log})"
                 warn("ringmpc swarm", self.viewer_failure)
@@ -369,7 +370,7 @@ class Swarm:
             dead = None
             while plant.proc.poll() is None and not stop.stopped and dead is None:
                 self.pump(bus, 0.1, progress)
-                self.watch_viewer(run_going=True)
+                self.watch_viewer()
                 dead = self.failed_child()
             if stop.stopped:
                 status = "interrupted"
@@ -381,7 +382,7 @@ class Swarm:
                 until = time.monotonic() + STOP_GRACE_S
                 while len(self.stats) < self.expected_stats() and time.monotonic() < until:
                     self.pump(bus, 0.05)
-                    self.watch_viewer(run_going=False)
+                    self.watch_viewer()
                 self.wait_children(max(until - time.monotonic(), 0.0), bus)
         finally:
             self.stop_all()
@@ -488,9 +489,11 @@ def run_swarm(
     viewer_stats = swarm.stats.get("viewer-0")
     logged = viewer_stats.counters.get("truths", 0) if viewer_stats is not None else 0
     expected = meta["steps_completed"] + (status == "complete")  # and the final state
-    viewer = viewer_report(
-        swarm.options.viewer, swarm.viewer_failure, logged, expected, swarm.viewer.save_path
-    )
+    failure = swarm.viewer_failure
+    if failure is None and swarm.options.viewer != "none" and logged < expected:
+        failure = f"the recording stopped after {logged} of {expected} steps"
+        warn("ringmpc swarm", failure)
+    viewer = viewer_report(swarm.options.viewer, failure, logged, expected, swarm.viewer.save_path)
     extra = {
         "messaging": messaging_section(swarm, meta, wall_s),
         "complete": status == "complete",
