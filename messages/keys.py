@@ -104,3 +104,8 @@ def last_int(key: str) -> int | None:
 
 def claim(run: str) -> str:
     return f"{PREFIX}/{run}/claim"
+
+
+def node_role(node: str) -> str:
+    """The role of a node prefix ``ringmpc/<run>/alive/<role>/<node>``."""
+    return str(node).rsplit("/", 2)[-2]

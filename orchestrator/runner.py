@@ -1,53 +1,58 @@
-"""The in-process lockstep runner: the same control law and plant as the swarm, in one process.
+"""The in-process run: the swarm's own protocols (plant, agents, central node) over an
+in-memory bus, in one process.
 
-Per step k: the plant's truth gives each satellite its own state and the states of the
-satellites it senses; each controller decides from those and (DMPC-IS) the plans addressed
-to it at k-1; the plant integrates Ts with the commands.
+The plant protocol owns the clock and the truth; per step its sensing goes to the agents (or
+the central node), their plans to each other once every one has decided, their commands back
+to the plant, which integrates Ts. Nothing waits: every message that can come has come, so
+the deadlines never bite. Scheduled crashes and restarts act as the swarm's processes do: a
+crashed agent's liveliness goes down, a restarted one is a fresh protocol whose token is up
+before its restart step.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
-from agents.central import CentralController
-from agents.controllers import CENTMPC, DMPC_IS, Decision
+from agents.central_protocol import CentralProtocol
+from agents.controllers import CENTMPC, DMPC_IS
 from agents.protocol import AgentConfig, AgentProtocol
 from agents.qp import ScaledModel
 from messages.links import fault_counters
-from messages.schemas import Sensing
 from orchestrator.scenario import Scenario
+from plant.protocol import PlantProtocol, Put, WorldSpec
 from plant.record import PATH_CODES, Traces
-from plant.world import Plant, ring_plant
+from plant.world import Plant
 
 PATH_NAMES = {code: name for name, code in PATH_CODES.items()}
 
 
+def world_spec(scenario: Scenario, observers=()) -> dict:
+    """The plant's world, as the swarm's plant gets it (JSON-ready)."""
+    ref = scenario.reference_orbit()
+    orbit = {f.name: getattr(ref, f.name) for f in dataclasses.fields(ref)}
+    return {
+        "orbit": orbit,
+        "dt_s": scenario.controller.dt_s,
+        "satellites": scenario.ring.satellites,
+        "survivors": scenario.survivor_ids(),
+        "steps": scenario.run.steps,
+        "per_side": scenario.controller.neighbors // 2,
+        "integrator": dataclasses.asdict(scenario.integrator()),
+        "controller": "central" if scenario.controller.kind == CENTMPC else "agents",
+        "observers": list(observers),
+        "events": scenario.events().to_json(),
+    }
+
+
 def make_plant(scenario: Scenario) -> Plant:
-    return ring_plant(
-        scenario.reference_orbit(),
-        scenario.controller.dt_s,
-        scenario.ring.satellites,
-        scenario.survivor_ids(),
-        scenario.integrator(),
-    )
+    return WorldSpec(**world_spec(scenario)).plant()
 
 
-def record_decisions(traces: Traces, k: int, decisions: dict[int, Decision], solve_s: dict):
-    """The step's commands; a satellite without a decision keeps zero thrust, path "missing"."""
-    for col, sat in enumerate(traces.ids):
-        d = decisions.get(sat)
-        if d is not None:
-            traces.record_command(
-                k, col, d.accel_m_s2, d.setpoint_theta_rad, solve_s[sat], d.qp.path,
-                d.plans_missing,
-            )  # fmt: skip
-
-
-def show_step(view, k: int, traces: Traces, decisions: dict[int, Decision], plans: bool) -> None:
+def show_step(view, k: int, traces: Traces, decided: dict, plans: dict | None) -> None:
+    """Step k in the viewer, once the plant has recorded it; ``decided``: sat -> anything."""
     ring = traces.active[k]
     view.log_truth(k, traces.eci[k], traces.cyl[k], ring)
     paths = [PATH_NAMES[int(code)] for code in traces.qp_path[k]]
@@ -58,29 +63,32 @@ def show_step(view, k: int, traces: Traces, decisions: dict[int, Decision], plan
         traces.cyl[k, :, 1],
         traces.step_solve_s[k],
         paths,
-        sum(sat not in decisions for sat in traces.ring_ids(k)),
+        sum(sat not in decided for sat in traces.ring_ids(k)),
         ring,
     )
-    if plans:
-        view.log_plans(k, {sat: d.plan for sat, d in decisions.items()})
+    if plans is not None:
+        view.log_plans(k, plans)
 
 
 class LocalSwarm:
     """FD-MPC / DMPC-IS: one AgentProtocol per satellite (the swarm's agents run the same
-    object), fed in id order. Their plans go through an in-memory bus: delivered once every
-    agent has decided, as the swarm's are; the link model inside the protocol drops them."""
+    object), fed in id order. Their plans go through the in-memory bus: delivered once every
+    agent has decided, as the swarm's are; the link model inside the protocol drops them.
+    Liveliness is in memory too: the plant and the peers hear of crashes and restarts."""
 
-    def __init__(self, scenario: Scenario, ids):
+    def __init__(self, scenario: Scenario, plant: PlantProtocol):
+        self.scenario, self.plant = scenario, plant
         self.params = scenario.mpc_params()
         self.model = ScaledModel(self.params)  # read-only, shared by every agent here
-        self.scenario = scenario
-        self.agents = {i: self._agent(i, 0) for i in ids}
+        self.agents = {i: self._agent(i, 0) for i in plant.ids}
         for sat, agent in self.agents.items():
+            plant.on_presence("agent", sat, appeared=True, alive=True)
             for peer in self.agents:
                 if peer != sat:
                     agent.on_peer(peer, appeared=True, alive=True)
         self.lives = {i: [agent] for i, agent in self.agents.items()}  # every process, by sat
-        self.events = {i: {} for i in ids}  # crashes and restarts, per satellite
+        self.events = {i: {} for i in plant.ids}  # crashes and restarts, per satellite
+        self.decided: dict[int, object] = {}  # this step's decisions (for the viewer)
 
     def _agent(self, sat: int, from_step: int) -> AgentProtocol:
         c = self.scenario.controller
@@ -111,72 +119,80 @@ class LocalSwarm:
         self.events[sat][event] = self.events[sat].get(event, 0) + 1
 
     def crash(self, sat: int) -> None:
-        """The agent's process is gone: its peers see its token vanish."""
+        """The agent's process is gone: the plant and the peers see its token vanish."""
         self._count(sat, "crashes")
+        self.plant.on_presence("agent", sat, appeared=False, alive=False)
         for peer, agent in self.agents.items():
             if peer != sat:
                 agent.on_peer(sat, appeared=False, alive=False)
 
     def restart(self, sat: int, k: int) -> None:
-        """A new agent process from step k: a fresh protocol with an empty plan memory."""
+        """A new agent process for step k on: a fresh protocol, an empty plan memory."""
         self._count(sat, "restarts")
         fresh = self.agents[sat] = self._agent(sat, k)
         self.lives[sat].append(fresh)
+        self.plant.on_presence("agent", sat, appeared=True, alive=True)
         for peer, agent in self.agents.items():
             if peer != sat:
                 agent.on_peer(sat, appeared=True, alive=True)
                 fresh.on_peer(peer, appeared=True, alive=True)
 
-    def leave(self, sat: int) -> None:
-        """A deorbited satellite's agent is gone for good."""
-        self.agents.pop(sat, None)
-        for agent in self.agents.values():
-            agent.on_peer(sat, appeared=False, alive=False)
+    def deliver(self, puts: list[Put]) -> None:
+        """The plant's step: a deorbit notice makes the agent leave; sensing to its agent."""
+        for put in puts:
+            if put.kind == "control" and put.message.action == "deorbit":
+                for sat in put.message.sats:
+                    self.agents.pop(sat, None)
+                    for agent in self.agents.values():
+                        agent.on_peer(sat, appeared=False, alive=False)
+            elif put.kind == "sense" and put.to in self.agents:
+                self.agents[put.to].on_sense(put.message, put.to, now_s=0.0)
 
-    def decide(self, k: int, own: dict, sensed: dict) -> tuple[dict, dict, float]:
-        """Decisions of the satellites in ``own`` (the ones whose agent answers at k)."""
-        decisions, times, plans = {}, {}, []
-        for sat in own:
-            agent = self.agents[sat]
-            seen = sensed[sat]
-            states = np.array([seen[j] for j in seen]).reshape(-1, 6)
-            agent.on_sense(Sensing(k, sat, own[sat], tuple(seen), states), sat, now_s=0.0)
-            # in one process every plan that can come has come: no reason to wait
+    def poll(self) -> list:
+        """Every agent with a pending step decides; then the plans are delivered."""
+        commands, plans, self.decided = [], [], {}
+        for sat, agent in self.agents.items():
+            # in one process every plan that can come has come: nothing to wait for
             out = agent.poll(now_s=math.inf)
-            command = next(o.message for o in out if o.kind == "cmd")
-            decisions[sat], times[sat] = agent.decision, command.solve_s
+            if out:
+                self.decided[sat] = agent.decision
+            commands += [o.message for o in out if o.kind == "cmd"]
             plans += [o for o in out if o.kind == "plan"]
         for o in plans:  # the in-memory bus
             if o.to in self.agents:
                 self.agents[o.to].on_plan(o.message, o.message.sender)
-        return decisions, times, sum(times.values())
+        return commands
+
+    def plans(self) -> dict | None:
+        if self.scenario.controller.kind != DMPC_IS:
+            return None
+        return {sat: d.plan for sat, d in self.decided.items()}
 
 
 class CentralStation:
-    """CentMPC: one joint solve from every state."""
+    """CentMPC: the swarm's central protocol, fed the plant's truth and sensing."""
 
-    def __init__(self, scenario: Scenario, ids):
-        self.controller = CentralController(scenario.mpc_params(), scenario.controller.neighbors)
-        self.ids = list(ids)
+    def __init__(self, scenario: Scenario, plant: PlantProtocol):
+        c = scenario.controller
+        self.protocol = CentralProtocol(scenario.mpc_params(), c.neighbors, time.perf_counter)
+        plant.on_presence("central", 0, appeared=True, alive=True)
+        self.decided: dict = {}
+        self.counts = None
 
-    def decide(self, _k: int, own: dict, sensed: dict) -> tuple[dict, dict, float]:
-        t0 = time.perf_counter()
-        decisions = self.controller.decide_all(own)
-        elapsed = time.perf_counter() - t0
-        return decisions, {sat: elapsed for sat in self.ids}, elapsed
+    def deliver(self, puts: list[Put]) -> None:
+        for put in puts:
+            if put.kind == "truth":
+                self.protocol.on_truth(put.message)
+            elif put.kind == "sense":
+                self.protocol.on_sense(put.message, put.to, now_s=0.0)
 
+    def poll(self) -> list:
+        commands = [o.message for o in self.protocol.poll()]
+        self.decided = {c.sat: c for c in commands}
+        return commands
 
-def apply_events(events, k: int, plant: Plant, brain) -> None:
-    """Step k's deorbits, crashes and restarts (plant.events); CentMPC has no agents."""
-    local = isinstance(brain, LocalSwarm)
-    for sat in events.deorbits_at(k):
-        plant.deorbit(sat)
-        if local:
-            brain.leave(sat)
-    for sat in events.crashes_at(k):
-        brain.crash(sat)
-    for sat in events.restarts_at(k):
-        brain.restart(sat, k)
+    def plans(self) -> None:
+        return None
 
 
 @dataclass
@@ -190,53 +206,48 @@ class RunOutput:
     run_faults: dict | None = None  # run-wide ones (the swarm: router restarts, re-asks)
 
 
-def run_in_process(
-    scenario: Scenario, progress=None, keep_plans: bool = False, view=None
-) -> RunOutput:
+class LockstepStalled(RuntimeError):
+    """The plant did not advance although every command it could get was given."""
+
+
+def run_in_process(scenario: Scenario, progress=None, view=None) -> RunOutput:
     """Run the whole scenario in this process; ``progress`` is called with each finished step.
 
     ``view`` (an :class:`orchestrator.ring_view.RingLogger`, optional) is shown every step.
     """
     t_start = time.perf_counter()
-    plant = make_plant(scenario)
-    ids = plant.ids
-    steps = scenario.run.steps
-    per_side = scenario.controller.neighbors // 2
-    brain = (
-        CentralStation(scenario, ids)
-        if scenario.controller.kind == CENTMPC
-        else LocalSwarm(scenario, ids)
-    )
-    traces = Traces(ids, steps)
+    spec = WorldSpec(**world_spec(scenario))
+    plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)
+    local = scenario.controller.kind != CENTMPC  # CentMPC has no agents to crash
+    brain = LocalSwarm(scenario, plant) if local else CentralStation(scenario, plant)
     events = scenario.events()
-    for k in range(steps):
-        apply_events(events, k, plant, brain)
-        cyl = plant.cylindrical()
-        traces.record_truth(k, cyl, plant.state_eci, plant.active)
-        row = {sat: cyl[col] for col, sat in enumerate(ids) if plant.active[col]}
-        sensed = {
-            sat: {j: row[j] for j in seen}
-            for sat, seen in plant.sensing_from(cyl, per_side).items()
-        }
-        answering = {sat: x for sat, x in row.items() if events.controlled(sat, k)}
-        decisions, times, step_time = brain.decide(k, answering, sensed)
-        record_decisions(traces, k, decisions, times)
-        traces.step_solve_s[k] = step_time
-        if keep_plans:
-            traces.plans.append({sat: d.plan for sat, d in decisions.items()})
+    puts = plant.poll(0.0)
+    while plant.phase != "done":
+        k = plant.step
+        for sat in events.crashes_at(k):  # killed once the step is out, as the swarm does
+            brain.crash(sat)
+        brain.deliver(puts)
+        commands = brain.poll()
+        for sat in events.restarts_at(k + 1):  # up before the plant waits for it
+            brain.restart(sat, k + 1)
+        for command in commands:
+            plant.on_command(command, command.sat)
+        puts = plant.poll(0.0)
+        if plant.steps_done != k + 1:
+            raise LockstepStalled(f"step {k}: the plant waits for {plant.phase}")
         if view is not None:
-            show_step(view, k, traces, decisions, scenario.controller.kind == DMPC_IS)
-        plant.advance(traces.accel[k])
+            show_step(view, k, plant.traces, brain.decided, brain.plans())
         if progress is not None:
             progress(k)
-    traces.record_truth(steps, plant.cylindrical(), plant.state_eci, plant.active)
+    traces = plant.traces
     if view is not None:
+        steps = spec.steps
         view.log_truth(steps, traces.eci[steps], traces.cyl[steps], traces.active[steps])
     return RunOutput(
         scenario,
         scenario.deorbited_ids(),
         traces,
         time.perf_counter() - t_start,
-        plant.rhs_evaluations,
-        getattr(brain, "counts", None),
+        plant.plant.rhs_evaluations,
+        brain.counts,
     )

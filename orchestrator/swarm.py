@@ -41,7 +41,7 @@ from messages.transport import (
     next_event,
 )
 from orchestrator.results import write_run
-from orchestrator.runner import RunOutput
+from orchestrator.runner import RunOutput, world_spec
 from orchestrator.scenario import Scenario
 from orchestrator.viewing import ViewerTarget, keep_serving, prepare, viewer_report, warn
 from plant.trace_file import load_traces
@@ -78,23 +78,6 @@ class Child:
         self.killed = True
         self.proc.kill()
         self.proc.wait()
-
-
-def world_spec(scenario: Scenario, observers=()) -> dict:
-    ref = scenario.reference_orbit()
-    orbit = {f.name: getattr(ref, f.name) for f in dataclasses.fields(ref)}
-    return {
-        "orbit": orbit,
-        "dt_s": scenario.controller.dt_s,
-        "satellites": scenario.ring.satellites,
-        "survivors": scenario.survivor_ids(),
-        "steps": scenario.run.steps,
-        "per_side": scenario.controller.neighbors // 2,
-        "integrator": dataclasses.asdict(scenario.integrator()),
-        "controller": "central" if scenario.controller.kind == CENTMPC else "agents",
-        "observers": list(observers),
-        "events": scenario.events().to_json(),
-    }
 
 
 def agent_params_json(scenario: Scenario) -> str:

@@ -711,7 +711,7 @@ KEY_CASES = [
     ("token_node", ("ringmpc/r1/alive/agent/3/i9f",), "ringmpc/r1/alive/agent/3"),
     ("claim", ("r1",), "ringmpc/r1/claim"),
 ]
-KEY_HELPERS = {"check_run", "sat_of", "last_int"}
+KEY_HELPERS = {"check_run", "sat_of", "last_int", "node_role"}
 CONCRETE_BUILDERS = ("sense", "inbox", "command", "truth", "control", "stats", "alive", "claim")
 
 
@@ -728,6 +728,11 @@ def documented_key_patterns() -> list[re.Pattern]:
         )
         for line in lines
     ]
+
+
+def test_a_token_nodes_role_and_id_are_read_back():
+    node = keys.token_node(keys.alive("r1", "central", 0) + "/i9f")
+    assert (keys.node_role(node), keys.last_int(node)) == ("central", 0)
 
 
 def test_every_key_builder_has_a_spelled_out_example():

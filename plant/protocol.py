@@ -1,0 +1,295 @@
+"""The plant's lockstep protocol, sans I/O: it owns the clock and the truth.
+
+Start-up: wait until every expected controller is alive (up to ``ready_s``), then at most
+``observer_grace_s`` more for the observers (the viewer). Per step k: apply the step's
+scheduled events (deorbits are announced; a restarting agent is waited for, up to
+``ready_s``), send the truth and each controlled satellite's sensing, collect the step-k
+commands of the satellites whose controller is alive up to ``deadline_s`` (a missing one is
+zero thrust, counted; with nothing new for ``ask_again_s`` the step is sent again), integrate
+Ts. After the last step, the final truth.
+
+The caller passes liveness reports, decoded commands and the time (monotonic seconds) in, and
+puts what :meth:`PlantProtocol.poll` returns. ``timer`` only measures (step and phase wall
+times); no decision depends on it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from messages.schemas import Command, RunControl, Sensing, Truth
+from plant.dynamics import IntegratorSettings
+from plant.events import RunEvents
+from plant.orbit import ReferenceOrbit
+from plant.record import Traces
+from plant.world import Plant, ring_plant
+
+ASK_AGAIN_S = 1.0  # no new command for this long: send the step again (lost to a router
+# restart, say); nodes that answered resend their answers, receivers keep one per step
+CENTRAL = "central"
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """What the plant needs: the orbit, the ring, the clock."""
+
+    orbit: dict  # ReferenceOrbit fields
+    dt_s: float
+    satellites: int
+    survivors: list[int]
+    steps: int
+    per_side: int  # satellites sensed on each side
+    integrator: dict  # IntegratorSettings fields
+    controller: str  # who answers: "central" for CentMPC, else one agent per satellite
+    observers: tuple[str, ...] = ()  # roles that should be listening before step 0 ("viewer")
+    # once the controllers are ready, how long step 0 waits for the observers: an observer is
+    # never the critical path, so one that failed to start cannot hold the run
+    observer_grace_s: float = 10.0
+    events: dict = field(default_factory=dict)  # plant.events.RunEvents as JSON
+
+    def plant(self) -> Plant:
+        return ring_plant(
+            ReferenceOrbit(**self.orbit),
+            self.dt_s,
+            self.satellites,
+            self.survivors,
+            IntegratorSettings(**self.integrator),
+        )
+
+
+@dataclass(frozen=True)
+class Put:
+    """A message the plant sends: ``kind`` "truth", "sense" (to satellite ``to``) or
+    "control" (to everyone)."""
+
+    kind: str
+    message: object
+    to: int | None = None
+
+
+class PlantProtocol:
+    def __init__(
+        self, spec: WorldSpec, deadline_s: float, ready_s: float, timer: Callable[[], float]
+    ):
+        self.spec, self.deadline_s, self.ready_s, self.timer = spec, deadline_s, ready_s, timer
+        self.plant = spec.plant()
+        self.ids = list(self.plant.ids)
+        self.col = {sat: c for c, sat in enumerate(self.ids)}
+        self.traces = Traces(self.ids, spec.steps)
+        self.events = RunEvents.from_json(spec.events)
+        self.alive: set[tuple[str, int]] = set()  # (role, node) with a live token
+        self.token_step: dict[int, int] = {}  # agent -> the step when its token appeared
+        self.commands: dict = {}
+        self.step = 0
+        self.steps_done = 0
+        self.step_wall_s: list[float] = []
+        self.phase_s: list[tuple[float, float, float]] = []  # publish, wait, integrate
+        self.missed = np.zeros(len(self.ids), dtype=int)  # deadline misses per satellite
+        self.counts = {"late_commands": 0, "foreign_commands": 0, "unexpected_commands": 0}
+        self.sent_to: set[int] = set()  # satellites sent this step's sensing (commands due)
+        self.step_puts: list[Put] = []  # this step's truth, sensing and notices (re-sent)
+        self.rejoined_sats: list[int] = []  # restarted agents that answered at their step
+        self.phase = "ready"  # ready | observers | restart | collect | done
+        self.status = ""  # once done: complete | not ready | interrupted
+        self.until: float | None = None  # the current wait's end (monotonic s)
+        self.heard, self.asked = 0, 0.0  # commands counted, and when the step was last sent
+        self.marks: list[float] = []  # timer marks of the step in progress
+
+    # Inputs ----------------------------------------------------------------------------
+    def on_presence(self, role: str, node: int, appeared: bool, alive: bool) -> None:
+        """A liveness report: ``appeared`` for a token that came up, ``alive`` whether the
+        node has any live token now."""
+        (self.alive.add if alive else self.alive.discard)((role, node))
+        if appeared and role == "agent":
+            self.token_step[node] = self.step
+
+    def on_command(self, msg: Command, key_sat: int | None) -> None:
+        """A decoded command, as put on satellite ``key_sat``'s key."""
+        if key_sat != msg.sat or msg.sat not in self.col:
+            self.counts["foreign_commands"] += 1
+        elif msg.step != self.step:
+            self.counts["late_commands"] += 1
+        elif msg.sat not in self.sent_to:  # crashed or deorbited by the schedule, or joining
+            self.counts["unexpected_commands"] += 1
+        else:
+            self.commands[msg.sat] = msg
+
+    def stop(self) -> None:
+        """Stopped from outside (a signal): the step in progress is not finished."""
+        if self.phase != "done":
+            self.phase, self.status = "done", "interrupted"
+
+    # Who is waited for -------------------------------------------------------------------
+    def controllers(self) -> set[tuple[str, int]]:
+        if self.spec.controller == CENTRAL:
+            return {(CENTRAL, 0)}
+        return {("agent", sat) for sat in self.ids}
+
+    def observers(self) -> set[tuple[str, int]]:
+        return {(role, 0) for role in self.spec.observers}
+
+    def awaited(self) -> set[int]:
+        """Satellites whose controller is alive: a dead agent's satellite is not waited for."""
+        if self.spec.controller == CENTRAL:
+            return set(self.ids) if (CENTRAL, 0) in self.alive else set()
+        return {s for s in self.ids if ("agent", s) in self.alive}
+
+    def rejoined(self, sat: int) -> bool:
+        """An agent for ``sat`` is alive whose token appeared after the crash."""
+        crash = self.events.crash_of(sat)
+        return ("agent", sat) in self.alive and self.token_step.get(sat, -1) >= crash.step
+
+    # The clock ---------------------------------------------------------------------------
+    def poll(self, now_s: float) -> list[Put]:
+        """Advance as far as what has arrived allows; what to send."""
+        out: list[Put] = []
+        while True:
+            before = (self.phase, self.step)
+            out += self._advance(now_s)
+            if self.phase == "done" or (self.phase, self.step) == before:
+                return out
+
+    def _advance(self, now_s: float) -> list[Put]:
+        if self.phase == "ready":
+            return self._wait_ready(now_s)
+        if self.phase == "observers":
+            return self._wait_observers(now_s)
+        if self.phase == "restart":
+            return self._wait_restarts(now_s)
+        if self.phase == "collect":
+            return self._collect(now_s)
+        return []
+
+    def _wait_ready(self, now_s: float) -> list[Put]:
+        self.until = now_s + self.ready_s if self.until is None else self.until
+        if self.controllers() <= self.alive:
+            self.phase, self.until = "observers", now_s + self.spec.observer_grace_s
+        elif now_s >= self.until:
+            self.phase, self.status = "done", "not ready"
+        return []
+
+    def _wait_observers(self, now_s: float) -> list[Put]:
+        missing = self.observers() - self.alive
+        if missing and now_s < self.until:
+            return []
+        if missing:
+            self.counts["observers_missing"] = len(missing)
+        return self._start_step(0, now_s)
+
+    def _start_step(self, k: int, now_s: float) -> list[Put]:
+        """Step k's scheduled deorbits (announced, so the agent leaves) and restarts (the
+        new agent's token is awaited, so it answers from exactly this step)."""
+        self.step, self.commands, self.marks = k, {}, [self.timer()]
+        gone = self.events.deorbits_at(k)
+        for sat in gone:
+            self.plant.deorbit(sat)
+        self.step_puts = []  # sent again with the step's sensing when it is re-asked
+        if gone:
+            self.step_puts.append(Put("control", RunControl(k, "deorbit", "", tuple(gone))))
+        self.phase, self.until = "restart", now_s + self.ready_s
+        return []
+
+    def _wait_restarts(self, now_s: float) -> list[Put]:
+        restarting = self.events.restarts_at(self.step)
+        if not all(self.rejoined(sat) for sat in restarting) and now_s < self.until:
+            return []
+        back = [sat for sat in restarting if self.rejoined(sat)]
+        self.rejoined_sats += back
+        missed = len(restarting) - len(back)
+        self.counts["restarts_missed"] = self.counts.get("restarts_missed", 0) + missed
+        return self._publish(now_s)
+
+    def _publish(self, now_s: float) -> list[Put]:
+        """The truth (ring members only) and each answering satellite's sensing."""
+        k, plant = self.step, self.plant
+        cyl = plant.cylindrical()
+        self.traces.record_truth(k, cyl, plant.state_eci, plant.active)
+        self.step_puts.append(Put("truth", self.truth_message(cyl)))
+        due = self.awaited()
+        self.sent_to = set()
+        for sat, seen in plant.sensing_from(cyl, self.spec.per_side).items():
+            if not self.events.controlled(sat, k):
+                continue  # a crashed agent gets nothing until its restart step
+            rows = [self.col[j] for j in seen]
+            sensing = Sensing(k, sat, cyl[self.col[sat]], tuple(seen), cyl[rows].reshape(-1, 6))
+            self.step_puts.append(Put("sense", sensing, sat))
+            if sat in due:
+                self.sent_to.add(sat)
+        self.phase, self.until = "collect", now_s + self.deadline_s
+        self.heard, self.asked = 0, now_s
+        self.marks.append(self.timer())
+        return list(self.step_puts)
+
+    def truth_message(self, cyl: np.ndarray) -> Truth:
+        on = self.plant.active
+        ring = tuple(self.plant.active_ids)
+        return Truth(self.step, self.plant.t_s, ring, self.plant.state_eci[on], cyl[on])
+
+    def _collect(self, now_s: float) -> list[Put]:
+        """Wait for the commands of the satellites sent sensing whose agent still lives."""
+        if not (self.sent_to & self.awaited()) <= set(self.commands) and now_s < self.until:
+            if len(self.commands) > self.heard:
+                self.heard, self.asked = len(self.commands), now_s
+            elif now_s - self.asked > min(ASK_AGAIN_S, self.deadline_s / 3):
+                self.counts["asked_again"] = self.counts.get("asked_again", 0) + 1
+                self.asked = now_s
+                return list(self.step_puts)
+            return []
+        self.marks.append(self.timer())
+        self._apply()
+        self.marks.append(self.timer())
+        t0, t1, t2, t3 = self.marks
+        self.steps_done = self.step + 1
+        self.step_wall_s.append(t3 - t0)
+        self.phase_s.append((t1 - t0, t2 - t1, t3 - t2))
+        if self.steps_done < self.spec.steps:
+            return self._start_step(self.steps_done, now_s)
+        return self._finish_steps()
+
+    def _apply(self) -> None:
+        k, step_time = self.step, 0.0
+        central = self.spec.controller == CENTRAL
+        for sat, col in self.col.items():
+            cmd = self.commands.get(sat)
+            if cmd is None:
+                # zero thrust: the row stays zero, path "missing"; a miss if it was due
+                self.missed[col] += self.plant.active[col] and self.events.controlled(sat, k)
+                continue
+            self.traces.record_command(
+                k, col, cmd.accel_m_s2, cmd.setpoint_theta_rad, cmd.solve_s, cmd.qp_path,
+                cmd.plans_missing,
+            )  # fmt: skip
+            step_time = max(step_time, cmd.solve_s) if central else step_time + cmd.solve_s
+        self.traces.step_solve_s[k] = step_time
+        self.plant.advance(self.traces.accel[k])
+
+    def _finish_steps(self) -> list[Put]:
+        self.step = self.spec.steps
+        cyl = self.plant.cylindrical()
+        self.traces.record_truth(self.step, cyl, self.plant.state_eci, self.plant.active)
+        self.phase, self.status = "done", "complete"
+        return [Put("truth", self.truth_message(cyl))]
+
+    # The end -----------------------------------------------------------------------------
+    def final_traces(self) -> Traces:
+        """What was simulated: after an unfinished run, the truth up to the last full step."""
+        done = self.steps_done
+        if done >= self.spec.steps:
+            return self.traces
+        traces = self.traces.truncated(done)
+        traces.record_truth(done, self.plant.cylindrical(), self.plant.state_eci, self.plant.active)
+        return traces
+
+    def meta(self) -> dict:
+        return {
+            "status": self.status,
+            "steps_completed": self.steps_done,
+            "deadline_misses": self.missed.tolist(),
+            "rejoined": self.rejoined_sats,
+            "step_wall_s": self.step_wall_s,
+            "phase_s": self.phase_s,
+            "rhs_evaluations": self.plant.rhs_evaluations,
+        }
