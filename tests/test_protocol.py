@@ -161,3 +161,30 @@ def test_the_in_process_run_never_waits():
     out.poll(0.0)
     sense(out, 1)
     assert decided(out.poll(math.inf)), "plans missing, wait over at once"
+
+
+def faulty(kind: str) -> Scenario:
+    s = scenario().replace("controller", kind=kind)
+    if kind == "centmpc":  # no agents to crash
+        return s.replace("faults", deorbits=[[7, 6]])
+    return s.replace(
+        "faults", link_drop=0.2, link_delay_steps=1, crashes=[[4, 3, 5], [8, 9]],
+        deorbits=[[7, 6]],
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", ["dmpc-is", "fd-mpc", "centmpc"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_simulated_swarm_equals_the_in_process_run(kind, seed):
+    """Plant, agents and central node as separate protocols on a network with random
+    latencies, liveliness reports and the orchestrator's crash schedule: bit for bit the run."""
+    from tests.sim_network import SimulatedSwarm
+
+    s = faulty(kind)
+    expected = run_in_process(s).traces
+    plant = SimulatedSwarm(s, seed).run()
+    assert plant.status == "complete" and plant.missed.sum() == 0
+    np.testing.assert_array_equal(plant.traces.accel, expected.accel)
+    np.testing.assert_array_equal(plant.traces.eci, expected.eci)
+    np.testing.assert_array_equal(plant.traces.qp_path, expected.qp_path)
+    assert plant.rejoined_sats == ([4] if kind != "centmpc" else [])
