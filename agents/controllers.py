@@ -67,10 +67,6 @@ class LocalController:
         self.qp = LocalQP(model or ScaledModel(params))
         self.predictor = PlanPredictor(params)
 
-    @property
-    def uses_links(self) -> bool:
-        return self.kind == DMPC_IS
-
     def decide(
         self,
         own_state: np.ndarray,

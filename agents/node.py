@@ -93,10 +93,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--faults", default="{}", help="LinkFaults as JSON (messages/links.py)")
     ap.add_argument("--max-plan-age", type=int, default=3)
     ap.add_argument(
-        "--silent-from-step", type=int, default=None, metavar="K",
-        help="fault injection: receive but never answer from step K on",
-    )  # fmt: skip
-    ap.add_argument(
         "--from-step", type=int, default=None, metavar="K",
         help="the first step this agent will be asked about (a restart; default: 0, or the "
         "plant's step when claiming)",
@@ -151,7 +147,6 @@ def config_from(args, sat: int, from_step: int = 0) -> AgentConfig:
         neighbors=args.neighbors,
         params=MpcParams(**json.loads(args.params)),
         plan_wait_s=args.plan_wait_s,
-        silent_from_step=args.silent_from_step,
         faults=LinkFaults.from_json(json.loads(args.faults)),
         max_plan_age=args.max_plan_age,
         from_step=from_step,

@@ -34,7 +34,6 @@ class AgentConfig:
     neighbors: int
     params: MpcParams
     plan_wait_s: float = 10.0  # how long to wait for a neighbour's plan before doing without
-    silent_from_step: int | None = None  # fault injection: stop answering from this step on
     from_step: int = 0  # the first step this process may be asked about (a restart: later)
     faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
     max_plan_age: int = 3  # see agents.plans.PlanMemory
@@ -161,10 +160,6 @@ class AgentProtocol:
         sense = self.pending
         if sense is None:
             return []
-        if self.cfg.silent_from_step is not None and sense.step >= self.cfg.silent_from_step:
-            self.counts["silenced"] = self.counts.get("silenced", 0) + 1
-            self.last_step, self.pending = sense.step, None
-            return []
         if self.last_step < 0:  # the first step: a restarted agent starts afresh mid-run
             self.first_step = sense.step
             self.memory.drop_made_before(sense.step)
@@ -221,8 +216,6 @@ class AgentProtocol:
     def resend(self, now_s: float) -> list[Outgoing]:
         """The plant asked again for a step we answered (the router restarted, say): the
         recent plans and the command again; receivers keep one message per step and sender."""
-        if self.cfg.silent_from_step is not None and self.last_step >= self.cfg.silent_from_step:
-            return []
         if now_s - self.resent_at < RESEND_EVERY_S:  # a replayed sensing is not amplified
             return []
         self.resent_at = now_s

@@ -32,7 +32,6 @@ SAT_SERIES = {
     "rho_km": "rho (km)",
     "thrust_mm_s2": "thrust |a| (mm/s^2)",
 }
-STEP_SERIES = ("qp_ms", "fallbacks", "deadline_misses")
 PATH_FALLBACK = "fallback"
 
 

@@ -56,7 +56,9 @@ class SwarmOptions:
     deadline_s: float = 30.0  # plant: wait for commands, per step
     plan_wait_s: float = 10.0  # agents: wait for neighbours' plans, per step
     ready_s: float = 120.0  # plant: wait for every controller's token
-    extra_agent_args: dict = field(default_factory=dict)  # tests: per-sat argument overrides
+    # tests: per satellite, the program to run instead of ``-m agents`` (a fault injected from
+    # outside the production agent, e.g. ["-m", "tests.silent_agent", "2"])
+    agent_program: dict = field(default_factory=dict)
     viewer: str = "save"  # none | save | spawn | serve (see orchestrator.viewing)
     secure: bool = False  # per-run Zenoh users and an access-control list (messages.security)
     observer_grace_s: float = 10.0  # plant: wait for the viewer's token after the controllers'
@@ -149,8 +151,8 @@ class Swarm:
             return {"central": ["-m", "agents", "--central", *common]}
         out = {}
         for sat in s.survivor_ids():
-            args = ["-m", "agents", "--sat", str(sat), *self.agent_args(endpoint)]
-            out[f"agent-{sat}"] = args + o.extra_agent_args.get(sat, [])
+            program = o.agent_program.get(sat, ["-m", "agents"])
+            out[f"agent-{sat}"] = [*program, "--sat", str(sat), *self.agent_args(endpoint)]
         return out
 
     def agent_args(self, endpoint: str) -> list[str]:

@@ -62,5 +62,3 @@ class RunEvents:
             tuple((int(s), int(k)) for s, k in data.get("deorbits", ())),
         )
 
-
-NO_EVENTS = RunEvents()

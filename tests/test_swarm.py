@@ -137,7 +137,7 @@ def _metrics(out):
 def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
     scenario = small("dmpc-is", steps=5, sats=6, ids=(4,))
     options = SwarmOptions(
-        deadline_s=0.5, plan_wait_s=0.3, extra_agent_args={3: ["--silent-from-step", "2"]}
+        deadline_s=0.5, plan_wait_s=0.3, agent_program={3: ["-m", "tests.silent_agent", "2"]}
     )
     result = run_swarm(scenario, tmp_path / "run", options)
     run_id = result["messaging"]["run_id"]
