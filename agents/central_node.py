@@ -3,9 +3,8 @@ agents.central_protocol.CentralProtocol. Every sensed state in, every command ou
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
+from dataclasses import dataclass
 
 import zenoh
 
@@ -13,6 +12,8 @@ from agents.central_protocol import CentralProtocol
 from agents.params import MpcParams
 from agents.protocol import Outgoing
 from messages import keys
+from messages.config_file import read_config
+from messages.node_args import node_parser
 from messages.schemas import NodeStats, Sensing, Truth
 from messages.signals import StopFlag
 from messages.transport import Bus, Lifecycle, client_config
@@ -60,20 +61,25 @@ class CentralNode:
         return NodeStats(step=step, role="central", node=0, counters=counters)
 
 
+@dataclass(frozen=True)
+class CentralNodeConfig:
+    params: MpcParams
+    neighbors: int
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m agents --central", description=__doc__)
+    ap = node_parser("python -m agents --central", __doc__)
     ap.add_argument("--central", action="store_true", required=True)
-    ap.add_argument("--run", required=True)
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--neighbors", type=int, required=True)
-    ap.add_argument("--params", required=True, help="MpcParams as JSON")
     args = ap.parse_args(argv)
-    run = keys.check_run(args.run)
+    return run_central(read_config(args.config, CentralNodeConfig), args.run, args.connect)
+
+
+def run_central(config: CentralNodeConfig, run: str, connect: str) -> int:
     stop = StopFlag().install()
-    with zenoh.open(client_config(args.connect)) as session:
+    with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            node = CentralNode(bus, run, MpcParams(**json.loads(args.params)), args.neighbors)
+            node = CentralNode(bus, run, config.params, config.neighbors)
             node.declare()
             node.serve(stop)
             bus.put(keys.stats(run, "central", 0), node.stats())

@@ -9,18 +9,20 @@ controller's parameters, never the number of satellites.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
+from dataclasses import dataclass
 
 import zenoh
 
-from agents.controllers import DMPC_IS, FD_MPC
+from agents.controllers import DMPC_IS
 from agents.params import MpcParams
 from agents.protocol import AgentConfig, AgentProtocol, Outgoing
 from messages import keys
-from messages.links import LinkFaults
+from messages.config_file import read_config
+from messages.links import NO_FAULTS, LinkFaults
 from messages.liveness import Presence
+from messages.node_args import node_parser
 from messages.schemas import NeighbourPlan, NodeStats, Sensing
 from messages.signals import StopFlag
 from messages.transport import Bus, Lifecycle, client_config
@@ -81,17 +83,29 @@ class AgentNode:
         )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class AgentNodeConfig:
+    """What an agent process is told, but which satellite it flies (given or claimed):
+    nothing here says how many satellites there are."""
+
+    kind: str
+    neighbors: int
+    params: MpcParams
+    plan_wait_s: float = 10.0
+    faults: LinkFaults = NO_FAULTS
+    max_plan_age: int = 3
+
+    def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
+        return AgentConfig(
+            sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
+            plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
+            max_plan_age=self.max_plan_age,
+        )  # fmt: skip
+
+
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m agents", description=__doc__)
+    ap = node_parser("python -m agents", __doc__)
     ap.add_argument("--sat", type=int, help="this spacecraft's id (default: claim one)")
-    ap.add_argument("--run", required=True, help="run id (key-space prefix)")
-    ap.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")
-    ap.add_argument("--controller", choices=(FD_MPC, DMPC_IS), required=True)
-    ap.add_argument("--neighbors", type=int, required=True)
-    ap.add_argument("--params", required=True, help="MpcParams as JSON")
-    ap.add_argument("--plan-wait-s", type=float, default=10.0)
-    ap.add_argument("--faults", default="{}", help="LinkFaults as JSON (messages/links.py)")
-    ap.add_argument("--max-plan-age", type=int, default=3)
     ap.add_argument(
         "--from-step", type=int, default=None, metavar="K",
         help="the first step this agent will be asked about (a restart; default: 0, or the "
@@ -102,16 +116,23 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    run = keys.check_run(args.run)
+    config = read_config(args.config, AgentNodeConfig)
+    return run_agent(config, args.run, args.connect, args.sat, args.from_step)
+
+
+def run_agent(
+    config: AgentNodeConfig, run: str, connect: str, sat: int | None, from_step: int | None
+) -> int:
+    """One spacecraft until the run ends; ``sat`` None: claim one from the plant."""
     stop = StopFlag().install()
-    with zenoh.open(client_config(args.connect)) as session:
+    with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            sat, step = (args.sat, 0) if args.sat is not None else claim_satellite(bus, run, stop)
+            sat, step = (sat, 0) if sat is not None else claim_satellite(bus, run, stop)
             if sat is None:
                 return 3
-            from_step = args.from_step if args.from_step is not None else step
-            serve_agent(bus, run, config_from(args, sat, from_step), stop)
+            first = from_step if from_step is not None else step
+            serve_agent(bus, run, config.for_sat(sat, first), stop)
         finally:
             bus.close()
     return 0
@@ -138,16 +159,3 @@ def serve_agent(bus: Bus, run: str, cfg: AgentConfig, stop: StopFlag) -> None:
     node.declare()
     node.serve(stop)
     bus.put(keys.stats(run, "agent", cfg.sat), node.stats())
-
-
-def config_from(args, sat: int, from_step: int = 0) -> AgentConfig:
-    return AgentConfig(
-        sat=sat,
-        kind=args.controller,
-        neighbors=args.neighbors,
-        params=MpcParams(**json.loads(args.params)),
-        plan_wait_s=args.plan_wait_s,
-        faults=LinkFaults.from_json(json.loads(args.faults)),
-        max_plan_age=args.max_plan_age,
-        from_step=from_step,
-    )

@@ -93,9 +93,12 @@ class AgentProtocol:
             return self.resend(now_s)  # the plant asks again: our answer may have been lost
         elif not self.newest() < msg.step <= self.newest() + MAX_AHEAD:
             self.reject("sense")  # long past, or further ahead than any plant can run
-        else:  # the next step; or a later one: the plant went on without us, so do we
-            if self.pending is not None:
-                self.counts["skipped"] = self.counts.get("skipped", 0) + 1
+        elif self.pending is not None:  # a later step: the plant went on without us
+            # so do we; the wait goes on counting from the step we first waited for, or a
+            # wait longer than the plant's deadline would start again at every step
+            self.counts["skipped"] = self.counts.get("skipped", 0) + 1
+            self.pending = msg
+        else:  # the next step
             self.pending, self.pending_since = msg, now_s
         return []
 

@@ -28,8 +28,13 @@ def add_node_parsers(sub) -> None:
             p.add_argument("--sat", type=integer, metavar="ID", help="default: claim one")
         else:
             p.add_argument("--out", type=Path, required=True, metavar="DIR")
+        if role in ("plant", "agent"):
+            p.add_argument(
+                "--deadline-s", type=float, default=30.0, metavar="S",
+                help="the plant's wait for a step's commands; give every node the same (an "
+                "agent waits for its neighbours' plans at most half of it)",
+            )  # fmt: skip
         if role == "plant":
-            p.add_argument("--deadline-s", type=float, default=30.0, metavar="S")
             p.add_argument("--ready-s", type=float, default=600.0, metavar="S")
             p.add_argument("--expect-viewer", action="store_true", help="wait for a viewer too")
         p.set_defaults(func=cmd_node, role=role)
@@ -48,6 +53,7 @@ def scenario_and_run(args):
 
 
 def cmd_node(args) -> int:
+    """The node's typed configuration, built from the scenario as the swarm builds it."""
     from orchestrator.swarm import Swarm, SwarmOptions
 
     scenario, run = scenario_and_run(args)
@@ -61,31 +67,20 @@ def cmd_node(args) -> int:
     swarm = Swarm(scenario, out, options, run_id=run)
     if args.role == "plant":
         out.mkdir(parents=True, exist_ok=True)
-        from plant.node import main
+        from plant.node import run_plant
 
-        return main(swarm.plant_args(args.connect)[2:])
+        return run_plant(swarm.plant_config(), run, args.connect)
     if args.role == "viewer":
         out.mkdir(parents=True, exist_ok=True)
-        from orchestrator.viewer_node import main
+        from orchestrator.viewer_node import run_viewer
         from orchestrator.viewing import ViewerTarget
 
         swarm.viewer = ViewerTarget("save", save_path=out / "recording.rrd")
-        return main(swarm.viewer_args(args.connect)[2:])
-    argv = next(iter(swarm.controller_args(args.connect).values()))[2:]
-    if "--central" in argv:  # CentMPC: the one controller is the ground station
-        from agents.central_node import main as central_main
+        return run_viewer(swarm.viewer_config(), run, args.connect)
+    if scenario.controller.kind == "centmpc":  # the one controller is the ground station
+        from agents.central_node import run_central
 
-        return central_main(argv)
-    from agents.node import main
+        return run_central(swarm.central_config(), run, args.connect)
+    from agents.node import run_agent
 
-    argv = _without_sat(argv)
-    if args.sat is not None:
-        argv = ["--sat", str(args.sat), *argv]
-    return main(argv)
-
-
-def _without_sat(argv: list[str]) -> list[str]:
-    if "--sat" not in argv:
-        return argv
-    i = argv.index("--sat")
-    return argv[:i] + argv[i + 2 :]
+    return run_agent(swarm.agent_config(), run, args.connect, args.sat, None)

@@ -10,8 +10,6 @@ group; every one is stopped and reaped on completion, Ctrl-C or SIGTERM.
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import os
 import secrets
 import shutil
@@ -26,8 +24,11 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from agents.central_node import CentralNodeConfig
 from agents.controllers import CENTMPC, DMPC_IS
+from agents.node import AgentNodeConfig
 from messages import keys
+from messages.config_file import write_config
 from messages.schemas import NodeStats, Truth
 from messages.security import RunCredentials, client_auth
 from messages.signals import StopFlag
@@ -43,7 +44,16 @@ from messages.transport import (
 from orchestrator.results import write_run
 from orchestrator.runner import RunOutput, world_spec
 from orchestrator.scenario import Scenario
-from orchestrator.viewing import ViewerTarget, keep_serving, prepare, viewer_report, warn
+from orchestrator.viewing import (
+    ViewerNodeConfig,
+    ViewerTarget,
+    keep_serving,
+    prepare,
+    viewer_report,
+    warn,
+)
+from plant.node import PlantNodeConfig
+from plant.protocol import WorldSpec
 from plant.trace_file import load_traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
@@ -80,11 +90,6 @@ class Child:
         self.killed = True
         self.proc.kill()
         self.proc.wait()
-
-
-def agent_params_json(scenario: Scenario) -> str:
-    """The controller's parameters: nothing here says how many satellites there are."""
-    return json.dumps(dataclasses.asdict(scenario.mpc_params()))
 
 
 class Swarm:
@@ -132,23 +137,62 @@ class Swarm:
         self.children.append(child)
         return child
 
-    def plant_args(self, endpoint: str) -> list[str]:
+    # Node configurations: one typed file each, written once per run --------------------
+    def world(self) -> WorldSpec:
+        observers = ("viewer",) if self.viewer.mode != "none" else ()
+        spec = world_spec(self.scenario, observers)
+        return WorldSpec(**spec | {"observer_grace_s": self.options.observer_grace_s})
+
+    def plant_config(self) -> PlantNodeConfig:
         o = self.options
-        return [
-            "-m", "plant", "--run", self.run_id, "--connect", endpoint,
-            "--world", json.dumps(self.world()),
-            "--traces", str(self.out_dir / "swarm_traces.npz"),
-            "--deadline-s", str(o.deadline_s), "--ready-s", str(o.ready_s),
-        ]  # fmt: skip
+        traces = str(self.out_dir / "swarm_traces.npz")
+        return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s)
+
+    def agent_config(self) -> AgentNodeConfig:
+        """What every agent is told: its controller, never the number of satellites. Its plan
+        wait is at most half the plant's deadline: an agent that waits past the deadline
+        makes its neighbours wait at the next step, and so on round the ring."""
+        s, o = self.scenario, self.options
+        return AgentNodeConfig(
+            kind=s.controller.kind, neighbors=s.controller.neighbors, params=s.mpc_params(),
+            plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2), faults=s.link_faults(),
+            max_plan_age=s.faults.max_plan_age,
+        )  # fmt: skip
+
+    def central_config(self) -> CentralNodeConfig:
+        s = self.scenario
+        return CentralNodeConfig(s.mpc_params(), s.controller.neighbors)
+
+    def viewer_config(self) -> ViewerNodeConfig:
+        v, plans = self.viewer, self.scenario.controller.kind == DMPC_IS
+        save = None if v.save_path is None else str(v.save_path)
+        return ViewerNodeConfig(self.world(), save, v.grpc_url, plans)
+
+    def config_path(self, role: str) -> Path:
+        return self.out_dir / "nodes" / f"{role}.json"
+
+    def write_configs(self) -> None:
+        central = self.scenario.controller.kind == CENTMPC
+        configs = {"plant": self.plant_config()}
+        configs |= {"central": self.central_config()} if central else {}
+        configs |= {} if central else {"agent": self.agent_config()}
+        configs |= {"viewer": self.viewer_config()} if self.viewer.mode != "none" else {}
+        for role, config in configs.items():
+            write_config(self.config_path(role), config)
+
+    # Command lines: the shared node options, and an identity ---------------------------
+    def node_args(self, endpoint: str, role: str) -> list[str]:
+        config = str(self.config_path(role))
+        return ["--run", self.run_id, "--connect", endpoint, "--config", config]
+
+    def plant_args(self, endpoint: str) -> list[str]:
+        return ["-m", "plant", *self.node_args(endpoint, "plant")]
 
     def controller_args(self, endpoint: str) -> dict[str, list[str]]:
-        """Command lines of the controllers by process name: each gets only its own id, the
-        neighbour count and the MPC parameters, never the number of satellites."""
+        """Command lines of the controllers by process name."""
         s, o = self.scenario, self.options
-        common = ["--run", self.run_id, "--connect", endpoint]
-        common += ["--neighbors", str(s.controller.neighbors), "--params", agent_params_json(s)]
         if s.controller.kind == CENTMPC:
-            return {"central": ["-m", "agents", "--central", *common]}
+            return {"central": ["-m", "agents", "--central", *self.node_args(endpoint, "central")]}
         out = {}
         for sat in s.survivor_ids():
             program = o.agent_program.get(sat, ["-m", "agents"])
@@ -157,31 +201,12 @@ class Swarm:
 
     def agent_args(self, endpoint: str) -> list[str]:
         """An agent's command line without --sat (a restarted agent claims its satellite)."""
-        s, o = self.scenario, self.options
-        args = ["--run", self.run_id, "--connect", endpoint, "--neighbors"]
-        args += [str(s.controller.neighbors), "--params", agent_params_json(s)]
-        args += ["--controller", s.controller.kind, "--plan-wait-s", str(o.plan_wait_s)]
-        if s.link_faults().active:
-            args += ["--faults", json.dumps(s.link_faults().to_json())]
-        return args + ["--max-plan-age", str(s.faults.max_plan_age)]
-
-    def world(self) -> dict:
-        observers = ("viewer",) if self.viewer.mode != "none" else ()
-        return world_spec(self.scenario, observers) | {
-            "observer_grace_s": self.options.observer_grace_s
-        }
+        return self.node_args(endpoint, "agent")
 
     def viewer_args(self, endpoint: str) -> list[str] | None:
-        v = self.viewer
-        if v.mode == "none":
+        if self.viewer.mode == "none":
             return None
-        args = ["-m", "orchestrator.viewer_node", "--run", self.run_id, "--connect", endpoint]
-        args += ["--world", json.dumps(self.world()), "--save", str(v.save_path)]
-        if v.grpc_url:
-            args += ["--grpc-url", v.grpc_url]
-        if self.scenario.controller.kind == DMPC_IS:
-            args.append("--plans")
-        return args
+        return ["-m", "orchestrator.viewer_node", *self.node_args(endpoint, "viewer")]
 
     def roles(self) -> tuple[str, ...]:
         brain = "central" if self.scenario.controller.kind == CENTMPC else "agent"
@@ -209,6 +234,7 @@ class Swarm:
         self.start_router(self.endpoint)
 
     def launch(self, endpoint: str) -> Child:
+        self.write_configs()
         viewer = self.viewer_args(endpoint)
         if viewer is not None:
             self.spawn("viewer", viewer)

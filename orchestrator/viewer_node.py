@@ -7,17 +7,17 @@ logged when the next truth arrives, so a command that never came counts as a dea
 
 from __future__ import annotations
 
-import argparse
-import json
-
 import numpy as np
 import zenoh
 
 from messages import keys
+from messages.config_file import read_config
+from messages.node_args import node_parser
 from messages.schemas import Command, NeighbourPlan, NodeStats, Truth
 from messages.signals import StopFlag
 from messages.transport import MAX_AHEAD, Bus, Lifecycle, client_config
 from orchestrator.ring_view import RingLogger, open_recording
+from orchestrator.viewing import ViewerNodeConfig
 from plant.orbit import ReferenceOrbit
 
 
@@ -135,29 +135,24 @@ class ViewerNode:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.viewer_node", description=__doc__)
-    ap.add_argument("--run", required=True)
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--world", required=True, help="the plant's WorldSpec as JSON")
-    ap.add_argument("--save", help="recording path (.rrd)")
-    ap.add_argument("--grpc-url", help="also stream to this Rerun viewer")
-    ap.add_argument("--plans", action="store_true", help="log the DMPC-IS plans")
-    args = ap.parse_args(argv)
-    run = keys.check_run(args.run)
-    world = json.loads(args.world)
-    ref = ReferenceOrbit(**world["orbit"])
-    rec = open_recording(run, args.save, args.grpc_url)
-    view = RingLogger(rec, ref, world["dt_s"])
-    survivors = world["survivors"]
-    deorbited = sorted(set(range(world["satellites"])) - set(survivors))
-    view.log_static(world["satellites"], survivors, deorbited)
+    args = node_parser("python -m orchestrator.viewer_node", __doc__).parse_args(argv)
+    return run_viewer(read_config(args.config, ViewerNodeConfig), args.run, args.connect)
+
+
+def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
+    world = config.world
+    ref = ReferenceOrbit(**world.orbit)
+    rec = open_recording(run, config.save, config.grpc_url)
+    view = RingLogger(rec, ref, world.dt_s)
+    deorbited = sorted(set(range(world.satellites)) - set(world.survivors))
+    view.log_static(world.satellites, world.survivors, deorbited)
     stop = StopFlag().install()
-    with zenoh.open(client_config(args.connect)) as session:
+    with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            central = world["controller"] == "central"
-            node = ViewerNode(bus, run, view, central, world["steps"])
-            node.declare(args.plans)
+            central = world.controller == "central"
+            node = ViewerNode(bus, run, view, central, world.steps)
+            node.declare(config.plans)
             node.serve(stop)
             node.flush_step()
             for step in sorted(node.plans):  # the last step's late plans

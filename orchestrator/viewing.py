@@ -18,8 +18,21 @@ from pathlib import Path
 from urllib.parse import quote
 
 from messages.transport import free_loopback_port
+from plant.protocol import WorldSpec
 
 VIEWER_MODES = ("none", "save", "spawn", "serve")
+
+
+@dataclass(frozen=True)
+class ViewerNodeConfig:
+    """The swarm's viewer process (orchestrator/viewer_node.py), in its config file."""
+
+    world: WorldSpec
+    save: str | None = None  # recording path (.rrd)
+    grpc_url: str | None = None  # also stream to this Rerun viewer
+    plans: bool = False  # log the DMPC-IS plans
+
+
 RECORDING = "recording.rrd"
 
 

@@ -61,4 +61,3 @@ class RunEvents:
             ),
             tuple((int(s), int(k)) for s, k in data.get("deorbits", ())),
         )
-

@@ -7,15 +7,16 @@ a satellite. At the end (or on SIGTERM) it writes the traces and publishes "stop
 
 from __future__ import annotations
 
-import argparse
-import json
 import threading
 import time
+from dataclasses import dataclass
 
 import zenoh
 
 from messages import keys
+from messages.config_file import read_config
 from messages.liveness import Presence
+from messages.node_args import node_parser
 from messages.schemas import Command, NodeStats, RunControl
 from messages.signals import StopFlag
 from messages.transport import Bus, client_config, next_event
@@ -121,22 +122,25 @@ class PlantNode:
         self.bus.put(keys.stats(self.run, "plant", 0), NodeStats(done, "plant", 0, counters))
 
 
+@dataclass(frozen=True)
+class PlantNodeConfig:
+    world: WorldSpec
+    traces: str  # where to write the traces (.npz)
+    deadline_s: float = 30.0  # wait for a step's commands
+    ready_s: float = 120.0  # wait for every controller at the start (and a restarting agent)
+
+
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m plant", description=__doc__)
-    ap.add_argument("--run", required=True)
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--world", required=True, help="WorldSpec as JSON")
-    ap.add_argument("--traces", required=True, help="where to write the traces (.npz)")
-    ap.add_argument("--deadline-s", type=float, default=30.0, help="wait for commands, per step")
-    ap.add_argument("--ready-s", type=float, default=120.0, help="wait for all controllers")
-    args = ap.parse_args(argv)
-    run = keys.check_run(args.run)
-    spec = WorldSpec(**json.loads(args.world))
+    args = node_parser("python -m plant", __doc__).parse_args(argv)
+    return run_plant(read_config(args.config, PlantNodeConfig), args.run, args.connect)
+
+
+def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
     stop = StopFlag().install()
-    with zenoh.open(client_config(args.connect)) as session:
+    with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            node = PlantNode(bus, run, spec, args.deadline_s, args.ready_s)
+            node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s)
             node.declare()
             status = "failed"
             try:
@@ -144,7 +148,7 @@ def main(argv=None) -> int:
             finally:
                 if not node.protocol.status:  # an exception: say so in the traces
                     node.protocol.status = status
-                node.finish(args.traces)
+                node.finish(config.traces)
         finally:
             bus.close()
     return 0 if status == "complete" else 3

@@ -78,13 +78,14 @@ def test_a_restarted_agent_reclaims_the_orphaned_satellite(tmp_path):
             plant = ["plant", *args, "--out", str(tmp_path), "--deadline-s", "0.3"]
             procs.append(start(plant, tmp_path / "plant.log"))
             logs = [tmp_path / f"agent{i}.log" for i in range(6)]
-            procs += [start(["agent", *args], log) for log in logs]
+            procs += [start(["agent", *args, "--deadline-s", "0.3"], log) for log in logs]
             ids = [claimed(log) for log in logs]
             time.sleep(1.0)  # let it step
             victim = procs[1 + 2]
             victim.send_signal(signal.SIGKILL)
             victim.wait(10)
-            procs.append(start(["agent", *args], tmp_path / "again.log"))
+            again = ["agent", *args, "--deadline-s", "0.3"]
+            procs.append(start(again, tmp_path / "again.log"))
             assert claimed(tmp_path / "again.log") == ids[2], "the orphan is claimed again"
             assert procs[0].wait(180) == 0
         finally:

@@ -21,10 +21,10 @@ import zenoh
 from agents.params import MpcParams
 from messages import keys
 from messages.schemas import Truth
-from messages.transport import Bus, free_loopback_port, next_event, router_config
+from messages.transport import Bus, client_config, free_loopback_port, next_event, router_config
 from orchestrator.runner import run_in_process
 from orchestrator.scenario import Scenario
-from orchestrator.swarm import Swarm, SwarmOptions, agent_params_json, run_swarm, world_spec
+from orchestrator.swarm import Swarm, SwarmOptions, run_swarm, world_spec
 from plant.trace_file import load_traces
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,6 +84,22 @@ def router_port(pids) -> int:
             if flag in cmd:
                 return int(cmd[cmd.index(flag) + 1].rsplit(b":", 1)[1])
     raise AssertionError("no process names a router endpoint")
+
+
+def wait_for_step(port: int, step: int, timeout_s: float = 60.0) -> None:
+    """Until a truth of ``step`` or later passes the router on ``port`` (any run)."""
+    with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as session:
+        bus = Bus(session)
+        bus.subscribe("ringmpc/*/truth", "truth")
+        until = time.monotonic() + timeout_s
+        try:
+            while time.monotonic() < until:
+                event = next_event(bus, 0.5)
+                if event is not None and bus.decode(event[2], Truth, "truth").step >= step:
+                    return
+            raise AssertionError(f"no step {step} within {timeout_s} s")
+        finally:
+            bus.close(0.0)
 
 
 def port_open(port: int) -> bool:
@@ -162,6 +178,7 @@ def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
     scenario = small("fd-mpc", steps=3, sats=3, ids=())
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     swarm = Swarm(scenario, tmp_path, SwarmOptions())
+    swarm.write_configs()
     procs: list[subprocess.Popen] = []
     with zenoh.open(router_config(endpoint)) as router:
         bus = Bus(router)
@@ -200,7 +217,7 @@ def test_sigterm_of_the_orchestrator_leaves_no_process_behind(tmp_path):
         children = processes_with(marker)
         assert len(children) == 9, "the router, the plant, 6 agents and the viewer are up"
         port = router_port(children)
-        time.sleep(4.0)  # let it step a while
+        wait_for_step(port, 3)  # let it step a while
         orch.send_signal(signal.SIGTERM)
         _stdout, stderr = orch.communicate(timeout=60)
         assert orch.returncode != 0
@@ -221,23 +238,16 @@ def test_sigterm_of_the_orchestrator_leaves_no_process_behind(tmp_path):
 def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
     scenario = small("dmpc-is", sats=11, ids=(3,))
     swarm = Swarm(scenario, tmp_path, SwarmOptions())
-    allowed = {
-        "--sat",
-        "--run",
-        "--connect",
-        "--neighbors",
-        "--params",
-        "--controller",
-        "--plan-wait-s",
-        "--max-plan-age",
-    }
+    swarm.write_configs()
     for name, args in swarm.controller_args("tcp/127.0.0.1:1").items():
         flags = {a for a in args if a.startswith("--")}
-        assert flags == allowed, name
-        params = json.loads(args[args.index("--params") + 1])
-        assert set(params) == set(MpcParams.__dataclass_fields__)
+        assert flags == {"--sat", "--run", "--connect", "--config"}, name
         assert "11" not in args  # ids run 0..10: the ring size appears nowhere
-    assert json.loads(agent_params_json(scenario)) == params
+        config = json.loads(Path(args[args.index("--config") + 1]).read_text())
+    assert set(config) == {"kind", "neighbors", "params", "plan_wait_s", "faults", "max_plan_age"}
+    assert set(config["params"]) == set(MpcParams.__dataclass_fields__)
+    values = json.dumps(config)
+    assert "11" not in json.loads(values).values() and "satellites" not in values
     assert world_spec(scenario)["satellites"] == 11, "only the plant knows the ring"
 
 
