@@ -27,13 +27,20 @@ PLANT, CENTRAL, ORCHESTRATOR = "plant", "central", "orchestrator"
 
 
 class SimulatedSwarm:
-    def __init__(self, scenario: Scenario, seed: int, max_latency_s: float = 0.05):
+    def __init__(
+        self, scenario: Scenario, seed: int, max_latency_s: float = 0.05,
+        deadline_s: float = 30.0, plan_wait_s: float = 10.0,
+    ):  # fmt: skip
         self.s, self.rng, self.max_latency_s = scenario, random.Random(seed), max_latency_s
+        self.plan_wait_s = plan_wait_s
         self.now = 0.0
         self.queue: list = []
         self.seq = itertools.count()
+        self.freeze: tuple[int, int, float] | None = None  # (sat, at its step, for seconds)
+        self.lost: set[tuple[int, int, int]] = set()  # plans the network loses unannounced
+        self.frozen_until: dict[int, float] = {}
         spec = WorldSpec(**world_spec(scenario))
-        self.plant = PlantProtocol(spec, deadline_s=30.0, ready_s=30.0, timer=lambda: 0.0)
+        self.plant = PlantProtocol(spec, deadline_s, ready_s=30.0, timer=lambda: 0.0)
         self.events = scenario.events()
         self.central = scenario.controller.kind == CENTMPC
         self.nodes: dict = {}  # name -> protocol (agents by satellite id)
@@ -70,7 +77,7 @@ class SimulatedSwarm:
     def start_agent(self, sat: int, from_step: int) -> None:
         c = self.s.controller
         cfg = AgentConfig(
-            sat, c.kind, c.neighbors, self.s.mpc_params(), plan_wait_s=10.0,
+            sat, c.kind, c.neighbors, self.s.mpc_params(), plan_wait_s=self.plan_wait_s,
             from_step=from_step, faults=self.s.link_faults(),
             max_plan_age=self.s.faults.max_plan_age,
         )  # fmt: skip
@@ -102,9 +109,24 @@ class SimulatedSwarm:
 
     def node_outputs(self, sender, out) -> None:
         for o in out:
+            if o.kind == "plan" and (sender, o.to, o.message.step) in self.lost:
+                continue  # lost on the way: no link model knows of it
             self.send(PLANT if o.kind == "cmd" else o.to, (o.kind, o.message))
 
+    def frozen(self, to, item) -> bool:
+        """A process stopped (SIGSTOP, a long pause): what reaches it waits until it thaws."""
+        if self.freeze is not None and to == self.freeze[0] and item[0] == "sense":
+            sat, step, for_s = self.freeze
+            if item[1].step == step and to not in self.frozen_until:
+                self.frozen_until[to] = self.now + for_s
+        if self.now < self.frozen_until.get(to, -1.0):
+            heapq.heappush(self.queue, (self.frozen_until[to], next(self.seq), to, item))
+            return True
+        return False
+
     def deliver(self, to, item) -> None:
+        if self.frozen(to, item):
+            return
         tag = item[0]
         if to == PLANT:
             if tag == "token":
@@ -153,6 +175,8 @@ class SimulatedSwarm:
                 self.now, next_tick = next_tick, next_tick + TICK_S
                 self.plant_puts(self.plant.poll(self.now))
                 for name, node in list(self.nodes.items()):
+                    if self.now < self.frozen_until.get(name, -1.0):
+                        continue
                     self.node_outputs(name, node.poll() if self.central else node.poll(self.now))
             assert self.now < max_sim_s, f"stalled in {self.plant.phase} at {self.plant.step}"
         return self.plant

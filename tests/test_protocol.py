@@ -188,3 +188,39 @@ def test_the_simulated_swarm_equals_the_in_process_run(kind, seed):
     np.testing.assert_array_equal(plant.traces.eci, expected.eci)
     np.testing.assert_array_equal(plant.traces.qp_path, expected.qp_path)
     assert plant.rejoined_sats == ([4] if kind != "centmpc" else [])
+
+
+def misses_after_a_lost_plan(plan_wait_s: float) -> np.ndarray:
+    """Satellite 1's plan of step 3 to satellite 3 is lost on the network (no link model
+    knows it), the plant's deadline is 0.3 s: per-step deadline misses of the whole ring."""
+    from tests.sim_network import SimulatedSwarm
+
+    s = scenario().replace("run", steps=24)
+    sim = SimulatedSwarm(s, seed=0, max_latency_s=0.01, deadline_s=0.3, plan_wait_s=plan_wait_s)
+    sim.lost = {(1, 3, 3)}
+    plant = sim.run()
+    return (plant.traces.qp_path == 3).sum(axis=1)  # "missing", per step
+
+
+def test_a_plan_wait_longer_than_the_deadline_locks_the_ring_in_alternation():
+    """The flaw behind the rule: 3 waits past the deadline for the lost plan and skips a
+    step, so its neighbours wait for a plan 3 never made, miss, skip, and so on round the
+    ring, for good."""
+    per_step = misses_after_a_lost_plan(plan_wait_s=10.0)
+    assert per_step[:4].sum() == 0 and (per_step[-6:] > 0).all(), per_step
+
+
+def test_a_plan_wait_within_the_deadline_recovers_from_a_lost_plan():
+    per_step = misses_after_a_lost_plan(plan_wait_s=0.15)
+    assert per_step.sum() == 0, per_step
+
+
+def test_a_frozen_agent_costs_only_its_own_step():
+    """Agent 3 stopped for 0.35 s at step 4 (the deadline is 0.3 s): one miss, then normal."""
+    from tests.sim_network import SimulatedSwarm
+
+    s = scenario().replace("run", steps=24)
+    sim = SimulatedSwarm(s, seed=0, max_latency_s=0.01, deadline_s=0.3, plan_wait_s=0.15)
+    sim.freeze = (3, 4, 0.35)
+    per_step = (sim.run().traces.qp_path == 3).sum(axis=1)
+    assert per_step[4] == 1 and per_step.sum() == 1, per_step
