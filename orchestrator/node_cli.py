@@ -54,7 +54,7 @@ def scenario_and_run(args):
 
 def cmd_node(args) -> int:
     """The node's typed configuration, built from the scenario as the swarm builds it."""
-    from orchestrator.swarm import Swarm, SwarmOptions
+    from orchestrator.swarm_nodes import SwarmNodes, SwarmOptions
 
     scenario, run = scenario_and_run(args)
     out = getattr(args, "out", None) or Path(".")
@@ -64,23 +64,23 @@ def cmd_node(args) -> int:
         ready_s=getattr(args, "ready_s", 600.0),
         viewer=viewer,
     )
-    swarm = Swarm(scenario, out, options, run_id=run)
+    nodes = SwarmNodes(scenario, out, options, run)
     if args.role == "plant":
         out.mkdir(parents=True, exist_ok=True)
         from plant.node import run_plant
 
-        return run_plant(swarm.plant_config(), run, args.connect)
+        return run_plant(nodes.plant_config(), run, args.connect)
     if args.role == "viewer":
         out.mkdir(parents=True, exist_ok=True)
         from orchestrator.viewer_node import run_viewer
         from orchestrator.viewing import ViewerTarget
 
-        swarm.viewer = ViewerTarget("save", save_path=out / "recording.rrd")
-        return run_viewer(swarm.viewer_config(), run, args.connect)
+        nodes.viewer = ViewerTarget("save", save_path=out / "recording.rrd")
+        return run_viewer(nodes.viewer_config(), run, args.connect)
     if scenario.controller.kind == "centmpc":  # the one controller is the ground station
         from agents.central_node import run_central
 
-        return run_central(swarm.central_config(), run, args.connect)
+        return run_central(nodes.central_config(), run, args.connect)
     from agents.node import run_agent
 
-    return run_agent(swarm.agent_config(), run, args.connect, args.sat, None)
+    return run_agent(nodes.agent_config(), run, args.connect, args.sat, None)

@@ -18,17 +18,13 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
-from agents.central_node import CentralNodeConfig
-from agents.controllers import CENTMPC, DMPC_IS
-from agents.node import AgentNodeConfig
 from messages import keys
-from messages.config_file import write_config
 from messages.schemas import NodeStats, Truth
 from messages.security import RunCredentials, client_auth
 from messages.signals import StopFlag
@@ -42,36 +38,20 @@ from messages.transport import (
     next_event,
 )
 from orchestrator.results import write_run
-from orchestrator.runner import RunOutput, world_spec
+from orchestrator.runner import RunOutput
 from orchestrator.scenario import Scenario
+from orchestrator.swarm_nodes import SwarmNodes, SwarmOptions
 from orchestrator.viewing import (
-    ViewerNodeConfig,
     ViewerTarget,
     keep_serving,
     prepare,
     viewer_report,
     warn,
 )
-from plant.node import PlantNodeConfig
-from plant.protocol import WorldSpec
 from plant.trace_file import load_traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
-
-
-@dataclass
-class SwarmOptions:
-    connect: str | None = None  # external router endpoint; None = run one here
-    deadline_s: float = 30.0  # plant: wait for commands, per step
-    plan_wait_s: float = 10.0  # agents: wait for neighbours' plans, per step
-    ready_s: float = 120.0  # plant: wait for every controller's token
-    # tests: per satellite, the program to run instead of ``-m agents`` (a fault injected from
-    # outside the production agent, e.g. ["-m", "tests.silent_agent", "2"])
-    agent_program: dict = field(default_factory=dict)
-    viewer: str = "save"  # none | save | spawn | serve (see orchestrator.viewing)
-    secure: bool = False  # per-run Zenoh users and an access-control list (messages.security)
-    observer_grace_s: float = 10.0  # plant: wait for the viewer's token after the controllers'
 
 
 @dataclass
@@ -97,7 +77,7 @@ class Swarm:
         self.scenario, self.out_dir, self.options = scenario, out_dir, options
         self.run_id = run_id or f"r{os.getpid()}-{secrets.token_hex(4)}"
         self.children: list[Child] = []
-        self.viewer = ViewerTarget("none")
+        self.nodes = SwarmNodes(scenario, out_dir, options, self.run_id)
         self.stats: dict[str, NodeStats] = {}
         self.last_truth_step = -1
         self.started_s: float | None = None  # perf_counter at launch
@@ -111,6 +91,10 @@ class Swarm:
         self.credentials: RunCredentials | None = None
         self.secret_dir: str | None = None  # the router's user dictionary (secure), deleted
         self.viewer_failure: str | None = None  # the viewer is an observer: noted, not fatal
+
+    @property
+    def viewer(self) -> ViewerTarget:
+        return self.nodes.viewer
 
     # Processes -------------------------------------------------------------------------
     def child_env(self, name: str) -> dict[str, str]:
@@ -137,87 +121,12 @@ class Swarm:
         self.children.append(child)
         return child
 
-    # Node configurations: one typed file each, written once per run --------------------
-    def world(self) -> WorldSpec:
-        observers = ("viewer",) if self.viewer.mode != "none" else ()
-        spec = world_spec(self.scenario, observers)
-        return WorldSpec(**spec | {"observer_grace_s": self.options.observer_grace_s})
-
-    def plant_config(self) -> PlantNodeConfig:
-        o = self.options
-        traces = str(self.out_dir / "swarm_traces.npz")
-        return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s)
-
-    def agent_config(self) -> AgentNodeConfig:
-        """What every agent is told: its controller, never the number of satellites. Its plan
-        wait is at most half the plant's deadline: an agent that waits past the deadline
-        makes its neighbours wait at the next step, and so on round the ring."""
-        s, o = self.scenario, self.options
-        return AgentNodeConfig(
-            kind=s.controller.kind, neighbors=s.controller.neighbors, params=s.mpc_params(),
-            plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2), faults=s.link_faults(),
-            max_plan_age=s.faults.max_plan_age,
-        )  # fmt: skip
-
-    def central_config(self) -> CentralNodeConfig:
-        s = self.scenario
-        return CentralNodeConfig(s.mpc_params(), s.controller.neighbors)
-
-    def viewer_config(self) -> ViewerNodeConfig:
-        v, plans = self.viewer, self.scenario.controller.kind == DMPC_IS
-        save = None if v.save_path is None else str(v.save_path)
-        return ViewerNodeConfig(self.world(), save, v.grpc_url, plans)
-
-    def config_path(self, role: str) -> Path:
-        return self.out_dir / "nodes" / f"{role}.json"
-
-    def write_configs(self) -> None:
-        central = self.scenario.controller.kind == CENTMPC
-        configs = {"plant": self.plant_config()}
-        configs |= {"central": self.central_config()} if central else {}
-        configs |= {} if central else {"agent": self.agent_config()}
-        configs |= {"viewer": self.viewer_config()} if self.viewer.mode != "none" else {}
-        for role, config in configs.items():
-            write_config(self.config_path(role), config)
-
-    # Command lines: the shared node options, and an identity ---------------------------
-    def node_args(self, endpoint: str, role: str) -> list[str]:
-        config = str(self.config_path(role))
-        return ["--run", self.run_id, "--connect", endpoint, "--config", config]
-
-    def plant_args(self, endpoint: str) -> list[str]:
-        return ["-m", "plant", *self.node_args(endpoint, "plant")]
-
-    def controller_args(self, endpoint: str) -> dict[str, list[str]]:
-        """Command lines of the controllers by process name."""
-        s, o = self.scenario, self.options
-        if s.controller.kind == CENTMPC:
-            return {"central": ["-m", "agents", "--central", *self.node_args(endpoint, "central")]}
-        out = {}
-        for sat in s.survivor_ids():
-            program = o.agent_program.get(sat, ["-m", "agents"])
-            out[f"agent-{sat}"] = [*program, "--sat", str(sat), *self.agent_args(endpoint)]
-        return out
-
-    def agent_args(self, endpoint: str) -> list[str]:
-        """An agent's command line without --sat (a restarted agent claims its satellite)."""
-        return self.node_args(endpoint, "agent")
-
-    def viewer_args(self, endpoint: str) -> list[str] | None:
-        if self.viewer.mode == "none":
-            return None
-        return ["-m", "orchestrator.viewer_node", *self.node_args(endpoint, "viewer")]
-
-    def roles(self) -> tuple[str, ...]:
-        brain = "central" if self.scenario.controller.kind == CENTMPC else "agent"
-        return ("plant", brain, "viewer", "orchestrator")
-
     def router_args(self, endpoint: str) -> list[str]:
         args = ["-m", "orchestrator.router_node", "--listen", endpoint, "--run", self.run_id]
         if self.credentials is not None:
             sats = ",".join(map(str, self.scenario.survivor_ids()))
             args += ["--secure-dir", self.secret_dir, "--sats", sats]
-            args += ["--roles", ",".join(self.roles())]
+            args += ["--roles", ",".join(self.nodes.roles())]
         return args
 
     def start_router(self, endpoint: str) -> Child:
@@ -234,12 +143,12 @@ class Swarm:
         self.start_router(self.endpoint)
 
     def launch(self, endpoint: str) -> Child:
-        self.write_configs()
-        viewer = self.viewer_args(endpoint)
+        self.nodes.write_configs()
+        viewer = self.nodes.viewer_args(endpoint)
         if viewer is not None:
             self.spawn("viewer", viewer)
-        plant = self.spawn("plant", self.plant_args(endpoint))
-        for name, args in self.controller_args(endpoint).items():
+        plant = self.spawn("plant", self.nodes.plant_args(endpoint))
+        for name, args in self.nodes.controller_args(endpoint).items():
             self.spawn(name, args)
         return plant
 
@@ -313,7 +222,7 @@ class Swarm:
                 # secured, each agent's user is bound to its satellite: no claiming
                 claim = [] if self.credentials is None else ["--sat", str(sat)]
                 claim += ["--from-step", str(crash.restart)]
-                args = ["-m", "agents", *claim, *self.agent_args(self.endpoint)]
+                args = ["-m", "agents", *claim, *self.nodes.agent_args(self.endpoint)]
                 self.spawn(f"agent-{sat}-restarted", args)
 
     def failed_child(self) -> str | None:
@@ -349,7 +258,7 @@ class Swarm:
     # The run ---------------------------------------------------------------------------
     def execute(self, stop: StopFlag, progress=None) -> tuple[str, float]:
         (self.out_dir / "logs").mkdir(parents=True, exist_ok=True)
-        self.viewer = prepare(self.options.viewer, self.out_dir)
+        self.nodes.viewer = prepare(self.options.viewer, self.out_dir)
         if self.viewer.note:
             print(f"ringmpc swarm: {self.viewer.note}", file=sys.stderr)
         endpoint = self.options.connect
@@ -361,7 +270,8 @@ class Swarm:
         try:
             if self.options.connect is None:
                 if self.options.secure:
-                    self.credentials = RunCredentials(self.scenario.survivor_ids(), self.roles())
+                    roles = self.nodes.roles()
+                    self.credentials = RunCredentials(self.scenario.survivor_ids(), roles)
                     self.secret_dir = tempfile.mkdtemp(prefix="ringmpc-users-")
                     self.credentials.write_dictionary(self.secret_dir)
                     own = client_auth(self.credentials, "orchestrator")

@@ -22,9 +22,9 @@ from agents.params import MpcParams
 from messages import keys
 from messages.schemas import Truth
 from messages.transport import Bus, client_config, free_loopback_port, next_event, router_config
-from orchestrator.runner import run_in_process
+from orchestrator.runner import run_in_process, world_spec
 from orchestrator.scenario import Scenario
-from orchestrator.swarm import Swarm, SwarmOptions, run_swarm, world_spec
+from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -178,7 +178,7 @@ def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
     scenario = small("fd-mpc", steps=3, sats=3, ids=())
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     swarm = Swarm(scenario, tmp_path, SwarmOptions())
-    swarm.write_configs()
+    swarm.nodes.write_configs()
     procs: list[subprocess.Popen] = []
     with zenoh.open(router_config(endpoint)) as router:
         bus = Bus(router)
@@ -187,8 +187,8 @@ def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
             spawn = lambda args: procs.append(  # noqa: E731
                 subprocess.Popen([sys.executable, *args], cwd=ROOT, stdout=subprocess.DEVNULL)
             )
-            spawn(swarm.plant_args(endpoint))
-            agents = swarm.controller_args(endpoint)
+            spawn(swarm.nodes.plant_args(endpoint))
+            agents = swarm.nodes.controller_args(endpoint)
             spawn(agents["agent-0"])
             spawn(agents["agent-1"])
             assert next_event(bus, 3.0) is None, "no step may start while agent 2 is missing"
@@ -238,8 +238,8 @@ def test_sigterm_of_the_orchestrator_leaves_no_process_behind(tmp_path):
 def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
     scenario = small("dmpc-is", sats=11, ids=(3,))
     swarm = Swarm(scenario, tmp_path, SwarmOptions())
-    swarm.write_configs()
-    for name, args in swarm.controller_args("tcp/127.0.0.1:1").items():
+    swarm.nodes.write_configs()
+    for name, args in swarm.nodes.controller_args("tcp/127.0.0.1:1").items():
         flags = {a for a in args if a.startswith("--")}
         assert flags == {"--sat", "--run", "--connect", "--config"}, name
         assert "11" not in args  # ids run 0..10: the ring size appears nowhere
