@@ -37,8 +37,6 @@ class CentralController:
     """Solves for every satellite at once from every sensed state."""
 
     def __init__(self, params: MpcParams, neighbors: int, model: ScaledModel | None = None):
-        if neighbors < 2 or neighbors % 2:
-            raise ValueError(f"neighbors must be a positive even number, got {neighbors!r}")
         self.neighbors = neighbors
         self.model = m = model or ScaledModel(params)
         self.predictor = PlanPredictor(params)

@@ -61,8 +61,6 @@ class LocalController:
     ):
         if kind not in (FD_MPC, DMPC_IS):
             raise ValueError(f"kind must be one of {FD_MPC}, {DMPC_IS}; got {kind!r}")
-        if neighbors < 2 or neighbors % 2:
-            raise ValueError(f"neighbors must be a positive even number, got {neighbors!r}")
         self.kind, self.neighbors = kind, neighbors
         self.qp = LocalQP(model or ScaledModel(params))
         self.predictor = PlanPredictor(params)

@@ -44,8 +44,6 @@ def select_neighbours(theta_own: float, sensed_theta: Mapping[int, float], p: in
     than p others are sensed, all are taken; a satellite is never counted twice (ahead wins).
     Ties break on id, so the choice is deterministic.
     """
-    if p < 2 or p % 2:
-        raise ValueError(f"neighbors must be a positive even number, got {p!r}")
     ids = sorted(sensed_theta)
     ahead_off = {i: float(offset_ahead(theta_own, sensed_theta[i])) for i in ids}
     by_ahead = sorted(ids, key=lambda i: (ahead_off[i], i))

@@ -21,12 +21,6 @@ class LinkFaults:
     cuts: tuple[tuple[int, int, int, int], ...] = ()  # (sender, receiver, first, last step)
     partitions: tuple[tuple[int, int, frozenset], ...] = ()  # (first, last, ids cut off)
 
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.drop <= 1.0:
-            raise ValueError(f"drop must lie in [0, 1], got {self.drop!r}")
-        if self.delay_steps < 0:
-            raise ValueError(f"delay_steps must be >= 0, got {self.delay_steps!r}")
-
     @property
     def active(self) -> bool:
         return bool(self.drop or self.delay_steps or self.cuts or self.partitions)

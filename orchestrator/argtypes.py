@@ -3,13 +3,7 @@
 from __future__ import annotations
 
 import argparse
-
-
-def positive_even(text: str) -> int:
-    value = integer(text)
-    if value < 2 or value % 2:
-        raise argparse.ArgumentTypeError(f"must be a positive even number, got {text!r}")
-    return value
+import math
 
 
 def integer(text: str) -> int:
@@ -29,13 +23,14 @@ def at_least(lower: int):
     return parse
 
 
-def probability(text: str) -> float:
+def number(text: str) -> float:
+    """A finite number; its range is the scenario's to check (one rule per field)."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return value
 
 

@@ -15,9 +15,8 @@ from orchestrator.argtypes import (
     id_list,
     int_tuple,
     integer,
-    positive_even,
+    number,
     positive_float,
-    probability,
 )
 from orchestrator.credentials_cli import add_credentials_parser
 from orchestrator.node_cli import add_node_parsers
@@ -39,7 +38,7 @@ class OneLineParser(argparse.ArgumentParser):
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
     """The options shared by `run` and `swarm` (defaults: the paper's Table 1)."""
     p.add_argument("--controller", choices=CONTROLLERS, help="default: dmpc-is")
-    p.add_argument("--neighbors", type=positive_even, metavar="P", help="even, default 2")
+    p.add_argument("--neighbors", type=integer, metavar="P", help="even, default 2")
     p.add_argument("--sats", type=at_least(2), metavar="N", help="default 40")
     group = p.add_mutually_exclusive_group()
     group.add_argument(
@@ -48,7 +47,7 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     group.add_argument("--deorbit-ids", type=id_list, metavar="I,J,...", help="explicit ids")
     p.add_argument("--seed", type=integer, metavar="S", help="scenario draw seed, default 0")
     p.add_argument("--steps", type=at_least(1), metavar="STEPS", help="default 400")
-    p.add_argument("--link-drop", type=probability, metavar="P", help="faults.link_drop, 0..1")
+    p.add_argument("--link-drop", type=number, metavar="P", help="faults.link_drop, 0..1")
     p.add_argument(
         "--link-delay", type=at_least(0), metavar="STEPS", help="faults.link_delay_steps"
     )

@@ -256,7 +256,7 @@ def validate(s: Scenario) -> None:
         f"controller.kind: must be one of {', '.join(CONTROLLERS)}, got {c.kind!r}",
     )
     _require(
-        c.neighbors >= 2 and c.neighbors % 2 == 0,
+        neighbors_ok(c.neighbors),
         f"controller.neighbors: must be a positive even number, got {c.neighbors}",
     )
     _require(c.horizon >= 1, f"controller.horizon: must be >= 1, got {c.horizon}")
@@ -283,9 +283,19 @@ def validate(s: Scenario) -> None:
     _require(p.rtol > 0 and p.atol > 0, f"plant.rtol/atol: must be > 0, got {p.rtol}, {p.atol}")
 
 
+def neighbors_ok(p) -> bool:
+    """The one rule for a neighbour count (the scenario's and each of a sweep's)."""
+    return isinstance(p, int) and p >= 2 and p % 2 == 0
+
+
+def link_drop_ok(drop) -> bool:
+    """The one rule for a link-drop probability."""
+    return isinstance(drop, int | float) and 0.0 <= drop <= 1.0
+
+
 def _validate_faults(f: FaultsConfig, satellites: int) -> None:
     drop, delay = f.link_drop, f.link_delay_steps
-    _require(0.0 <= drop <= 1.0, f"faults.link_drop: must lie in [0, 1], got {drop}")
+    _require(link_drop_ok(drop), f"faults.link_drop: must lie in [0, 1], got {drop}")
     _require(delay >= 0, f"faults.link_delay_steps: must be >= 0, got {delay}")
     _require(f.max_plan_age >= 0, f"faults.max_plan_age: must be >= 0, got {f.max_plan_age}")
     ids = range(satellites)

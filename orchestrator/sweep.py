@@ -23,7 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS
-from orchestrator.scenario import Scenario, ScenarioError
+from orchestrator.scenario import Scenario, ScenarioError, neighbors_ok
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
@@ -92,7 +92,7 @@ def validate_params(params: SweepParams) -> None:
     """Raise SweepError naming the flag of the first bad parameter."""
     _require(params.scenarios >= 1, f"--scenarios: must be >= 1, got {params.scenarios}")
     _require(bool(params.neighbors), "--neighbors: give at least one value")
-    bad_p = [p for p in params.neighbors if p < 2 or p % 2]
+    bad_p = [p for p in params.neighbors if not neighbors_ok(p)]
     _require(not bad_p, f"--neighbors: each must be a positive even number, got {bad_p}")
     _require(len(set(params.neighbors)) == len(params.neighbors), "--neighbors: duplicates")
     _require(bool(params.controllers), "--controllers: give at least one controller")

@@ -104,10 +104,14 @@ def test_predicted_angles_move_neighbours_by_the_wrapped_change():
     np.testing.assert_allclose(offsets, [0.25, 6.2 - 2 * np.pi - 0.1])
 
 
-def test_odd_or_non_positive_p_is_rejected():
+def test_odd_or_non_positive_p_is_rejected_by_the_scenario():
+    """The one place a neighbour count is checked (the core trusts its configuration)."""
+    from orchestrator.scenario import Scenario, ScenarioError, neighbors_ok
+
+    assert [p for p in (-2, 0, 1, 2, 3, 4, 10) if neighbors_ok(p)] == [2, 4, 10]
     for p in (0, 1, 3, -2):
-        with pytest.raises(ValueError, match="even"):
-            select_neighbours(0.0, {1: 1.0}, p)
+        with pytest.raises(ScenarioError, match="controller.neighbors: .*even"):
+            Scenario().replace("controller", neighbors=p)
 
 
 @settings(max_examples=200, deadline=None)
