@@ -12,8 +12,8 @@ from collections.abc import Callable
 
 from agents.central import CentralController
 from agents.params import MpcParams
-from agents.protocol import RESEND_EVERY_S, Outgoing
-from messages.schemas import MAX_AHEAD, Command, Sensing, Truth
+from agents.protocol import RESEND_EVERY_S, Outgoing, command_for
+from messages.schemas import MAX_AHEAD, Sensing, Truth
 
 
 class CentralProtocol:
@@ -62,19 +62,7 @@ class CentralProtocol:
             decisions = self.controller.decide_all({sat: got[sat].own for sat in ids})
             solve_s = self.timer() - t0
             self.last_commands = [
-                Outgoing(
-                    "cmd",
-                    sat,
-                    Command(
-                        step=step,
-                        sat=sat,
-                        accel_m_s2=d.accel_m_s2,
-                        setpoint_theta_rad=d.setpoint_theta_rad,
-                        solve_s=solve_s,
-                        qp_path=d.qp.path,
-                    ),
-                )  # fmt: skip
-                for sat, d in decisions.items()
+                command_for(step, sat, d, solve_s) for sat, d in decisions.items()
             ]
             self.decisions = decisions
             self.last_step = step

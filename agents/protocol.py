@@ -49,6 +49,20 @@ class Outgoing:
     message: Command | NeighbourPlan
 
 
+def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
+    """The command to the plant that carries a Decision (local or CentMPC's)."""
+    command = Command(
+        step=step,
+        sat=sat,
+        accel_m_s2=decision.accel_m_s2,
+        setpoint_theta_rad=decision.setpoint_theta_rad,
+        solve_s=solve_s,
+        qp_path=decision.qp.path,
+        plans_missing=decision.plans_missing,
+    )
+    return Outgoing("cmd", sat, command)
+
+
 class AgentProtocol:
     """The lockstep protocol around a LocalController.
 
@@ -178,16 +192,7 @@ class AgentProtocol:
         if self.cfg.kind == DMPC_IS:
             count_plan_fallbacks(self.faults, k, self.cfg.faults, decision, stale)
             out += self.plan_messages(k, decision)
-        command = Command(
-            step=k,
-            sat=sat,
-            accel_m_s2=decision.accel_m_s2,
-            setpoint_theta_rad=decision.setpoint_theta_rad,
-            solve_s=solve_s,
-            qp_path=decision.qp.path,
-            plans_missing=decision.plans_missing,
-        )
-        out.append(Outgoing("cmd", sat, command))
+        out.append(command_for(k, sat, decision, solve_s))
         self.keep_for_resend(k, out)
         self.counts["steps"] += 1
         self.counts["plans_missing"] += decision.plans_missing

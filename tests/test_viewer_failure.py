@@ -48,6 +48,21 @@ def warnings(stderr: str) -> list[str]:
     return [line for line in stderr.splitlines() if "warning: the viewer failed" in line]
 
 
+def assert_complete_without_the_viewer(result, scenario, steps, reason, stderr) -> None:
+    """The run went to the end, says why its viewer failed, warned once, and its metrics are
+    those of a run without a viewer."""
+    from orchestrator.results import summarize
+
+    assert result["complete"] is True
+    assert result["messaging"]["steps_completed"] == steps
+    viewer = result["viewer"]
+    assert viewer["status"] == "failed" and reason in viewer["reason"], viewer
+    assert viewer["recording_complete"] is False
+    assert len(warnings(stderr)) == 1, stderr
+    expected = summarize(run_in_process(scenario))
+    assert metrics(result) == pytest.approx(metrics(expected), rel=1e-12)
+
+
 def test_run_with_a_viewer_that_cannot_record_still_writes_complete_results(tmp_path):
     out = tmp_path / "run"
     block_recording(out)
@@ -91,16 +106,8 @@ def test_swarm_with_a_viewer_that_cannot_start_runs_to_the_end(tmp_path, capfd):
     scenario = small(6)
     result = run_swarm(scenario, out, SwarmOptions(observer_grace_s=2.0))
     try:
-        assert result["complete"] is True
-        assert result["messaging"]["steps_completed"] == 6
-        viewer = result["viewer"]
-        assert viewer["status"] == "failed" and "status 1" in viewer["reason"], viewer
-        assert viewer["recording_complete"] is False
-        assert len(warnings(capfd.readouterr().err)) == 1
-        from orchestrator.results import summarize
-
-        expected = summarize(run_in_process(scenario))
-        assert metrics(result) == pytest.approx(metrics(expected), rel=1e-12)
+        err = capfd.readouterr().err
+        assert_complete_without_the_viewer(result, scenario, 6, "status 1", err)
     finally:
         kill_all(processes_with(result["messaging"]["run_id"]))
 
@@ -128,13 +135,5 @@ def test_swarm_whose_viewer_is_killed_mid_run_runs_to_the_end(tmp_path, capfd):
         watcher.join(5)
         kill_all(processes_with(swarm.run_id))
     assert killed, "the viewer was never seen"
-    assert result["complete"] is True and result["messaging"]["steps_completed"] == 30
-    viewer = result["viewer"]
-    assert viewer["status"] == "failed" and "signal 9" in viewer["reason"], viewer
-    assert viewer["recording_complete"] is False
-    assert len(warnings(capfd.readouterr().err)) == 1
-    from orchestrator.results import summarize
-
-    expected = summarize(run_in_process(scenario))
-    assert metrics(result) == pytest.approx(metrics(expected), rel=1e-12)
+    assert_complete_without_the_viewer(result, scenario, 30, "signal 9", capfd.readouterr().err)
     assert not processes_with(swarm.run_id)
