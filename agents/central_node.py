@@ -54,9 +54,7 @@ class CentralNode:
         self.life.serve(stop, self.handle, self.decide)
 
     def stats(self) -> NodeStats:
-        counters = self.protocol.counts | self.bus.counters()
-        for tag, n in self.protocol.rejected.items():
-            counters["rejected"][tag] = counters["rejected"].get(tag, 0) + n
+        counters = self.protocol.counts | self.bus.counters(self.protocol.rejected)
         step = max(self.protocol.last_step, 0)
         return NodeStats(step=step, role="central", node=0, counters=counters)
 

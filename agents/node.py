@@ -11,16 +11,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from dataclasses import dataclass
 
 import zenoh
 
 from agents.controllers import DMPC_IS
-from agents.params import MpcParams
-from agents.protocol import AgentConfig, AgentProtocol, Outgoing
+from agents.protocol import AgentConfig, AgentNodeConfig, AgentProtocol, Outgoing
 from messages import keys
 from messages.config_file import read_config
-from messages.links import NO_FAULTS, LinkFaults
 from messages.liveness import Presence
 from messages.node_args import node_parser
 from messages.schemas import NeighbourPlan, NodeStats, Sensing
@@ -73,33 +70,10 @@ class AgentNode:
         self.life.serve(stop, self.handle, self.decide)
 
     def stats(self) -> NodeStats:
-        counters = self.protocol.counters() | self.bus.counters()
-        rejected = counters["rejected"]
-        for tag, n in self.protocol.rejected.items():
-            rejected[tag] = rejected.get(tag, 0) + n
+        counters = self.protocol.counters() | self.bus.counters(self.protocol.rejected)
         return NodeStats(
             step=max(self.protocol.last_step, 0), role="agent", node=self.cfg.sat,
             counters=counters,
-        )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class AgentNodeConfig:
-    """What an agent process is told, but which satellite it flies (given or claimed):
-    nothing here says how many satellites there are."""
-
-    kind: str
-    neighbors: int
-    params: MpcParams
-    plan_wait_s: float = 10.0
-    faults: LinkFaults = NO_FAULTS
-    max_plan_age: int = 3
-
-    def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
-        return AgentConfig(
-            sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
-            plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
-            max_plan_age=self.max_plan_age,
         )  # fmt: skip
 
 

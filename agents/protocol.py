@@ -40,6 +40,26 @@ class AgentConfig:
 
 
 @dataclass(frozen=True)
+class AgentNodeConfig:
+    """What an agent process is told, but which satellite it flies (given or claimed):
+    nothing here says how many satellites there are."""
+
+    kind: str
+    neighbors: int
+    params: MpcParams
+    plan_wait_s: float = 10.0
+    faults: LinkFaults = NO_FAULTS
+    max_plan_age: int = 3
+
+    def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
+        return AgentConfig(
+            sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
+            plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
+            max_plan_age=self.max_plan_age,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
 class Outgoing:
     """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``) or "plan" (to
     neighbour ``to``'s inbox)."""

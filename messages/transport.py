@@ -171,13 +171,18 @@ class Bus:
             self.rejected[tag] = self.rejected.get(tag, 0) + 1
             return None
 
-    def counters(self) -> dict:
+    def counters(self, rejected_by_protocol: dict | None = None) -> dict:
+        """What went through this bus; ``rejected_by_protocol``: the node's own refusals,
+        counted with the bus's decode failures."""
         usage = resource.getrusage(resource.RUSAGE_SELF)
+        rejected = dict(self.rejected)
+        for tag, n in (rejected_by_protocol or {}).items():
+            rejected[tag] = rejected.get(tag, 0) + n
         return {
             "messages_sent": self.sent_messages,
             "bytes_sent": self.sent_bytes,
             "messages_received": self.received_messages,
-            "rejected": dict(self.rejected),
+            "rejected": rejected,
             "link_events": self.link_events,  # router link losses and returns
             "cpu_s": usage.ru_utime + usage.ru_stime,
             "max_rss_mb": usage.ru_maxrss / 1024.0,  # Linux reports KiB

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from agents.central_protocol import CentralProtocol
 from agents.controllers import CENTMPC, DMPC_IS
-from agents.protocol import AgentConfig, AgentProtocol
+from agents.protocol import AgentProtocol
 from agents.qp import ScaledModel
 from messages.links import fault_counters
 from orchestrator.scenario import Scenario
@@ -80,6 +80,7 @@ class LocalSwarm:
         self.scenario, self.plant = scenario, plant
         self.params = scenario.mpc_params()
         self.model = ScaledModel(self.params)  # read-only, shared by every agent here
+        self.config = scenario.agent_config()
         self.agents = {i: self._agent(i, 0) for i in plant.ids}
         for sat, agent in self.agents.items():
             plant.on_presence("agent", sat, appeared=True, alive=True)
@@ -91,16 +92,7 @@ class LocalSwarm:
         self.decided: dict[int, object] = {}  # this step's decisions (for the viewer)
 
     def _agent(self, sat: int, from_step: int) -> AgentProtocol:
-        c = self.scenario.controller
-        cfg = AgentConfig(
-            sat=sat,
-            kind=c.kind,
-            neighbors=c.neighbors,
-            params=self.params,
-            from_step=from_step,
-            faults=self.scenario.link_faults(),
-            max_plan_age=self.scenario.faults.max_plan_age,
-        )
+        cfg = self.config.for_sat(sat, from_step)
         return AgentProtocol(cfg, time.perf_counter, self.model)
 
     @property

@@ -16,6 +16,7 @@ import numpy as np
 
 from agents.controllers import CONTROLLERS
 from agents.params import MpcParams
+from agents.protocol import AgentNodeConfig
 from messages.links import LinkFaults
 from plant.dynamics import IntegratorSettings
 from plant.events import Crash, RunEvents
@@ -124,6 +125,16 @@ class Scenario:
 
     def integrator(self) -> IntegratorSettings:
         return IntegratorSettings(self.plant.method, self.plant.rtol, self.plant.atol)
+
+    def agent_config(self, plan_wait_s: float = 10.0) -> AgentNodeConfig:
+        """What every agent of this scenario is told (its satellite aside): the controller,
+        never the number of satellites."""
+        c = self.controller
+        return AgentNodeConfig(
+            kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
+            plan_wait_s=plan_wait_s, faults=self.link_faults(),
+            max_plan_age=self.faults.max_plan_age,
+        )  # fmt: skip
 
     def link_faults(self) -> LinkFaults:
         f = self.faults

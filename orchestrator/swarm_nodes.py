@@ -12,7 +12,7 @@ from pathlib import Path
 
 from agents.central_node import CentralNodeConfig
 from agents.controllers import CENTMPC, DMPC_IS
-from agents.node import AgentNodeConfig
+from agents.protocol import AgentNodeConfig
 from messages.config_file import write_config
 from orchestrator.runner import world_spec
 from orchestrator.scenario import Scenario
@@ -54,15 +54,11 @@ class SwarmNodes:
         return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s)
 
     def agent_config(self) -> AgentNodeConfig:
-        """What every agent is told: its controller, never the number of satellites. Its plan
-        wait is at most half the plant's deadline: an agent that waits past the deadline
-        makes its neighbours wait at the next step, and so on round the ring."""
-        s, o = self.scenario, self.options
-        return AgentNodeConfig(
-            kind=s.controller.kind, neighbors=s.controller.neighbors, params=s.mpc_params(),
-            plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2), faults=s.link_faults(),
-            max_plan_age=s.faults.max_plan_age,
-        )  # fmt: skip
+        """What every agent is told. Its plan wait is at most half the plant's deadline: an
+        agent that waits past the deadline makes its neighbours wait at the next step, and so
+        on round the ring."""
+        o = self.options
+        return self.scenario.agent_config(plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2))
 
     def central_config(self) -> CentralNodeConfig:
         s = self.scenario

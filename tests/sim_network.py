@@ -15,7 +15,7 @@ import random
 
 from agents.central_protocol import CentralProtocol
 from agents.controllers import CENTMPC
-from agents.protocol import AgentConfig, AgentProtocol
+from agents.protocol import AgentProtocol
 from messages import keys
 from messages.liveness import Presence
 from orchestrator.runner import world_spec
@@ -75,12 +75,7 @@ class SimulatedSwarm:
         return keys.node_role(node), keys.last_int(node), node in presence.nodes
 
     def start_agent(self, sat: int, from_step: int) -> None:
-        c = self.s.controller
-        cfg = AgentConfig(
-            sat, c.kind, c.neighbors, self.s.mpc_params(), plan_wait_s=self.plan_wait_s,
-            from_step=from_step, faults=self.s.link_faults(),
-            max_plan_age=self.s.faults.max_plan_age,
-        )  # fmt: skip
+        cfg = self.s.agent_config(self.plan_wait_s).for_sat(sat, from_step)
         agent = self.nodes[sat] = AgentProtocol(cfg, timer=lambda: 0.0)
         self.presence[sat] = Presence()
         for peer in self.nodes:
