@@ -1,5 +1,5 @@
 """Spacecraft-side control: the pure MPC core (model, QP, controllers) and, later, its node.
 
-Core modules (`params`, `model`, `qp`, `neighbours`, `controllers`, `central`) do no I/O,
+Core modules (`params`, `model`, `qp`, `neighbors`, `controllers`, `central`) do no I/O,
 read no clock and import no transport; `tests/test_purity.py` enforces it.
 """

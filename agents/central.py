@@ -1,13 +1,13 @@
 """CentMPC: one joint QP for the whole ring (paper eq. 11), as a ground station would solve it.
 
-theta_bar_i is the mean of the neighbours' *decision* variables theta_j(Np), so the terminal
+theta_bar_i is the mean of the neighbors' *decision* variables theta_j(Np), so the terminal
 cost alpha_end alpha_theta |D t - c|^2 couples the satellites, with t the terminal angles
-measured from each satellite's own start, D = I - (neighbour averaging) and c the mean
-neighbour offsets now. Everything else is each satellite's own local cost.
+measured from each satellite's own start, D = I - (neighbor averaging) and c the mean
+neighbor offsets now. Everything else is each satellite's own local cost.
 
 Box-free path: the per-satellite Hessian H0 is the same for every satellite, so the coupled
 minimiser reduces to one M x M solve on the terminal angles. If it violates the box, Clarabel
-solves the joint sparse QP (built once per neighbour graph, then updated).
+solves the joint sparse QP (built once per neighbor graph, then updated).
 """
 
 from __future__ import annotations
@@ -19,18 +19,16 @@ import scipy.linalg as la
 
 from agents.controllers import Decision, PlanPredictor
 from agents.model import THETA
-from agents.neighbours import Neighbours, neighbour_offsets, select_neighbours
+from agents.neighbors import Neighbors, neighbor_offsets, select_neighbors
 from agents.params import MpcParams
 from agents.qp import (
     BOX_TOL,
-    CLARABEL,
-    FALLBACK,
     NV,
-    UNCONSTRAINED,
     QpSolution,
     ScaledModel,
     SparseQP,
 )
+from messages.names import QpPath
 
 
 class CentralController:
@@ -47,8 +45,8 @@ class CentralController:
         self._sparse_key = None
         self._sparse: SparseQP | None = None
 
-    def graph(self, ids, thetas) -> tuple[list[Neighbours], np.ndarray, np.ndarray]:
-        """Neighbour sets, the averaging operator D = I - Avg (M, M) and offsets c (M,)."""
+    def graph(self, ids, thetas) -> tuple[list[Neighbors], np.ndarray, np.ndarray]:
+        """Neighbor sets, the averaging operator D = I - Avg (M, M) and offsets c (M,)."""
         count = len(ids)
         index = {sat: k for k, sat in enumerate(ids)}
         chosen, c = [], np.zeros(count)
@@ -60,10 +58,10 @@ class CentralController:
         for k in range(count):
             near = {int(order[(position[k] + s) % count]) for s in range(-reach, reach + 1)}
             others = {ids[j]: thetas[j] for j in near if j != k}
-            nb = select_neighbours(thetas[k], others, self.neighbors)
+            nb = select_neighbors(thetas[k], others, self.neighbors)
             chosen.append(nb)
             if nb.ids:
-                c[k] = float(np.mean(neighbour_offsets(thetas[k], others, nb)))
+                c[k] = float(np.mean(neighbor_offsets(thetas[k], others, nb)))
                 for j in nb.ids:
                     d[k, index[j]] -= 1.0 / len(nb.ids)
         return chosen, d, c
@@ -79,10 +77,10 @@ class CentralController:
         for k, sat in enumerate(ids):
             vi = v[k].reshape(-1, NV)
             out[sat] = Decision(
-                accel_m_s2=self.predictor.accel(vi),
+                accel_rtn_m_s2=self.predictor.accel(vi),
                 plan=self.predictor.plan(x0s[k], vi),
                 setpoint_theta_rad=float(thetas[k] + c[k]),
-                neighbours=chosen[k],
+                neighbors=chosen[k],
                 qp=QpSolution(vi, path, status, iters),
             )
         return out
@@ -98,14 +96,14 @@ class CentralController:
         lam = 2.0 * w * (d.T @ (d @ t - c))
         v_free = v0 - lam[:, None] * self.kappa[None, :]
         if np.max(np.abs(v_free)) <= 1.0 + BOX_TOL:
-            return v_free, UNCONSTRAINED, "box-free", 0
+            return v_free, QpPath.UNCONSTRAINED, "box-free", 0
         sparse = self._sparse_for(ids, chosen, dtd)
         offsets = sparse.theta_end_offset + sparse.block * np.arange(len(ids))
         q_theta = -2.0 * w * (d.T @ c)
         v, status, iters = sparse.solve(s0, dict(zip(offsets.tolist(), q_theta, strict=True)))
         if v is None:
-            return np.clip(v_free, -1.0, 1.0), FALLBACK, status, iters
-        return v.reshape(len(ids), -1), CLARABEL, status, iters
+            return np.clip(v_free, -1.0, 1.0), QpPath.FALLBACK, status, iters
+        return v.reshape(len(ids), -1), QpPath.CLARABEL, status, iters
 
     def _sparse_for(self, ids, chosen, dtd) -> SparseQP:
         key = (tuple(ids), tuple(nb.ids for nb in chosen))

@@ -13,6 +13,7 @@ from agents.params import MpcParams
 from agents.protocol import Outgoing
 from messages import keys
 from messages.config_file import read_config
+from messages.names import Role
 from messages.node_args import node_parser
 from messages.schemas import NodeStats, Sensing, Truth
 from messages.signals import StopFlag
@@ -31,7 +32,7 @@ class CentralNode:
         self.bus.subscribe(keys.sense_all(self.run), "sense")
         self.bus.subscribe(keys.truth(self.run), "truth")
         self.life.declare()
-        self.bus.declare_token(keys.alive(self.run, "central", 0))
+        self.bus.declare_token(keys.alive(self.run, Role.CENTRAL, 0))
 
     def handle(self, tag: str, key: str, data) -> None:
         if tag == "truth":
@@ -56,7 +57,7 @@ class CentralNode:
     def stats(self) -> NodeStats:
         counters = self.protocol.counts | self.bus.counters(self.protocol.rejected)
         step = max(self.protocol.last_step, 0)
-        return NodeStats(step=step, role="central", node=0, counters=counters)
+        return NodeStats(step=step, role=Role.CENTRAL, node=0, counters=counters)
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,7 @@ def run_central(config: CentralNodeConfig, run: str, connect: str) -> int:
             node = CentralNode(bus, run, config.params, config.neighbors)
             node.declare()
             node.serve(stop)
-            bus.put(keys.stats(run, "central", 0), node.stats())
+            bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats())
         finally:
             bus.close()
     return 0

@@ -1,7 +1,7 @@
 """FD-MPC and DMPC-IS: one satellite's control law, a pure function of what it knows.
 
 Inputs per step: its own sensed state, the sensed current states of nearby satellites, and
-(DMPC-IS) the plans its neighbours sent at the previous step. Output: the acceleration to
+(DMPC-IS) the plans its neighbors sent at the previous step. Output: the acceleration to
 apply now, its predicted trajectory (the plan it shares) and bookkeeping.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.model import INPUT_DIM, STATE_DIM, THETA, discrete_hcw, prediction_matrices
-from agents.neighbours import Neighbours, select_neighbours, setpoint_offset
+from agents.neighbors import Neighbors, select_neighbors, setpoint_offset
 from agents.params import MpcParams
 from agents.qp import LocalQP, QpSolution, ScaledModel
 
@@ -25,12 +25,12 @@ CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS)
 class Decision:
     """What one satellite does this step."""
 
-    accel_m_s2: np.ndarray  # (3,) in its own radial / along-track / normal frame
+    accel_rtn_m_s2: np.ndarray  # (3,) in its own radial / along-track / normal frame
     plan: np.ndarray  # (Np, 6) predicted states x(k+1)..x(k+Np), SI, theta not wrapped
-    setpoint_theta_rad: float  # theta_bar, absolute (own angle + mean neighbour offset)
-    neighbours: Neighbours
+    setpoint_theta_rad: float  # theta_bar, absolute (own angle + mean neighbor offset)
+    neighbors: Neighbors
     qp: QpSolution
-    plans_missing: int = 0  # chosen neighbours with no plan, so their sensed angle was used
+    plans_missing: int = 0  # chosen neighbors with no plan, so their sensed angle was used
 
 
 class PlanPredictor:
@@ -54,7 +54,7 @@ class PlanPredictor:
 
 
 class LocalController:
-    """FD-MPC (sensing only) or DMPC-IS (neighbours' previous plans, shift and hold)."""
+    """FD-MPC (sensing only) or DMPC-IS (neighbors' previous plans, shift and hold)."""
 
     def __init__(
         self, params: MpcParams, kind: str, neighbors: int, model: ScaledModel | None = None
@@ -74,7 +74,7 @@ class LocalController:
         """own_state (6,); sensed {id: (6,)}; plans {id: (Np, 6)} from the previous step."""
         theta_own = float(own_state[THETA])
         sensed_theta = {i: float(x[THETA]) for i, x in sensed.items()}
-        chosen = select_neighbours(theta_own, sensed_theta, self.neighbors)
+        chosen = select_neighbors(theta_own, sensed_theta, self.neighbors)
         predicted, missing = None, 0
         if self.kind == DMPC_IS:
             plans = plans or {}
@@ -84,10 +84,10 @@ class LocalController:
         offset = setpoint_offset(theta_own, sensed_theta, chosen, predicted)
         sol = self.qp.solve(own_state, offset)
         return Decision(
-            accel_m_s2=self.predictor.accel(sol.v),
+            accel_rtn_m_s2=self.predictor.accel(sol.v),
             plan=self.predictor.plan(own_state, sol.v),
             setpoint_theta_rad=theta_own + offset,
-            neighbours=chosen,
+            neighbors=chosen,
             qp=sol,
             plans_missing=missing,
         )

@@ -1,8 +1,8 @@
 """Agent node: one spacecraft as its own process, the local controller behind Zenoh.
 
 Per step k: receive the plant's sensing for k; (DMPC-IS) wait for the plans the chosen
-neighbours made at k-1, up to a deadline, then do without; decide; send the plan to each
-chosen neighbour's inbox and the command to the plant. The node knows its own id and its
+neighbors made at k-1, up to a deadline, then do without; decide; send the plan to each
+chosen neighbor's inbox and the command to the plant. The node knows its own id and its
 controller's parameters, never the number of satellites.
 """
 
@@ -19,8 +19,9 @@ from agents.protocol import AgentConfig, AgentNodeConfig, AgentProtocol, Outgoin
 from messages import keys
 from messages.config_file import read_config
 from messages.liveness import Presence
+from messages.names import Exit, Role
 from messages.node_args import node_parser
-from messages.schemas import NeighbourPlan, NodeStats, Sensing
+from messages.schemas import NeighborPlan, NodeStats, Sensing
 from messages.signals import StopFlag
 from messages.transport import Bus, Lifecycle, client_config
 
@@ -40,8 +41,8 @@ class AgentNode:
         if self.cfg.kind == DMPC_IS:
             self.bus.subscribe(keys.inbox_all(run, sat), "plan")
         self.life.declare()
-        self.bus.watch_liveliness(keys.alive_all(run, "agent"), "peer")
-        self.bus.declare_token(keys.alive(run, "agent", sat))  # last: the readiness barrier
+        self.bus.watch_liveliness(keys.alive_all(run, Role.AGENT), "peer")
+        self.bus.declare_token(keys.alive(run, Role.AGENT, sat))  # last: the readiness barrier
 
     def handle(self, tag: str, key: str, data) -> None:
         if tag == "peer":
@@ -52,7 +53,7 @@ class AgentNode:
             if msg is not None:
                 self.send(self.protocol.on_sense(msg, keys.sat_of(key), time.monotonic()))
         elif tag == "plan":
-            msg = self.bus.decode(data, NeighbourPlan, "plan")
+            msg = self.bus.decode(data, NeighborPlan, "plan")
             if msg is not None:
                 self.protocol.on_plan(msg, keys.last_int(key))
 
@@ -72,7 +73,7 @@ class AgentNode:
     def stats(self) -> NodeStats:
         counters = self.protocol.counters() | self.bus.counters(self.protocol.rejected)
         return NodeStats(
-            step=max(self.protocol.last_step, 0), role="agent", node=self.cfg.sat,
+            step=max(self.protocol.last_step, 0), role=Role.AGENT, node=self.cfg.sat,
             counters=counters,
         )  # fmt: skip
 
@@ -104,7 +105,7 @@ def run_agent(
         try:
             sat, step = (sat, 0) if sat is not None else claim_satellite(bus, run, stop)
             if sat is None:
-                return 3
+                return Exit.INCOMPLETE
             first = from_step if from_step is not None else step
             serve_agent(bus, run, config.for_sat(sat, first), stop)
         finally:
@@ -132,4 +133,4 @@ def serve_agent(bus: Bus, run: str, cfg: AgentConfig, stop: StopFlag) -> None:
     node = AgentNode(bus, run, cfg)
     node.declare()
     node.serve(stop)
-    bus.put(keys.stats(run, "agent", cfg.sat), node.stats())
+    bus.put(keys.stats(run, Role.AGENT, cfg.sat), node.stats())

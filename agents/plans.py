@@ -1,8 +1,8 @@
-"""What a satellite remembers of its neighbours' plans, and how it degrades without them.
+"""What a satellite remembers of its neighbors' plans, and how it degrades without them.
 
-A plan made at step s by neighbour j is scheduled for use at step s + 1 + delay. At step k the
+A plan made at step s by neighbor j is scheduled for use at step s + 1 + delay. At step k the
 freshest plan that is due is used, shifted by its age (its states from step k on, the last one
-held); a plan more than ``max_age`` steps past its due step is too old, and the neighbour's
+held); a plan more than ``max_age`` steps past its due step is too old, and the neighbor's
 sensed state is used instead. Both fallbacks are counted by the caller.
 """
 

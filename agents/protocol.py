@@ -1,13 +1,13 @@
 """One spacecraft's lockstep protocol, sans I/O: messages and the time in, messages out.
 
 Per step k the plant's sensing arrives; (DMPC-IS) the agent waits for the plans its chosen
-neighbours made at k-1, up to ``plan_wait_s``, then does without; it decides, and sends its
-plan to each chosen neighbour (unless the link model drops it) and its command to the plant.
+neighbors made at k-1, up to ``plan_wait_s``, then does without; it decides, and sends its
+plan to each chosen neighbor (unless the link model drops it) and its command to the plant.
 
 The protocol knows its own id and its controller's parameters, never the number of
 satellites. It never touches a transport or a clock: the caller decodes what arrived, passes
 the time (monotonic seconds) and puts what comes back. The Zenoh node (agents.node) and the
-in-process run (orchestrator.runner) drive this same object, so they cannot drift apart.
+in-process run (orchestrator.sim.runner) drive this same object, so they cannot drift apart.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 from agents.controllers import DMPC_IS, FD_MPC, LocalController
 from agents.model import THETA
-from agents.neighbours import select_neighbours
+from agents.neighbors import select_neighbors
 from agents.params import MpcParams
 from agents.plans import PlanMemory
 from agents.qp import ScaledModel
 from messages.links import NO_FAULTS, LinkFaults, count_plan_fallbacks, fault_counters
-from messages.schemas import MAX_AHEAD, Command, NeighbourPlan, Sensing
+from messages.schemas import MAX_AHEAD, Command, NeighborPlan, Sensing
 
 RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
 
@@ -33,7 +33,7 @@ class AgentConfig:
     kind: str
     neighbors: int
     params: MpcParams
-    plan_wait_s: float = 10.0  # how long to wait for a neighbour's plan before doing without
+    plan_wait_s: float = 10.0  # how long to wait for a neighbor's plan before doing without
     from_step: int = 0  # the first step this process may be asked about (a restart: later)
     faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
     max_plan_age: int = 3  # see agents.plans.PlanMemory
@@ -62,11 +62,11 @@ class AgentNodeConfig:
 @dataclass(frozen=True)
 class Outgoing:
     """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``) or "plan" (to
-    neighbour ``to``'s inbox)."""
+    neighbor ``to``'s inbox)."""
 
     kind: str
     to: int
-    message: Command | NeighbourPlan
+    message: Command | NeighborPlan
 
 
 def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
@@ -74,7 +74,7 @@ def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
     command = Command(
         step=step,
         sat=sat,
-        accel_m_s2=decision.accel_m_s2,
+        accel_rtn_m_s2=decision.accel_rtn_m_s2,
         setpoint_theta_rad=decision.setpoint_theta_rad,
         solve_s=solve_s,
         qp_path=decision.qp.path,
@@ -103,7 +103,7 @@ class AgentProtocol:
         self.last_step = -1
         self.first_step = 0  # the step of this process's first decision (a restart: later)
         self.joined: dict[int, int] = {}  # peer -> our last step when its token appeared
-        self.alive_peers: set[int] = set()  # a dead neighbour's plan is not waited for
+        self.alive_peers: set[int] = set()  # a dead neighbor's plan is not waited for
         self.counts = {"steps": 0, "plan_timeouts": 0, "plans_missing": 0}
         self.sent: dict[int, list[Outgoing]] = {}  # step -> what was sent (resends)
         self.resent_at = -1.0
@@ -136,8 +136,8 @@ class AgentProtocol:
             self.pending, self.pending_since = msg, now_s
         return []
 
-    def on_plan(self, msg: NeighbourPlan, key_sender: int) -> None:
-        """A neighbour's plan, as put on the inbox key of sender ``key_sender``."""
+    def on_plan(self, msg: NeighborPlan, key_sender: int) -> None:
+        """A neighbor's plan, as put on the inbox key of sender ``key_sender``."""
         horizon = self.cfg.params.horizon
         if key_sender != msg.sender or msg.sender == self.cfg.sat:
             self.reject("plan")
@@ -168,7 +168,7 @@ class AgentProtocol:
             return {}, set(), True
         sensed = sense.sensed()
         thetas = {i: float(x[THETA]) for i, x in sensed.items()}
-        chosen = select_neighbours(float(sense.own[THETA]), thetas, self.cfg.neighbors)
+        chosen = select_neighbors(float(sense.own[THETA]), thetas, self.cfg.neighbors)
         due = k - 1 - self.cfg.faults.delay_steps
         expected = [j for j in chosen.ids if due >= self.first_step and self.expects(j, due)]
         complete = all(due in self.memory.plans.get(j, {}) for j in expected)
@@ -176,7 +176,7 @@ class AgentProtocol:
         return plans, stale, complete
 
     def expects(self, j: int, due: int) -> bool:
-        """Will neighbour j's plan made at step ``due`` come? Not if the link model drops it,
+        """Will neighbor j's plan made at step ``due`` come? Not if the link model drops it,
         not if j is dead, and not if j was not sending yet (it joined after due - 1)."""
         me, faults = self.cfg.sat, self.cfg.faults
         if j not in self.alive_peers or faults.dropped(j, me, due):
@@ -222,11 +222,11 @@ class AgentProtocol:
         return out
 
     def plan_messages(self, k: int, decision) -> list[Outgoing]:
-        """To each chosen neighbour, unless the link model drops it."""
+        """To each chosen neighbor, unless the link model drops it."""
         sat = self.cfg.sat
-        plan = NeighbourPlan(step=k, sender=sat, states=decision.plan)
+        plan = NeighborPlan(step=k, sender=sat, states=decision.plan)
         out = []
-        for to in decision.neighbours.ids:
+        for to in decision.neighbors.ids:
             if self.cfg.faults.dropped(sat, to, k):
                 self.faults["dropped"] += 1
                 continue
@@ -235,7 +235,7 @@ class AgentProtocol:
         return out
 
     def keep_for_resend(self, k: int, out: list[Outgoing]) -> None:
-        """Keep what a neighbour may still wait for (plans made at k - 1 - delay or later)
+        """Keep what a neighbor may still wait for (plans made at k - 1 - delay or later)
         and the last command."""
         self.sent.setdefault(k, []).extend(out)
         for old in [s for s in self.sent if s < k - 1 - self.cfg.faults.delay_steps]:

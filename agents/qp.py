@@ -32,6 +32,7 @@ import scipy.sparse as sp
 
 from agents.model import IN_PLANE, IN_PLANE_INPUTS, discrete_hcw, prediction_matrices
 from agents.params import MpcParams
+from messages.names import QpPath
 
 NS = 4  # in-plane scaled state: rho, theta, rho_dot, theta_dot
 NV = 2  # in-plane inputs: v_rho, v_t
@@ -39,15 +40,13 @@ S_RHO, S_THETA = 0, 1
 BOX_TOL = 1e-9  # a box-free minimiser this far outside the box still goes to Clarabel
 CLARABEL_BOX_TOL = 1e-6  # an interior-point answer may sit this far outside; it is clipped
 
-UNCONSTRAINED, CLARABEL, FALLBACK = "unconstrained", "clarabel", "fallback"
-
 
 @dataclass(frozen=True)
 class QpSolution:
     """Inputs over the horizon, shape (Np, 2), as fractions of u_max, and how they were found."""
 
     v: np.ndarray
-    path: str  # UNCONSTRAINED | CLARABEL | FALLBACK
+    path: str  # a QpPath
     status: str  # solver status text ("box-free" for the unconstrained path)
     iterations: int
 
@@ -115,7 +114,7 @@ class LocalQP:
         s0 = self.model.to_scaled(x0)
         v_free = self.gain @ np.append(s0, theta_bar_rel)
         if np.max(np.abs(v_free)) <= 1.0 + BOX_TOL:
-            return QpSolution(v_free.reshape(-1, NV), UNCONSTRAINED, "box-free", 0)
+            return QpSolution(v_free.reshape(-1, NV), QpPath.UNCONSTRAINED, "box-free", 0)
         return self.solve_clarabel(s0, theta_bar_rel, fallback=v_free)
 
     def solve_clarabel(self, s0, theta_bar_rel, fallback=None) -> QpSolution:
@@ -125,8 +124,10 @@ class LocalQP:
         q_terminal = -2.0 * self.model.w_theta * theta_bar_rel
         v, status, iters = self._sparse.solve(s0, {self._sparse.theta_end_offset: q_terminal})
         if v is None:
-            return QpSolution(np.clip(fallback, -1.0, 1.0).reshape(-1, NV), FALLBACK, status, iters)
-        return QpSolution(v.reshape(-1, NV), CLARABEL, status, iters)
+            return QpSolution(
+                np.clip(fallback, -1.0, 1.0).reshape(-1, NV), QpPath.FALLBACK, status, iters
+            )
+        return QpSolution(v.reshape(-1, NV), QpPath.CLARABEL, status, iters)
 
 
 def clarabel_settings() -> clarabel.DefaultSettings:

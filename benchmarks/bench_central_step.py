@@ -13,8 +13,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
 from agents.central import CentralController  # noqa: E402
-from orchestrator.runner import run_in_process  # noqa: E402
-from orchestrator.scenario import Scenario  # noqa: E402
+from orchestrator.sim.runner import run_in_process  # noqa: E402
+from orchestrator.sim.scenario import Scenario  # noqa: E402
 from plant.record import PATH_CODES  # noqa: E402
 
 

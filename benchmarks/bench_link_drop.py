@@ -21,9 +21,9 @@ CONTROLLERS = ("fd-mpc", "dmpc-is")
 
 
 def one(job: tuple[str, float, int, int]) -> dict:
-    from orchestrator.results import summarize
-    from orchestrator.runner import run_in_process
-    from orchestrator.scenario import Scenario
+    from orchestrator.sim.results import summarize
+    from orchestrator.sim.runner import run_in_process
+    from orchestrator.sim.scenario import Scenario
 
     kind, drop, steps, seed = job
     scenario = (

@@ -20,9 +20,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
 from agents.model import THETA  # noqa: E402
-from agents.qp import UNCONSTRAINED, LocalQP, ScaledModel  # noqa: E402
-from orchestrator.runner import run_in_process  # noqa: E402
-from orchestrator.scenario import Scenario  # noqa: E402
+from agents.qp import LocalQP, ScaledModel  # noqa: E402
+from messages.names import QpPath  # noqa: E402
+from orchestrator.sim.runner import run_in_process  # noqa: E402
+from orchestrator.sim.scenario import Scenario  # noqa: E402
 
 
 def problem_sequence(steps: int, kind: str):
@@ -71,7 +72,7 @@ def main() -> None:
             "scenario": {"controller": args.controller, "steps": args.steps, "problems": len(x0s)},
             "as_used_all_problems": stats_ms(all_used),
             "timed_sample": len(pick),
-            "box_free_fraction": paths.count(UNCONSTRAINED) / len(paths),
+            "box_free_fraction": paths.count(QpPath.UNCONSTRAINED) / len(paths),
             "as_used": stats_ms(used),
             "clarabel_only": stats_ms(clarabel_only),
             "daqp_condensed": stats_ms(daqp_t),

@@ -17,8 +17,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, machine  # noqa: E402
 
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.swarm import SwarmOptions, run_swarm  # noqa: E402
+from orchestrator.sim.scenario import Scenario  # noqa: E402
+from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 from plant.record import Traces  # noqa: E402
 from plant.trace_file import load_traces
 
@@ -61,7 +61,10 @@ def main() -> None:
             "secure": secured,
             "wall_ratio": secured["wall_s"] / plain["wall_s"],
             "stepping_ratio": secured["stepping_s"] / plain["stepping_s"],
-            "same_result": bool(np.array_equal(a.eci, b.eci) and np.array_equal(a.accel, b.accel)),
+            "same_result": bool(
+                np.array_equal(a.eci_m, b.eci_m)
+                and np.array_equal(a.accel_rtn_m_s2, b.accel_rtn_m_s2)
+            ),
             "machine": machine(),
         }
     )

@@ -17,9 +17,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from orchestrator.runner import run_in_process  # noqa: E402
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.swarm import SwarmOptions, run_swarm  # noqa: E402
+from orchestrator.sim.runner import run_in_process  # noqa: E402
+from orchestrator.sim.scenario import Scenario  # noqa: E402
+from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 
 def main() -> None:
@@ -67,7 +67,7 @@ def main() -> None:
 
 
 def _pe(out) -> float:
-    from orchestrator.results import summarize
+    from orchestrator.sim.results import summarize
 
     return summarize(out)["position_error_km"]["mean"]
 

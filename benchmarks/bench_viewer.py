@@ -16,8 +16,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.swarm import SwarmOptions, run_swarm  # noqa: E402
+from orchestrator.sim.scenario import Scenario  # noqa: E402
+from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 
 def entity_rows(path: Path) -> dict[str, int]:

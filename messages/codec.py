@@ -12,15 +12,14 @@ from dataclasses import fields
 import msgpack
 import numpy as np
 
+from messages.names import NODE_ROLES, QP_PATHS
 from messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
-    QP_PATHS,
-    ROLES,
     SCHEMA_VERSION,
     TYPE_TAGS,
     Command,
-    NeighbourPlan,
+    NeighborPlan,
     NodeStats,
     RunControl,
     Sensing,
@@ -108,18 +107,18 @@ def _array(body, name, shape):
 
 
 def _sense(b):
-    ids = _ids(b, "neighbour_ids")
+    ids = _ids(b, "neighbor_ids")
     return Sensing(
         step=_int(b, "step"),
         sat=_int(b, "sat"),
         own=_array(b, "own", (6,)),
-        neighbour_ids=ids,
-        neighbour_states=_array(b, "neighbour_states", (len(ids), 6)),
+        neighbor_ids=ids,
+        neighbor_states=_array(b, "neighbor_states", (len(ids), 6)),
     )
 
 
 def _plan(b):
-    return NeighbourPlan(
+    return NeighborPlan(
         step=_int(b, "step"), sender=_int(b, "sender"), states=_array(b, "states", (None, 6))
     )
 
@@ -128,7 +127,7 @@ def _cmd(b):
     return Command(
         step=_int(b, "step"),
         sat=_int(b, "sat"),
-        accel_m_s2=_array(b, "accel_m_s2", (3,)),
+        accel_rtn_m_s2=_array(b, "accel_rtn_m_s2", (3,)),
         setpoint_theta_rad=_float(b, "setpoint_theta_rad"),
         solve_s=_float(b, "solve_s"),
         qp_path=_str(b, "qp_path", QP_PATHS),
@@ -142,7 +141,7 @@ def _truth(b):
         step=_int(b, "step"),
         t_s=_float(b, "t_s"),
         ids=ids,
-        eci=_array(b, "eci", (len(ids), 6)),
+        eci_m=_array(b, "eci_m", (len(ids), 6)),
         cyl=_array(b, "cyl", (len(ids), 6)),
     )
 
@@ -166,7 +165,7 @@ def _stats(b):
         raise DecodeError("counters: expected a map")
     return NodeStats(
         step=_int(b, "step"),
-        role=_str(b, "role", ROLES),
+        role=_str(b, "role", NODE_ROLES),
         node=_int(b, "node", lower=-1),
         counters=counters,
     )
@@ -205,7 +204,7 @@ def decode(payload: bytes, expect: type | None = None):
 __all__ = [
     "Command",
     "DecodeError",
-    "NeighbourPlan",
+    "NeighborPlan",
     "NodeStats",
     "RunControl",
     "Sensing",

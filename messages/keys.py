@@ -1,7 +1,7 @@
 """Key expressions of the swarm; the only place they are spelled.
 
-ringmpc/<run>/sat/<id>/sense            plant -> agent (own state, sensed neighbours)
-ringmpc/<run>/sat/<to>/inbox/<from>     agent -> neighbour (one link: its plan)
+ringmpc/<run>/sat/<id>/sense            plant -> agent (own state, sensed neighbors)
+ringmpc/<run>/sat/<to>/inbox/<from>     agent -> neighbor (one link: its plan)
 ringmpc/<run>/sat/<id>/cmd              agent or central -> plant
 ringmpc/<run>/truth                     plant -> viewer, recorder, central
 ringmpc/<run>/control                   plant, orchestrator -> everyone

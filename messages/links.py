@@ -77,4 +77,4 @@ def count_plan_fallbacks(counts: dict, k: int, faults: LinkFaults, decision, sta
     if k < 1 + faults.delay_steps:
         return
     counts["plan_sensed"] += decision.plans_missing
-    counts["plan_shifted"] += len(stale & set(decision.neighbours.ids))
+    counts["plan_shifted"] += len(stale & set(decision.neighbors.ids))

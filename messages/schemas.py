@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names)
 MAX_AHEAD = 100  # lockstep window: a node refuses a message further ahead of it than this
 
 
@@ -26,16 +26,16 @@ class Sensing:
     step: int
     sat: int
     own: np.ndarray  # (6,) cylindrical state
-    neighbour_ids: tuple[int, ...]
-    neighbour_states: np.ndarray  # (len(neighbour_ids), 6)
+    neighbor_ids: tuple[int, ...]
+    neighbor_states: np.ndarray  # (len(neighbor_ids), 6)
 
     def sensed(self) -> dict[int, np.ndarray]:
-        return dict(zip(self.neighbour_ids, self.neighbour_states, strict=True))
+        return dict(zip(self.neighbor_ids, self.neighbor_states, strict=True))
 
 
 @dataclass(frozen=True)
-class NeighbourPlan:
-    """Agent -> neighbour (one inter-satellite link): the predicted trajectory made at step."""
+class NeighborPlan:
+    """Agent -> neighbor (one inter-satellite link): the predicted trajectory made at step."""
 
     step: int
     sender: int
@@ -48,7 +48,7 @@ class Command:
 
     step: int
     sat: int
-    accel_m_s2: np.ndarray  # (3,) radial, along-track, normal
+    accel_rtn_m_s2: np.ndarray  # (3,) radial, along-track, normal
     setpoint_theta_rad: float
     solve_s: float  # controller time for this decision (CentMPC: the joint solve)
     qp_path: str  # unconstrained | clarabel | fallback
@@ -62,7 +62,7 @@ class Truth:
     step: int
     t_s: float
     ids: tuple[int, ...]
-    eci: np.ndarray  # (M, 6) r_eci_m, v_eci_m_s
+    eci_m: np.ndarray  # (M, 6) ECI position m, velocity m/s
     cyl: np.ndarray  # (M, 6)
 
 
@@ -88,7 +88,7 @@ class NodeStats:
 
 MESSAGE_TYPES = {
     "sense": Sensing,
-    "plan": NeighbourPlan,
+    "plan": NeighborPlan,
     "cmd": Command,
     "truth": Truth,
     "control": RunControl,
@@ -96,5 +96,3 @@ MESSAGE_TYPES = {
 }
 TYPE_TAGS = {cls: tag for tag, cls in MESSAGE_TYPES.items()}
 CONTROL_ACTIONS = ("stop", "deorbit")
-QP_PATHS = ("unconstrained", "clarabel", "fallback")
-ROLES = ("agent", "plant", "central", "viewer")

@@ -5,7 +5,7 @@ Every node of a run gets its own Zenoh user (``plant``, ``agent-<sat>``, ``centr
 client against a ``user:password`` dictionary file (mode 0600, in a private directory) and
 filters every message by who sent it and who would receive it: default deny, then one
 policy per user allowing exactly what that node does (agents/node.py, plant/node.py,
-agents/central_node.py, orchestrator/viewer_node.py, orchestrator/swarm.py).
+agents/central_node.py, orchestrator/viewer/node.py, orchestrator/swarm/supervisor.py).
 
 Credentials reach a child process through its environment (``env_for``), never on a
 command line, in a result or in a log; :func:`messages.transport.client_config` picks them
@@ -45,13 +45,13 @@ from pathlib import Path
 import zenoh
 
 from messages import keys
+from messages.names import Role
 from messages.transport import ENV_PASSWORD, ENV_USER, router_config
 
 DICTIONARY_FILE = "zenoh-users.txt"
 
-PLANT, CENTRAL, VIEWER, ORCHESTRATOR = "plant", "central", "viewer", "orchestrator"
-AGENT = "agent"  # one user per satellite: agent_user(sat)
-ROLES = (PLANT, AGENT, CENTRAL, VIEWER, ORCHESTRATOR)
+PLANT, AGENT, CENTRAL, VIEWER, ORCHESTRATOR = Role  # an AGENT user per satellite: agent_user
+ROLES = tuple(Role)
 
 
 def agent_user(sat: int) -> str:
@@ -174,7 +174,7 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
     if AGENT in roles:
         for sat in sorted({int(s) for s in satellite_ids}):
             p = _Policy(agent_user(sat))
-            plans = keys.inbox(run, "*", sat)  # its plans, in every neighbour's inbox
+            plans = keys.inbox(run, "*", sat)  # its plans, in every neighbor's inbox
             p.puts(keys.command(run, sat), plans, keys.stats(run, AGENT, sat))
             p.subscribes(keys.sense(run, sat), keys.inbox_all(run, sat))
             _lifecycle(p, run).watches(keys.alive_all(run, AGENT))

@@ -22,6 +22,7 @@ import zenoh
 
 from messages import codec
 from messages.liveness import Liveness
+from messages.names import Role
 from messages.schemas import MAX_AHEAD
 
 
@@ -253,13 +254,13 @@ class Lifecycle:
         from messages import keys
 
         self.bus.subscribe(keys.control(self.run), "control")
-        self.bus.watch_liveliness(keys.alive_all(self.run, "plant"), "plant")
+        self.bus.watch_liveliness(keys.alive_all(self.run, Role.PLANT), Role.PLANT)
 
     def handle(self, tag: str, data) -> bool:
         """Consume a lifecycle event; False for anything else."""
         from messages.schemas import RunControl
 
-        if tag == "plant":
+        if tag == Role.PLANT:
             self.plant_seen |= data
             self.stopping |= self.plant_seen and not data  # the plant is gone: so is the run
         elif tag == "control":

@@ -1,1 +1,3 @@
-"""Scenarios, the in-process runner, metrics, results and the `ringmpc` command line."""
+"""Everything around the pure core, one subpackage per concern (docs/ARCHITECTURE.md):
+``cli`` (the command line), ``sim`` (the in-process run), ``swarm`` (the multi-process
+swarm), ``viewer`` (Rerun), ``experiments`` (sweep and report)."""

@@ -2,7 +2,7 @@
 
 Pure and shared by the in-process runner and the swarm's plant, so both apply them at the
 same step. A crashed agent's satellite flies uncontrolled (zero thrust, no plans sent, its
-neighbours still sense it) from its crash step until its restart step; the restarted agent
+neighbors still sense it) from its crash step until its restart step; the restarted agent
 starts with an empty plan memory. A deorbited satellite leaves the ring at its step: nobody
 senses it any more, its agent is told to leave, and it no longer counts in the metrics.
 """

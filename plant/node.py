@@ -16,6 +16,7 @@ import zenoh
 from messages import keys
 from messages.config_file import read_config
 from messages.liveness import Presence
+from messages.names import Exit, Role
 from messages.node_args import node_parser
 from messages.schemas import Command, NodeStats, RunControl
 from messages.signals import StopFlag
@@ -41,12 +42,12 @@ class PlantNode:
 
     def declare(self) -> None:
         self.bus.subscribe(keys.command_all(self.run), "cmd")
-        self.bus.watch_liveliness(keys.alive_all(self.run, "agent"), "alive")
-        self.bus.watch_liveliness(keys.alive_all(self.run, "central"), "alive")
-        self.bus.watch_liveliness(keys.alive_all(self.run, "viewer"), "alive")
-        if self.spec.controller != "central":
+        self.bus.watch_liveliness(keys.alive_all(self.run, Role.AGENT), "alive")
+        self.bus.watch_liveliness(keys.alive_all(self.run, Role.CENTRAL), "alive")
+        self.bus.watch_liveliness(keys.alive_all(self.run, Role.VIEWER), "alive")
+        if self.spec.controller != Role.CENTRAL:
             self.bus.declare_queryable(keys.claim(self.run), self.answer_claim)
-        self.bus.declare_token(keys.alive(self.run, "plant", 0))
+        self.bus.declare_token(keys.alive(self.run, Role.PLANT, 0))
 
     def handle(self, tag: str, key: str, data) -> None:
         if tag == "alive":
@@ -54,7 +55,7 @@ class PlantNode:
                 node = self.presence.update(key, data)
                 role, sat = keys.node_role(node), keys.last_int(node)
                 self.protocol.on_presence(role, sat, bool(data), node in self.alive)
-                if data and role == "agent":
+                if data and role == Role.AGENT:
                     self.claims.pop(sat, None)  # claimed and taken
         elif tag == "cmd":
             msg = self.bus.decode(data, Command, "cmd")
@@ -119,7 +120,7 @@ class PlantNode:
         done, status = protocol.steps_done, protocol.status
         self.bus.put(keys.control(self.run), RunControl(done, "stop", status))
         counters = meta["counters"] | {"deadline_misses": int(protocol.missed.sum())}
-        self.bus.put(keys.stats(self.run, "plant", 0), NodeStats(done, "plant", 0, counters))
+        self.bus.put(keys.stats(self.run, Role.PLANT, 0), NodeStats(done, Role.PLANT, 0, counters))
 
 
 @dataclass(frozen=True)
@@ -151,4 +152,4 @@ def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
                 node.finish(config.traces)
         finally:
             bus.close()
-    return 0 if status == "complete" else 3
+    return Exit.OK if status == "complete" else Exit.INCOMPLETE

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from messages.names import Role
 from messages.schemas import Command, RunControl, Sensing, Truth
 from plant.dynamics import IntegratorSettings
 from plant.events import RunEvents
@@ -29,7 +30,6 @@ from plant.world import Plant, ring_plant
 
 ASK_AGAIN_S = 1.0  # no new command for this long: send the step again (lost to a router
 # restart, say); nodes that answered resend their answers, receivers keep one per step
-CENTRAL = "central"
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class WorldSpec:
     steps: int
     per_side: int  # satellites sensed on each side
     integrator: dict  # IntegratorSettings fields
-    controller: str  # who answers: "central" for CentMPC, else one agent per satellite
+    controller: str  # the role that answers: Role.CENTRAL (CentMPC) or Role.AGENT (one each)
     observers: tuple[str, ...] = ()  # roles that should be listening before step 0 ("viewer")
     # once the controllers are ready, how long step 0 waits for the observers: an observer is
     # never the critical path, so one that failed to start cannot hold the run
@@ -103,7 +103,7 @@ class PlantProtocol:
         """A liveness report: ``appeared`` for a token that came up, ``alive`` whether the
         node has any live token now."""
         (self.alive.add if alive else self.alive.discard)((role, node))
-        if appeared and role == "agent":
+        if appeared and role == Role.AGENT:
             self.token_step[node] = self.step
 
     def on_command(self, msg: Command, key_sat: int | None) -> None:
@@ -124,23 +124,23 @@ class PlantProtocol:
 
     # Who is waited for -------------------------------------------------------------------
     def controllers(self) -> set[tuple[str, int]]:
-        if self.spec.controller == CENTRAL:
-            return {(CENTRAL, 0)}
-        return {("agent", sat) for sat in self.ids}
+        if self.spec.controller == Role.CENTRAL:
+            return {(Role.CENTRAL, 0)}
+        return {(Role.AGENT, sat) for sat in self.ids}
 
     def observers(self) -> set[tuple[str, int]]:
         return {(role, 0) for role in self.spec.observers}
 
     def awaited(self) -> set[int]:
         """Satellites whose controller is alive: a dead agent's satellite is not waited for."""
-        if self.spec.controller == CENTRAL:
-            return set(self.ids) if (CENTRAL, 0) in self.alive else set()
-        return {s for s in self.ids if ("agent", s) in self.alive}
+        if self.spec.controller == Role.CENTRAL:
+            return set(self.ids) if (Role.CENTRAL, 0) in self.alive else set()
+        return {s for s in self.ids if (Role.AGENT, s) in self.alive}
 
     def rejoined(self, sat: int) -> bool:
         """An agent for ``sat`` is alive whose token appeared after the crash."""
         crash = self.events.crash_of(sat)
-        return ("agent", sat) in self.alive and self.token_step.get(sat, -1) >= crash.step
+        return (Role.AGENT, sat) in self.alive and self.token_step.get(sat, -1) >= crash.step
 
     # The clock ---------------------------------------------------------------------------
     def poll(self, now_s: float) -> list[Put]:
@@ -251,7 +251,7 @@ class PlantProtocol:
 
     def _apply(self) -> None:
         k, step_time = self.step, 0.0
-        central = self.spec.controller == CENTRAL
+        central = self.spec.controller == Role.CENTRAL
         for sat, col in self.col.items():
             cmd = self.commands.get(sat)
             if cmd is None:
@@ -259,12 +259,12 @@ class PlantProtocol:
                 self.missed[col] += self.plant.active[col] and self.events.controlled(sat, k)
                 continue
             self.traces.record_command(
-                k, col, cmd.accel_m_s2, cmd.setpoint_theta_rad, cmd.solve_s, cmd.qp_path,
+                k, col, cmd.accel_rtn_m_s2, cmd.setpoint_theta_rad, cmd.solve_s, cmd.qp_path,
                 cmd.plans_missing,
             )  # fmt: skip
             step_time = max(step_time, cmd.solve_s) if central else step_time + cmd.solve_s
         self.traces.step_solve_s[k] = step_time
-        self.plant.advance(self.traces.accel[k])
+        self.plant.advance(self.traces.accel_rtn_m_s2[k])
 
     def _finish_steps(self) -> list[Put]:
         self.step = self.spec.steps

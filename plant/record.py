@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-PATH_CODES = {"unconstrained": 0, "clarabel": 1, "fallback": 2, "missing": 3}
+from messages.names import PATH_CODES, QpPath
+
 ARRAYS = (
-    "cyl", "eci", "accel", "setpoint", "solve_s", "qp_path", "plans_missing", "step_solve_s",
-    "active",
+    "cyl", "eci_m", "accel_rtn_m_s2", "setpoint", "solve_s", "qp_path", "plans_missing",
+    "step_solve_s", "active",
 )  # fmt: skip
 
 
@@ -20,8 +21,8 @@ class Traces:
     ids: list[int]
     steps: int
     cyl: np.ndarray = field(init=False)  # (steps + 1, M, 6) cylindrical truth
-    eci: np.ndarray = field(init=False)  # (steps + 1, M, 6) ECI truth
-    accel: np.ndarray = field(init=False)  # (steps, M, 3) commanded RTN m/s^2
+    eci_m: np.ndarray = field(init=False)  # (steps + 1, M, 6) ECI truth: r m, v m/s
+    accel_rtn_m_s2: np.ndarray = field(init=False)  # (steps, M, 3) commanded, radial/along/normal
     setpoint: np.ndarray = field(init=False)  # (steps, M) theta_bar rad
     solve_s: np.ndarray = field(init=False)  # (steps, M) controller time per satellite
     qp_path: np.ndarray = field(init=False)  # (steps, M) PATH_CODES
@@ -33,17 +34,17 @@ class Traces:
     def __post_init__(self):
         m, s = len(self.ids), self.steps
         self.cyl = np.zeros((s + 1, m, 6))
-        self.eci = np.zeros((s + 1, m, 6))
-        self.accel = np.zeros((s, m, 3))
+        self.eci_m = np.zeros((s + 1, m, 6))
+        self.accel_rtn_m_s2 = np.zeros((s, m, 3))
         self.setpoint = np.full((s, m), np.nan)
         self.solve_s = np.zeros((s, m))
-        self.qp_path = np.full((s, m), PATH_CODES["missing"], dtype=int)
+        self.qp_path = np.full((s, m), PATH_CODES[QpPath.MISSING], dtype=int)
         self.plans_missing = np.zeros((s, m), dtype=int)
         self.step_solve_s = np.zeros(s)
         self.active = np.ones((s + 1, m), dtype=bool)
 
-    def record_truth(self, k: int, cyl: np.ndarray, eci: np.ndarray, active=None) -> None:
-        self.cyl[k], self.eci[k] = cyl, eci
+    def record_truth(self, k: int, cyl: np.ndarray, eci_m: np.ndarray, active=None) -> None:
+        self.cyl[k], self.eci_m[k] = cyl, eci_m
         if active is not None:
             self.active[k] = active
 
@@ -52,7 +53,7 @@ class Traces:
         return [sat for sat, on in zip(self.ids, self.active[k], strict=True) if on]
 
     def record_command(self, k, col, accel, setpoint, solve_s, path, plans_missing=0) -> None:
-        self.accel[k, col] = accel
+        self.accel_rtn_m_s2[k, col] = accel
         self.setpoint[k, col] = setpoint
         self.solve_s[k, col] = solve_s
         self.qp_path[k, col] = PATH_CODES[path]
@@ -67,7 +68,7 @@ class Traces:
                 out,
                 name,
                 full[: steps + 1].copy()
-                if name in ("cyl", "eci", "active")
+                if name in ("cyl", "eci_m", "active")
                 else full[:steps].copy(),
             )
         return out

@@ -16,7 +16,7 @@ from messages import codec
 from messages.schemas import (
     SCHEMA_VERSION,
     Command,
-    NeighbourPlan,
+    NeighborPlan,
     NodeStats,
     RunControl,
     Sensing,
@@ -32,7 +32,7 @@ def valid(kind: str, step: int, sat: int, other: int, ids) -> object:
     if kind == "sense":
         return Sensing(step, sat, x, (other,), np.zeros((1, 6)))
     if kind == "plan":
-        return NeighbourPlan(step, other, np.zeros((HORIZON, 6)))
+        return NeighborPlan(step, other, np.zeros((HORIZON, 6)))
     if kind == "cmd":
         return Command(step, sat, np.zeros(3), 0.0, 1e-4, "clarabel")
     if kind == "truth":
@@ -50,7 +50,7 @@ MUTATIONS = (
     "random", "truncated", "version", "nan", "inf", "shape", "type", "stale", "future",
     "spoofed",
 )  # fmt: skip
-ARRAY_FIELD = {"sense": "own", "plan": "states", "cmd": "accel_m_s2", "truth": "eci"}
+ARRAY_FIELD = {"sense": "own", "plan": "states", "cmd": "accel_rtn_m_s2", "truth": "eci_m"}
 
 
 def _body(message) -> dict:

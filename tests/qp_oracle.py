@@ -53,7 +53,7 @@ def local_problem(params, x0, theta_bar_abs):
     return h, f
 
 
-def ring_neighbours(thetas, p):
+def ring_neighbors(thetas, p):
     """By ring order: {i: [(j, angle of j made consistent with i's side of the ring)]}."""
     order = list(np.argsort(thetas))
     m = len(thetas)
@@ -85,7 +85,7 @@ def central_problem(params, x0s, p):
         e[i] = free[-1, 1]  # terminal angle with no input, absolute
     d = np.eye(m)
     b = np.zeros(m)
-    for i, chosen in ring_neighbours(x0s[:, 1], p).items():
+    for i, chosen in ring_neighbors(x0s[:, 1], p).items():
         for j, consistent in chosen:
             d[i, j] -= 1.0 / len(chosen)
             b[i] += (consistent - x0s[j, 1]) / len(chosen)

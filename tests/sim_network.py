@@ -18,8 +18,8 @@ from agents.controllers import CENTMPC
 from agents.protocol import AgentProtocol
 from messages import keys
 from messages.liveness import Presence
-from orchestrator.runner import world_spec
-from orchestrator.scenario import Scenario
+from orchestrator.sim.runner import world_spec
+from orchestrator.sim.scenario import Scenario
 from plant.protocol import PlantProtocol, WorldSpec
 
 TICK_S = 0.1

@@ -11,9 +11,9 @@ import zenoh
 from agents.node import AgentNode
 from agents.protocol import AgentConfig, AgentProtocol
 from messages import codec
-from messages.schemas import NeighbourPlan, RunControl, Sensing
+from messages.schemas import NeighborPlan, RunControl, Sensing
 from messages.transport import MAX_AHEAD, Bus, client_config, free_loopback_port, router_config
-from orchestrator.scenario import Scenario
+from orchestrator.sim.scenario import Scenario
 
 RUN = "window"
 
@@ -41,7 +41,7 @@ def sense(protocol: AgentProtocol, step: int) -> None:
 
 
 def plan(protocol: AgentProtocol, step: int) -> None:
-    protocol.on_plan(NeighbourPlan(step, 2, np.zeros((64, 6))), 2)
+    protocol.on_plan(NeighborPlan(step, 2, np.zeros((64, 6))), 2)
 
 
 def test_a_fresh_agent_refuses_a_far_future_first_sensing():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.central import CentralController
-from agents.qp import CLARABEL, UNCONSTRAINED
+from messages.names import QpPath
 from tests.qp_oracle import central_problem, kkt_violation, objective, solve_box_qp
 
 
@@ -20,10 +20,10 @@ def ring_states(thetas, rho_m=0.0, rho_dot=0.0):
     ("thetas", "p", "expected_path"),
     [
         # a nearly even ring: small corrections, no input saturates
-        ([0.01, 1.05, 2.09, 3.15, 4.18, 5.24], 2, UNCONSTRAINED),
+        ([0.01, 1.05, 2.09, 3.15, 4.18, 5.24], 2, QpPath.UNCONSTRAINED),
         # a ring with a wide gap across 2 pi: saturating manoeuvres
-        ([0.3, 0.9, 1.5, 2.1, 2.7, 3.3], 2, CLARABEL),
-        ([0.3, 0.9, 1.5, 2.1, 2.7, 3.3, 3.9], 4, CLARABEL),
+        ([0.3, 0.9, 1.5, 2.1, 2.7, 3.3], 2, QpPath.CLARABEL),
+        ([0.3, 0.9, 1.5, 2.1, 2.7, 3.3, 3.9], 4, QpPath.CLARABEL),
     ],
 )
 def test_central_qp_matches_daqp_on_the_joint_problem(params, thetas, p, expected_path):
@@ -41,10 +41,10 @@ def test_central_qp_matches_daqp_on_the_joint_problem(params, thetas, p, expecte
     np.testing.assert_allclose(v, expected, atol=1e-2)
 
 
-def test_central_setpoints_are_the_mean_of_the_current_neighbour_angles(params):
+def test_central_setpoints_are_the_mean_of_the_current_neighbor_angles(params):
     thetas = np.array([0.1, 1.0, 2.5, 4.0, 6.0])
     ctrl = CentralController(params, 2)
     decisions = ctrl.decide_all({i: x for i, x in enumerate(ring_states(thetas))})
-    # satellite 0's neighbours are 4 (behind, across 2 pi) and 1 (ahead)
-    assert set(decisions[0].neighbours.ids) == {1, 4}
+    # satellite 0's neighbors are 4 (behind, across 2 pi) and 1 (ahead)
+    assert set(decisions[0].neighbors.ids) == {1, 4}
     assert np.isclose(decisions[0].setpoint_theta_rad, 0.5 * (1.0 + 6.0 - 2 * np.pi))

@@ -13,7 +13,7 @@ import zenoh
 
 from messages.transport import free_loopback_port, router_config
 from plant.trace_file import load_traces
-from tests.test_swarm import stop_processes
+from tests.test_swarm import stop_processes, wait_for_step
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = """
@@ -80,7 +80,7 @@ def test_a_restarted_agent_reclaims_the_orphaned_satellite(tmp_path):
             logs = [tmp_path / f"agent{i}.log" for i in range(6)]
             procs += [start(["agent", *args, "--deadline-s", "0.3"], log) for log in logs]
             ids = [claimed(log) for log in logs]
-            time.sleep(1.0)  # let it step
+            wait_for_step(int(endpoint.rsplit(":", 1)[1]), 2)  # it steps
             victim = procs[1 + 2]
             victim.send_signal(signal.SIGKILL)
             victim.wait(10)

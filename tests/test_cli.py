@@ -3,22 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
-from orchestrator.results import TRACE_COLUMNS, read_traces
-
-
-def ringmpc(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=cwd,
-    )
+from orchestrator.sim.results import TRACE_COLUMNS, read_traces
+from tests.cli_main import ringmpc_in_process as ringmpc
+from tests.cli_main import ringmpc_process
 
 
 def test_run_writes_the_result_contract_and_traces(tmp_path):
@@ -119,3 +109,11 @@ def test_bad_scenario_files_exit_2_naming_the_field(tmp_path, text, named):
 def test_a_missing_scenario_file_is_a_clear_error(tmp_path):
     proc = ringmpc("run", "--scenario", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "--scenario" in proc.stderr
+
+
+def test_the_entry_point_as_a_real_process_exits_2_with_one_line(tmp_path):
+    out = tmp_path / "never"
+    proc = ringmpc_process("run", "--neighbors", "3", "--out", str(out), timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and "--neighbors" in proc.stderr
+    assert not out.exists()

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.metrics import equal_spacing_error_rad, position_error_km
-from orchestrator.runner import run_in_process
-from orchestrator.scenario import Scenario
+from orchestrator.sim.metrics import equal_spacing_error_rad, position_error_km
+from orchestrator.sim.runner import run_in_process
+from orchestrator.sim.scenario import Scenario
 
 
 def small_scenario(kind: str, steps: int = 48) -> Scenario:
@@ -45,16 +45,16 @@ def test_thrust_respects_the_box_and_the_orbit_is_kept(runs):
     u_max = small_scenario("fd-mpc").mpc_params().u_max_m_s2
     for out in runs.values():
         tr = out.traces
-        assert np.max(np.abs(tr.accel)) <= u_max * (1 + 1e-9)
-        assert np.all(tr.accel[..., 2] == 0.0), "z is not controlled"
+        assert np.max(np.abs(tr.accel_rtn_m_s2)) <= u_max * (1 + 1e-9)
+        assert np.all(tr.accel_rtn_m_s2[..., 2] == 0.0), "z is not controlled"
         assert np.max(np.abs(tr.cyl[..., 0])) < 100e3, "rho stays far below R"
 
 
 def test_the_run_is_deterministic():
     a = run_in_process(small_scenario("dmpc-is", steps=6)).traces
     b = run_in_process(small_scenario("dmpc-is", steps=6)).traces
-    np.testing.assert_array_equal(a.eci, b.eci)
-    np.testing.assert_array_equal(a.accel, b.accel)
+    np.testing.assert_array_equal(a.eci_m, b.eci_m)
+    np.testing.assert_array_equal(a.accel_rtn_m_s2, b.accel_rtn_m_s2)
 
 
 def test_position_error_of_an_even_ring_is_zero(ref):
@@ -63,5 +63,5 @@ def test_position_error_of_an_even_ring_is_zero(ref):
     r = ref.radius_m * np.column_stack([np.cos(thetas), np.sin(thetas), np.zeros(count)])
     err = position_error_km(r, thetas, ref.radius_m)
     assert err["mean"] < 1e-9 and err["max"] < 1e-9
-    r[0] *= 1.001  # 6.9 km outward: D_0 and its neighbours' distances change
+    r[0] *= 1.001  # 6.9 km outward: D_0 and its neighbors' distances change
     assert position_error_km(r, thetas, ref.radius_m)["max"] > 0.1

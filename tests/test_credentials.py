@@ -12,8 +12,8 @@ import zenoh
 
 from messages.transport import free_loopback_port
 from plant.trace_file import load_traces
+from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_claiming import ROOT, SCENARIO
-from tests.test_cli import ringmpc
 from tests.test_swarm import stop_processes
 
 

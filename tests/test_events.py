@@ -12,16 +12,23 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.metrics import position_error_km
-from orchestrator.results import summarize
-from orchestrator.runner import make_plant, run_in_process
-from orchestrator.scenario import Scenario, ScenarioError
-from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
+from orchestrator.sim.metrics import position_error_km
+from orchestrator.sim.results import summarize
+from orchestrator.sim.runner import make_plant, run_in_process
+from orchestrator.sim.scenario import Scenario, ScenarioError
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.record import PATH_CODES
 from plant.trace_file import load_traces
-from tests.test_cli import ringmpc
+from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_faults import faulty
-from tests.test_swarm import ROOT, kill_all, port_open, processes_with, router_port
+from tests.test_swarm import (
+    ROOT,
+    kill_all,
+    port_open,
+    processes_with,
+    router_port,
+    wait_for_step,
+)
 
 MISSING = PATH_CODES["missing"]
 
@@ -34,10 +41,10 @@ def test_a_crashed_agent_leaves_its_satellite_uncontrolled_until_its_restart():
     out = run_in_process(scheduled(crashes=[[5, 4, 9], [1, 6]]))
     tr = out.traces
     c5, c1 = tr.ids.index(5), tr.ids.index(1)
-    assert (tr.qp_path[4:9, c5] == MISSING).all() and (tr.accel[4:9, c5] == 0).all()
+    assert (tr.qp_path[4:9, c5] == MISSING).all() and (tr.accel_rtn_m_s2[4:9, c5] == 0).all()
     assert (tr.qp_path[:4, c5] != MISSING).all() and (tr.qp_path[9:, c5] != MISSING).all()
     assert (tr.qp_path[6:, c1] == MISSING).all(), "no restart: uncontrolled to the end"
-    # the restarted agent starts with no plans: at its first step every neighbour is sensed
+    # the restarted agent starts with no plans: at its first step every neighbor is sensed
     assert tr.plans_missing[9, c5] == 2 and tr.plans_missing[10, c5] == 0
     counts = summarize(out)["faults"]["per_sat"]
     assert counts["5"]["crashes"] == 1 and counts["5"]["restarts"] == 1
@@ -55,7 +62,7 @@ def test_a_mid_run_deorbit_takes_the_satellite_out_of_the_ring_and_the_metrics()
     assert result["deorbited_mid_run"] == [[6, 12]]
     ring = tr.active[-1]
     expected = position_error_km(
-        tr.eci[-1][ring, :3], tr.cyl[-1][ring, 1], scenario.reference_orbit().radius_m
+        tr.eci_m[-1][ring, :3], tr.cyl[-1][ring, 1], scenario.reference_orbit().radius_m
     )
     assert result["position_error_km"] == expected
     plant = make_plant(scenario)
@@ -63,7 +70,7 @@ def test_a_mid_run_deorbit_takes_the_satellite_out_of_the_ring_and_the_metrics()
     seen = plant.sensing_from(plant.cylindrical(), 1)
     assert 6 not in seen and all(6 not in s for s in seen.values()), "nobody senses it"
     # the six left re-space: the spacing error of the ring shrinks after the deorbit
-    before = position_error_km(tr.eci[12][ring, :3], tr.cyl[12][ring, 1], 6.878e6)["max"]
+    before = position_error_km(tr.eci_m[12][ring, :3], tr.cyl[12][ring, 1], 6.878e6)["max"]
     assert result["position_error_km"]["max"] < before
 
 
@@ -74,8 +81,8 @@ def test_swarm_equals_the_in_process_run_with_crash_restart_and_deorbit(tmp_path
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"]
     got, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci, expected.traces.eci)
-    np.testing.assert_array_equal(got.accel, expected.traces.accel)
+    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
     np.testing.assert_array_equal(got.active, expected.traces.active)
     # A SIGKILLed process takes its own counters with it; everyone else's match exactly.
     want = summarize(expected)["faults"]["per_sat"]
@@ -149,10 +156,10 @@ def test_sigterm_during_a_faulty_run_leaves_no_process_and_flushes_partial_resul
         restarted = out / "logs" / "agent-4-restarted.log"
         while time.monotonic() < until and "claimed" not in _text(restarted):
             time.sleep(0.1)
-        time.sleep(1.0)  # the restarted agent answers and the run steps on
         children = processes_with(marker)
         assert children, "the swarm is running"
         port = router_port(children)
+        wait_for_step(port, 8)  # the restarted agent answers (from step 6) and the run steps on
         orch.send_signal(signal.SIGTERM)
         _stdout, stderr = orch.communicate(timeout=60)
         assert orch.returncode != 0, stderr.decode()
@@ -189,8 +196,8 @@ def test_a_router_restart_mid_run_loses_nothing(tmp_path):
     try:
         assert result["complete"], result["messaging"]["status"]
         got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-        np.testing.assert_array_equal(got.eci, expected.traces.eci)
-        np.testing.assert_array_equal(got.accel, expected.traces.accel)
+        np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+        np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
         faults = result["faults"]
         assert faults["router_restarts"] == 2
         assert faults["plant_asked_again"] >= 1, "the step in flight was published again"
@@ -222,12 +229,12 @@ def test_a_crash_at_a_router_restart_is_still_a_crash_and_a_restart(tmp_path, se
     assert result["faults"]["total"]["restarts"] == 1
     assert result["messaging"]["deadline_misses"] == 0
     got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci, expected.traces.eci)
-    np.testing.assert_array_equal(got.accel, expected.traces.accel)
+    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
 
 
 def test_nothing_is_injected_once_the_swarm_is_stopping(tmp_path):
     swarm = Swarm(scheduled(crashes=[[5, 4, 9]], router_restarts=[4]), tmp_path, SwarmOptions())
-    swarm.stop_all()
-    swarm.inject(4)  # a truth still queued after the stop
-    assert swarm.children == [] and swarm.router_restarts == 0
+    swarm.close()
+    swarm.on_step(4)  # a truth still queued after the stop
+    assert list(swarm.children) == [] and swarm.router_restarts == 0

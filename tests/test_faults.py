@@ -9,10 +9,10 @@ import pytest
 
 from agents.plans import PlanMemory, shift_plan
 from messages.links import LinkFaults
-from orchestrator.metrics import equal_spacing_error_rad
-from orchestrator.runner import run_in_process
-from orchestrator.scenario import Scenario, ScenarioError
-from orchestrator.swarm import SwarmOptions, run_swarm
+from orchestrator.sim.metrics import equal_spacing_error_rad
+from orchestrator.sim.runner import run_in_process
+from orchestrator.sim.scenario import Scenario, ScenarioError
+from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 from tests.test_swarm import kill_all, processes_with
 
@@ -73,9 +73,9 @@ def test_run_and_swarm_agree_under_link_faults(tmp_path):
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci, expected.traces.eci)
-    np.testing.assert_array_equal(got.accel, expected.traces.accel)
-    from orchestrator.results import summarize
+    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    from orchestrator.sim.results import summarize
 
     assert result["faults"]["total"] == summarize(expected)["faults"]["total"]
     total = result["faults"]["total"]

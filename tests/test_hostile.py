@@ -13,8 +13,8 @@ import zenoh
 from messages import keys
 from messages.schemas import Truth
 from messages.transport import Bus, client_config, next_event
-from orchestrator.runner import run_in_process
-from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
+from orchestrator.sim.runner import run_in_process
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 from tests.hostile import MUTATIONS, payload
 from tests.test_swarm import kill_all, processes_with, small
@@ -104,8 +104,8 @@ def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_p
     assert result["complete"]
     got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
-    np.testing.assert_array_equal(got.eci, expected.eci)
-    np.testing.assert_array_equal(got.accel, expected.accel)
+    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
 
     nodes = result["messaging"]["nodes"]
     for sat in scenario.survivor_ids():

@@ -22,15 +22,14 @@ from hypothesis.extra import numpy as hnp
 
 from messages import keys
 from messages.codec import MAX_ROWS, DecodeError, decode, encode
+from messages.names import NODE_ROLES, QP_PATHS
 from messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
-    QP_PATHS,
-    ROLES,
     SCHEMA_VERSION,
     TYPE_TAGS,
     Command,
-    NeighbourPlan,
+    NeighborPlan,
     NodeStats,
     RunControl,
     Sensing,
@@ -75,15 +74,15 @@ def sensings(draw) -> Sensing:
         step=draw(steps),
         sat=draw(sat_ids),
         own=draw(float_arrays((6,))),
-        neighbour_ids=ids,
-        neighbour_states=draw(float_arrays((len(ids), 6))),
+        neighbor_ids=ids,
+        neighbor_states=draw(float_arrays((len(ids), 6))),
     )
 
 
 @st.composite
-def plans(draw) -> NeighbourPlan:
+def plans(draw) -> NeighborPlan:
     np_rows = draw(st.integers(0, 40))
-    return NeighbourPlan(
+    return NeighborPlan(
         step=draw(steps), sender=draw(sat_ids), states=draw(float_arrays((np_rows, 6)))
     )
 
@@ -93,10 +92,10 @@ def commands(draw) -> Command:
     return Command(
         step=draw(steps),
         sat=draw(sat_ids),
-        accel_m_s2=draw(float_arrays((3,))),
+        accel_rtn_m_s2=draw(float_arrays((3,))),
         setpoint_theta_rad=draw(finite_floats),
         solve_s=draw(finite_floats),
-        qp_path=draw(st.sampled_from(QP_PATHS)),
+        qp_path=draw(st.sampled_from([str(p) for p in QP_PATHS])),
         plans_missing=draw(st.integers(0, UINT64_MAX)),
     )
 
@@ -108,7 +107,7 @@ def truths(draw) -> Truth:
         step=draw(steps),
         t_s=draw(finite_floats),
         ids=ids,
-        eci=draw(float_arrays((len(ids), 6))),
+        eci_m=draw(float_arrays((len(ids), 6))),
         cyl=draw(float_arrays((len(ids), 6))),
     )
 
@@ -132,7 +131,7 @@ counter_values = st.one_of(
 def node_stats(draw) -> NodeStats:
     return NodeStats(
         step=draw(steps),
-        role=draw(st.sampled_from(ROLES)),
+        role=draw(st.sampled_from([str(r) for r in NODE_ROLES])),
         node=draw(st.integers(-1, UINT64_MAX)),
         counters=draw(st.dictionaries(st.text(max_size=12), counter_values, max_size=6)),
     )
@@ -140,7 +139,7 @@ def node_stats(draw) -> NodeStats:
 
 ROUND_TRIP_STRATEGIES = {
     Sensing: sensings(),
-    NeighbourPlan: plans(),
+    NeighborPlan: plans(),
     Command: commands(),
     Truth: truths(),
     RunControl: run_controls(),
@@ -153,14 +152,14 @@ VALID = {
         step=12,
         sat=3,
         own=np.array([100.0, 0.5, -20.0, 0.01, 1e-3, 0.0]),
-        neighbour_ids=(2, 4),
-        neighbour_states=np.arange(12.0).reshape(2, 6) + 0.5,
+        neighbor_ids=(2, 4),
+        neighbor_states=np.arange(12.0).reshape(2, 6) + 0.5,
     ),
-    NeighbourPlan: NeighbourPlan(step=12, sender=3, states=np.linspace(-1, 1, 30).reshape(5, 6)),
+    NeighborPlan: NeighborPlan(step=12, sender=3, states=np.linspace(-1, 1, 30).reshape(5, 6)),
     Command: Command(
         step=12,
         sat=3,
-        accel_m_s2=np.array([1e-3, -2e-4, 0.0]),
+        accel_rtn_m_s2=np.array([1e-3, -2e-4, 0.0]),
         setpoint_theta_rad=1.25,
         solve_s=2.5e-3,
         qp_path="clarabel",
@@ -170,7 +169,7 @@ VALID = {
         step=12,
         t_s=120.0,
         ids=(0, 1, 2),
-        eci=np.arange(18.0).reshape(3, 6) * 1e6,
+        eci_m=np.arange(18.0).reshape(3, 6) * 1e6,
         cyl=np.arange(18.0).reshape(3, 6) - 9.0,
     ),
     RunControl: RunControl(step=12, action="stop", reason="all satellites on station"),
@@ -292,31 +291,31 @@ def test_extreme_finite_floats_survive_in_every_float_field_and_array(x):
         Command(
             step=UINT64_MAX,
             sat=UINT64_MAX,
-            accel_m_s2=np.full(3, x),
+            accel_rtn_m_s2=np.full(3, x),
             setpoint_theta_rad=x,
             solve_s=x,
             qp_path="fallback",
             plans_missing=UINT64_MAX,
         ),
-        Truth(step=0, t_s=x, ids=(0, UINT64_MAX), eci=np.full((2, 6), x), cyl=np.full((2, 6), x)),
+        Truth(step=0, t_s=x, ids=(0, UINT64_MAX), eci_m=np.full((2, 6), x), cyl=np.full((2, 6), x)),
         Sensing(
             step=0,
             sat=0,
             own=np.full(6, x),
-            neighbour_ids=(1,),
-            neighbour_states=np.full((1, 6), x),
+            neighbor_ids=(1,),
+            neighbor_states=np.full((1, 6), x),
         ),
-        NeighbourPlan(step=0, sender=0, states=np.full((7, 6), x)),
+        NeighborPlan(step=0, sender=0, states=np.full((7, 6), x)),
         NodeStats(step=0, role="central", node=-1, counters={"x": x}),
     ]
     for message in messages:
         assert_same_message(decode(encode(message)), message)
 
 
-def test_a_plan_with_no_rows_and_a_sensing_with_no_neighbours_survive_the_round_trip():
-    plan = NeighbourPlan(step=1, sender=2, states=np.zeros((0, 6)))
+def test_a_plan_with_no_rows_and_a_sensing_with_no_neighbors_survive_the_round_trip():
+    plan = NeighborPlan(step=1, sender=2, states=np.zeros((0, 6)))
     alone = Sensing(
-        step=1, sat=2, own=np.zeros(6), neighbour_ids=(), neighbour_states=np.zeros((0, 6))
+        step=1, sat=2, own=np.zeros(6), neighbor_ids=(), neighbor_states=np.zeros((0, 6))
     )
     assert_same_message(decode(encode(plan)), plan)
     assert_same_message(decode(encode(alone)), alone)
@@ -325,11 +324,11 @@ def test_a_plan_with_no_rows_and_a_sensing_with_no_neighbours_survive_the_round_
 def test_decoded_arrays_have_the_shapes_the_schema_implies():
     sensing = decode(encode(VALID[Sensing]))
     assert sensing.own.shape == (6,)
-    assert sensing.neighbour_states.shape == (2, 6)
-    assert decode(encode(VALID[NeighbourPlan])).states.shape == (5, 6)
-    assert decode(encode(VALID[Command])).accel_m_s2.shape == (3,)
+    assert sensing.neighbor_states.shape == (2, 6)
+    assert decode(encode(VALID[NeighborPlan])).states.shape == (5, 6)
+    assert decode(encode(VALID[Command])).accel_rtn_m_s2.shape == (3,)
     truth = decode(encode(VALID[Truth]))
-    assert truth.eci.shape == truth.cyl.shape == (3, 6)
+    assert truth.eci_m.shape == truth.cyl.shape == (3, 6)
 
 
 # 2. expect ----------------------------------------------------------------------------------
@@ -382,7 +381,7 @@ def test_trailing_bytes_after_a_valid_payload_are_rejected(cls):
 
 @TYPES
 @pytest.mark.parametrize(
-    "version", [0, 2, -1, SCHEMA_VERSION + 1, "1", b"\x01", None, 1.5, [1]], ids=repr
+    "version", [0, 1, -1, SCHEMA_VERSION + 1, "1", b"\x01", None, 1.5, [1]], ids=repr
 )
 def test_a_wrong_schema_version_is_rejected(cls, version):
     assert_rejected(mutated(VALID[cls], v=version))
@@ -440,7 +439,7 @@ BAD_FLOATS = ["1.0", b"1.0", True, False, None, [1.0], float("nan"), float("inf"
 WRONG_FIELD_VALUES = (
     [(cls, "step", v) for cls in KNOWN_TYPES for v in BAD_COUNTS]
     + [(Sensing, "sat", v) for v in BAD_COUNTS]
-    + [(NeighbourPlan, "sender", v) for v in BAD_COUNTS]
+    + [(NeighborPlan, "sender", v) for v in BAD_COUNTS]
     + [(Command, "sat", v) for v in BAD_COUNTS]
     + [(Command, "plans_missing", v) for v in BAD_COUNTS]
     + [(Command, "setpoint_theta_rad", v) for v in BAD_FLOATS]
@@ -457,7 +456,7 @@ WRONG_FIELD_VALUES = (
     + [(NodeStats, "counters", v) for v in [[], ["sent", 1], None, "sent", 3, b"\x80"]]
     + [
         (cls, name, v)
-        for cls, name in [(Sensing, "neighbour_ids"), (Truth, "ids")]
+        for cls, name in [(Sensing, "neighbor_ids"), (Truth, "ids")]
         for v in [None, "012", b"\x00\x01\x02", 3, {"0": 1}]
     ]
 )
@@ -479,12 +478,12 @@ def test_a_field_of_the_wrong_type_or_range_is_rejected(cls, name, value):
     [[2, -1], [2, True], [2, 4.0], [2, "4"], [2, None], [2, [4]]],
     ids=repr,
 )
-def test_malformed_neighbour_ids_are_rejected(ids):
-    assert_rejected(mutated(VALID[Sensing], neighbour_ids=ids))
+def test_malformed_neighbor_ids_are_rejected(ids):
+    assert_rejected(mutated(VALID[Sensing], neighbor_ids=ids))
 
 
 def test_duplicate_ids_are_rejected():
-    assert_rejected(mutated(VALID[Sensing], neighbour_ids=[2, 2]))
+    assert_rejected(mutated(VALID[Sensing], neighbor_ids=[2, 2]))
     assert_rejected(mutated(VALID[Truth], ids=[0, 1, 1]))
     assert_rejected(mutated(VALID[Truth], ids=[7, 7, 7]))
 
@@ -514,7 +513,7 @@ def test_arrays_with_the_wrong_number_of_values_for_their_shape_are_rejected(cls
     raw = body_of(VALID[cls])[name]
     raw = raw[: 8 * delta] if delta < 0 else raw + np.zeros(delta).tobytes()
     payload = mutated(VALID[cls], **{name: raw})
-    if cls is NeighbourPlan and delta % 6 == 0:
+    if cls is NeighborPlan and delta % 6 == 0:
         # a plan carries any number of whole rows: one row more or less is a valid plan
         assert decode(payload).states.shape == (5 + delta // 6, 6)
     else:
@@ -529,28 +528,28 @@ def test_arrays_with_the_wrong_number_of_values_for_their_shape_are_rejected(cls
 )
 def test_arrays_sent_as_anything_but_their_float64_bytes_are_rejected(cls, name, value):
     payload = mutated(VALID[cls], **{name: value})
-    if cls is NeighbourPlan and value == b"":
+    if cls is NeighborPlan and value == b"":
         assert decode(payload).states.shape == (0, 6)  # a plan of no rows is a valid plan
     else:
         assert_rejected(payload)
 
 
-def test_neighbour_state_rows_must_match_the_neighbour_ids():
+def test_neighbor_state_rows_must_match_the_neighbor_ids():
     sensing = VALID[Sensing]
-    rows = sensing.neighbour_states
-    assert_rejected(mutated(sensing, neighbour_ids=[2, 4, 6]))
-    assert_rejected(mutated(sensing, neighbour_ids=[2]))
-    assert_rejected(mutated(sensing, neighbour_ids=[]))
-    assert_rejected(mutated(sensing, neighbour_states=rows[:1].tobytes()))
-    assert_rejected(mutated(sensing, neighbour_states=np.vstack([rows, rows]).tobytes()))
-    assert_rejected(mutated(sensing, neighbour_states=rows.T.reshape(3, 4).tobytes()[:-16]))
+    rows = sensing.neighbor_states
+    assert_rejected(mutated(sensing, neighbor_ids=[2, 4, 6]))
+    assert_rejected(mutated(sensing, neighbor_ids=[2]))
+    assert_rejected(mutated(sensing, neighbor_ids=[]))
+    assert_rejected(mutated(sensing, neighbor_states=rows[:1].tobytes()))
+    assert_rejected(mutated(sensing, neighbor_states=np.vstack([rows, rows]).tobytes()))
+    assert_rejected(mutated(sensing, neighbor_states=rows.T.reshape(3, 4).tobytes()[:-16]))
 
 
 def test_truth_arrays_must_have_one_row_per_id():
     truth = VALID[Truth]
     assert_rejected(mutated(truth, ids=[0, 1]))
     assert_rejected(mutated(truth, ids=[0, 1, 2, 3]))
-    assert_rejected(mutated(truth, eci=truth.eci[:2].tobytes()))
+    assert_rejected(mutated(truth, eci_m=truth.eci_m[:2].tobytes()))
     assert_rejected(mutated(truth, cyl=np.vstack([truth.cyl, truth.cyl[:1]]).tobytes()))
 
 
@@ -608,9 +607,9 @@ def test_a_huge_declared_size_inside_a_valid_looking_message_is_rejected(header)
 
 def test_more_rows_or_ids_than_the_limit_are_rejected():
     too_many = MAX_ROWS + 1
-    assert_rejected(mutated(VALID[NeighbourPlan], states=np.zeros((too_many, 6)).tobytes()))
+    assert_rejected(mutated(VALID[NeighborPlan], states=np.zeros((too_many, 6)).tobytes()))
     assert_rejected(mutated(VALID[Truth], ids=list(range(too_many))))
-    assert_rejected(mutated(VALID[Sensing], neighbour_ids=list(range(too_many))))
+    assert_rejected(mutated(VALID[Sensing], neighbor_ids=list(range(too_many))))
 
 
 msgpack_values = st.recursive(
@@ -801,7 +800,7 @@ ids_upto_a_million = st.integers(0, 10**6)
     sat=ids_upto_a_million,
     other=ids_upto_a_million,
     node=st.one_of(st.just(-1), ids_upto_a_million),
-    role=st.sampled_from(ROLES),
+    role=st.sampled_from([str(r) for r in NODE_ROLES]),
 )
 def test_sat_of_and_last_int_invert_the_key_builders(run, sat, other, node, role):
     assert keys.check_run(run) == run

@@ -12,9 +12,9 @@ import pytest
 
 from agents.protocol import RESEND_EVERY_S, AgentConfig, AgentProtocol
 from messages.links import LinkFaults
-from messages.schemas import NeighbourPlan, Sensing
-from orchestrator.runner import make_plant, run_in_process
-from orchestrator.scenario import Scenario
+from messages.schemas import NeighborPlan, Sensing
+from orchestrator.sim.runner import make_plant, run_in_process
+from orchestrator.sim.scenario import Scenario
 
 
 def scenario(drop: float = 0.0) -> Scenario:
@@ -75,7 +75,7 @@ def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
                 assert now < 5.0, "an agent waited for a plan that never comes"
                 for o in agents[sat].poll(now):
                     if o.kind == "cmd":
-                        accel[k, col[sat]] = o.message.accel_m_s2
+                        accel[k, col[sat]] = o.message.accel_rtn_m_s2
                         undecided.discard(sat)
                     else:
                         in_flight.append(o)
@@ -87,7 +87,7 @@ def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
 @pytest.mark.parametrize("seed", [0, 1])
 def test_any_delivery_order_gives_the_in_process_runs_commands(drop, seed):
     s = scenario(drop)
-    expected = run_in_process(s).traces.accel
+    expected = run_in_process(s).traces.accel_rtn_m_s2
     got = shuffled_network_run(s, seed)
     np.testing.assert_array_equal(got, expected)
 
@@ -109,14 +109,14 @@ def sense(agent: AgentProtocol, k: int, now: float = 0.0) -> list:
 
 
 def plan_from(agent: AgentProtocol, sender: int, k: int) -> None:
-    agent.on_plan(NeighbourPlan(k, sender, np.zeros((64, 6))), sender)
+    agent.on_plan(NeighborPlan(k, sender, np.zeros((64, 6))), sender)
 
 
 def decided(out) -> bool:
     return any(o.kind == "cmd" for o in out)
 
 
-def test_step_one_waits_for_both_neighbours_plans_until_the_plan_wait():
+def test_step_one_waits_for_both_neighbors_plans_until_the_plan_wait():
     agent = one_agent()
     sense(agent, 0)
     assert decided(agent.poll(0.0)), "nothing is due at step 0"
@@ -126,7 +126,7 @@ def test_step_one_waits_for_both_neighbours_plans_until_the_plan_wait():
     assert decided(agent.poll(15.0)) and agent.counts["plan_timeouts"] == 1
 
 
-def test_a_dead_neighbour_is_not_waited_for():
+def test_a_dead_neighbor_is_not_waited_for():
     agent = one_agent()
     sense(agent, 0)
     agent.poll(0.0)
@@ -184,8 +184,8 @@ def test_the_simulated_swarm_equals_the_in_process_run(kind, seed):
     expected = run_in_process(s).traces
     plant = SimulatedSwarm(s, seed).run()
     assert plant.status == "complete" and plant.missed.sum() == 0
-    np.testing.assert_array_equal(plant.traces.accel, expected.accel)
-    np.testing.assert_array_equal(plant.traces.eci, expected.eci)
+    np.testing.assert_array_equal(plant.traces.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    np.testing.assert_array_equal(plant.traces.eci_m, expected.eci_m)
     np.testing.assert_array_equal(plant.traces.qp_path, expected.qp_path)
     assert plant.rejoined_sats == ([4] if kind != "centmpc" else [])
 
@@ -204,7 +204,7 @@ def misses_after_a_lost_plan(plan_wait_s: float) -> np.ndarray:
 
 def test_a_plan_wait_longer_than_the_deadline_locks_the_ring_in_alternation():
     """The flaw behind the rule: 3 waits past the deadline for the lost plan and skips a
-    step, so its neighbours wait for a plan 3 never made, miss, skip, and so on round the
+    step, so its neighbors wait for a plan 3 never made, miss, skip, and so on round the
     ring, for good."""
     per_step = misses_after_a_lost_plan(plan_wait_s=10.0)
     assert per_step[:4].sum() == 0 and (per_step[-6:] > 0).all(), per_step

@@ -13,7 +13,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE_PACKAGES = ("agents", "plant")
-CORE_MESSAGES = ("messages.schemas", "messages.links", "messages.keys", "messages.liveness")
+CORE_MESSAGES = (
+    "messages.schemas", "messages.links", "messages.keys", "messages.liveness", "messages.names",
+)  # fmt: skip
 
 
 def is_adapter(name: str) -> bool:
@@ -114,7 +116,7 @@ def test_ruff_bans_file_and_process_io_in_the_core():
 
 
 def test_the_agent_controller_never_receives_the_ring_size():
-    """decide() takes own state, sensed neighbours and plans: nothing that counts the ring."""
+    """decide() takes own state, sensed neighbors and plans: nothing that counts the ring."""
     import inspect
 
     from agents.controllers import LocalController

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from agents.model import THETA
-from agents.qp import CLARABEL, FALLBACK, UNCONSTRAINED, LocalQP, ScaledModel, clarabel_settings
+from agents.qp import LocalQP, ScaledModel, clarabel_settings
+from messages.names import QpPath
 from tests.qp_oracle import kkt_violation, local_problem, objective, solve_box_qp
 
 
@@ -41,15 +42,17 @@ def test_local_qp_matches_daqp_on_hard_random_cases(params, local_qp, rng):
         sol = local_qp.solve(x0, offset)
         v = sol.v.ravel()
         paths.append(sol.path)
-        assert sol.path != FALLBACK, f"case {k}: solver status {sol.status}"
+        assert sol.path != QpPath.FALLBACK, f"case {k}: solver status {sol.status}"
         assert np.max(np.abs(v)) <= 1.0
         j_ours, j_ref = objective(h, f, v), objective(h, f, expected)
         assert j_ours - j_ref <= 1e-6 * max(1.0, abs(j_ref)), f"case {k}: {j_ours} vs {j_ref}"
         assert kkt_violation(h, f, v) < 1e-4, f"case {k}"
         assert np.max(np.abs(v - expected)) < 1e-3, f"case {k}"
         saturated_both_signs += bool(np.any(expected > 0.999) and np.any(expected < -0.999))
-    assert paths.count(CLARABEL) >= 60, "the hard cases must exercise the interior-point path"
-    assert paths.count(UNCONSTRAINED) >= 5, "and some must be box-free"
+    assert paths.count(QpPath.CLARABEL) >= 60, (
+        "the hard cases must exercise the interior-point path"
+    )
+    assert paths.count(QpPath.UNCONSTRAINED) >= 5, "and some must be box-free"
     assert saturated_both_signs >= 20
 
 
@@ -58,7 +61,7 @@ def test_box_free_solution_equals_the_closed_form(params, local_qp):
     offset = 2e-4
     h, f = local_problem(params, x0, x0[THETA] + offset)
     sol = local_qp.solve(x0, offset)
-    assert sol.path == UNCONSTRAINED
+    assert sol.path == QpPath.UNCONSTRAINED
     np.testing.assert_allclose(sol.v.ravel(), np.linalg.solve(h, -f), rtol=1e-7, atol=1e-9)
 
 
@@ -67,7 +70,7 @@ def test_clarabel_alone_agrees_with_the_box_free_path_when_nothing_saturates(par
     s0 = local_qp.model.to_scaled(x0)
     fast = local_qp.solve(x0, -1e-4)
     slow = local_qp.solve_clarabel(s0, -1e-4)
-    assert fast.path == UNCONSTRAINED and slow.path == CLARABEL
+    assert fast.path == QpPath.UNCONSTRAINED and slow.path == QpPath.CLARABEL
     np.testing.assert_allclose(slow.v, fast.v, atol=1e-6)
 
 
@@ -77,7 +80,7 @@ def test_solver_failure_falls_back_to_the_clipped_box_free_minimiser(params):
     qp = LocalQP(ScaledModel(params), settings)
     x0 = np.array([20e3, 0.0, 0.0, 5.0, 0.0, 0.0])
     sol = qp.solve(x0, 0.2)
-    assert sol.path == FALLBACK
+    assert sol.path == QpPath.FALLBACK
     assert sol.status != "Solved"
     free = qp.gain @ np.append(qp.model.to_scaled(x0), 0.2)
     np.testing.assert_array_equal(sol.v.ravel(), np.clip(free, -1, 1))

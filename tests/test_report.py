@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.report import (
+from orchestrator.cli.sweep import main as cli_main
+from orchestrator.experiments.report import (
     angular_difference_deg,
     input_per_satellite,
     write_report,
 )
-from orchestrator.sweep import SweepParams, run_sweep
-from orchestrator.sweep_cli import main as cli_main
+from orchestrator.experiments.sweep import SweepParams, run_sweep
 
 PARAMS = SweepParams(
     scenarios=2, neighbors=(2, 4), controllers=("centmpc", "fd-mpc", "dmpc-is"),

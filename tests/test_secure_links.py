@@ -287,7 +287,7 @@ def test_an_agent_cannot_put_sensing_truth_or_others_plans(net):
         keys.inbox(RUN, 5, 4),  # a plan in agent-4's name
     ]
     sense5, truth = (keys.sense(RUN, 5), b"plant"), (keys.truth(RUN), b"plant")
-    plan = (keys.inbox(RUN, 5, 3), b"agent-3")  # its own plan to a neighbour: allowed
+    plan = (keys.inbox(RUN, 5, 3), b"agent-3")  # its own plan to a neighbor: allowed
 
     def puts():
         for key in forged:

@@ -14,10 +14,10 @@ from messages import keys
 from messages.schemas import Command
 from messages.security import client_auth
 from messages.transport import Bus, client_config
-from orchestrator.runner import run_in_process
-from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
+from orchestrator.sim.runner import run_in_process
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
-from tests.test_cli import ringmpc
+from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_swarm import kill_all, port_open, processes_with, small
 
 
@@ -36,7 +36,7 @@ class Rogue(threading.Thread):
         with zenoh.open(client_config(self.swarm.endpoint, extra)) as session:
             bus = Bus(session)
             bogus = Command(
-                step=999_999, sat=4, accel_m_s2=np.full(3, 1e-3), setpoint_theta_rad=0.0,
+                step=999_999, sat=4, accel_rtn_m_s2=np.full(3, 1e-3), setpoint_theta_rad=0.0,
                 solve_s=0.0, qp_path="clarabel",
             )  # fmt: skip
             while not self.done.is_set():
@@ -74,8 +74,8 @@ def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
     # ... and the secured run is the in-process run, bit for bit
     got, _ = load_traces(swarm.out_dir / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
-    np.testing.assert_array_equal(got.eci, expected.eci)
-    np.testing.assert_array_equal(got.accel, expected.accel)
+    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
     # the credentials are nowhere in the run folder and their directory is gone
     passwords = [swarm.credentials.password(u).encode() for u in swarm.credentials.users]
     for path in swarm.out_dir.rglob("*"):
@@ -83,7 +83,7 @@ def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
             data = path.read_bytes()
             assert not any(p in data for p in passwords), f"a password in {path}"
     assert not any(p.encode() in repr(result).encode() for p in map(bytes.decode, passwords))
-    assert swarm.secret_dir is not None and not __import__("os").path.exists(swarm.secret_dir)
+    assert swarm.secured is not None and not __import__("os").path.exists(swarm.secured.dir)
     assert not port_open(int(swarm.endpoint.rsplit(":", 1)[1]))
 
 
@@ -95,7 +95,7 @@ def test_the_secured_swarm_equals_the_in_process_run(tmp_path, kind):
     assert result["complete"] and result["messaging"]["rejected"] == 0
     got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
-    np.testing.assert_array_equal(got.eci, expected.eci)
+    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
     assert result["messaging"]["nodes"]["viewer-0"]["truths"] == 13, "the viewer may watch"
 
 

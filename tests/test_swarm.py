@@ -22,9 +22,9 @@ from agents.params import MpcParams
 from messages import keys
 from messages.schemas import Truth
 from messages.transport import Bus, client_config, free_loopback_port, next_event, router_config
-from orchestrator.runner import run_in_process, world_spec
-from orchestrator.scenario import Scenario
-from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
+from orchestrator.sim.runner import run_in_process, world_spec
+from orchestrator.sim.scenario import Scenario
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,9 +119,11 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         got, meta = load_traces(tmp_path / kind / "swarm_traces.npz")
         assert meta["steps_completed"] == scenario.run.steps
         np.testing.assert_allclose(
-            got.eci[-1][:, :3], expected.traces.eci[-1][:, :3], rtol=0, atol=1e-9
+            got.eci_m[-1][:, :3], expected.traces.eci_m[-1][:, :3], rtol=0, atol=1e-9
         )
-        np.testing.assert_allclose(got.accel, expected.traces.accel, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2, rtol=0, atol=1e-15
+        )
         ref = json.loads(json.dumps(_metrics(expected)))
         for name in ("mean", "max"):
             assert result["position_error_km"][name] == pytest.approx(ref["pe"][name], rel=1e-9)
@@ -140,7 +142,7 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
 
 
 def _metrics(out):
-    from orchestrator.results import summarize
+    from orchestrator.sim.results import summarize
 
     s = summarize(out)
     return {
@@ -162,13 +164,13 @@ def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
         assert result["complete"] is True
         assert msg["deadline_misses"] == 3
         assert msg["deadline_misses_per_sat"] == {"0": 0, "1": 0, "2": 0, "3": 3, "5": 0}
-        from orchestrator.results import read_traces
+        from orchestrator.sim.results import read_traces
 
         tr = read_traces(tmp_path / "run" / "traces.csv")
         silent = (tr["sat"] == 3) & (tr["step"] >= 2) & (tr["step"] < 5)
         assert set(tr["qp_path"][silent]) == {"missing"}
         assert np.all(tr["a_rho_m_s2"][silent] == 0) and np.all(tr["a_t_m_s2"][silent] == 0)
-        # its neighbours waited for its plan, then did without
+        # its neighbors waited for its plan, then did without
         assert msg["nodes"]["agent-2"]["plan_timeouts"] >= 1
     finally:
         kill_all(processes_with(run_id))

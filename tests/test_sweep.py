@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.scenario import Scenario
-from orchestrator.sweep import (
+from orchestrator.cli.sweep import main as sweep_main
+from orchestrator.experiments.sweep import (
     RunSpec,
     SweepError,
     SweepParams,
@@ -23,7 +23,7 @@ from orchestrator.sweep import (
     read_result,
     run_dir,
 )
-from orchestrator.sweep_cli import main as sweep_main
+from orchestrator.sim.scenario import Scenario
 
 SMALL = SweepParams(
     scenarios=3, neighbors=(2, 4), controllers=("fd-mpc", "dmpc-is"), satellites=12,
@@ -135,7 +135,7 @@ TINY = SweepParams(2, (2, 4), ("fd-mpc", "centmpc"), 8, 1, 24, 0)
 
 def _start_sweep(out: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "orchestrator.sweep_cli", "sweep", *TINY_FLAGS, "--out", str(out)],
+        [sys.executable, "-m", "orchestrator.cli.sweep", "sweep", *TINY_FLAGS, "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,  # its own process group: the pool workers die with it
@@ -193,7 +193,7 @@ def test_a_killed_sweep_resumes_without_redoing_completed_runs(tmp_path):
     assert 1 <= len(before) < 8, "the kill should land mid-sweep"
     half = _fake_half_written_run(out, before)
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator.sweep_cli", "sweep", *TINY_FLAGS, "--out", str(out)],
+        [sys.executable, "-m", "orchestrator.cli.sweep", "sweep", *TINY_FLAGS, "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -277,7 +277,7 @@ def test_a_sweep_without_out_is_a_usage_error(capsys):
 def test_the_command_line_reports_bad_flags_in_one_line_as_a_real_process(tmp_path):
     out = tmp_path / "never"
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator.sweep_cli", "sweep", "--neighbors", "5",
+        [sys.executable, "-m", "orchestrator.cli.sweep", "sweep", "--neighbors", "5",
          "--out", str(out)],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip

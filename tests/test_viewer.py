@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -12,7 +10,8 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from orchestrator.results import read_traces
+from orchestrator.sim.results import read_traces
+from tests.cli_main import ringmpc_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPECTED_ENTITIES = {
@@ -26,10 +25,7 @@ FLAGS = ["--sats", "8", "--deorbit-ids", "2,5", "--steps", "6", "--controller", 
 
 
 def ringmpc(*args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        capture_output=True, text=True, timeout=180, cwd=ROOT, env=env,
-    )  # fmt: skip
+    return ringmpc_in_process(*args, cwd=ROOT, env=env)
 
 
 def read_recording(path: Path) -> dict[str, dict]:

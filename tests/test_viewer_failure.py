@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.runner import run_in_process
-from orchestrator.scenario import Scenario
-from orchestrator.swarm import Swarm, SwarmOptions, run_swarm
+from orchestrator.sim.runner import run_in_process
+from orchestrator.sim.scenario import Scenario
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from tests.test_swarm import kill_all, processes_with
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +51,7 @@ def warnings(stderr: str) -> list[str]:
 def assert_complete_without_the_viewer(result, scenario, steps, reason, stderr) -> None:
     """The run went to the end, says why its viewer failed, warned once, and its metrics are
     those of a run without a viewer."""
-    from orchestrator.results import summarize
+    from orchestrator.sim.results import summarize
 
     assert result["complete"] is True
     assert result["messaging"]["steps_completed"] == steps
@@ -77,7 +77,7 @@ def test_run_with_a_viewer_that_cannot_record_still_writes_complete_results(tmp_
     assert viewer["status"] == "failed" and "Failed to create file" in viewer["reason"]
     assert viewer["recording_complete"] is False
     expected = run_in_process(small(6))
-    from orchestrator.results import summarize
+    from orchestrator.sim.results import summarize
 
     assert metrics(result) == pytest.approx(metrics(summarize(expected)), rel=1e-12)
 

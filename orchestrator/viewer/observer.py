@@ -17,15 +17,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
+from messages.names import ViewerMode
 from messages.transport import free_loopback_port
 from plant.protocol import WorldSpec
-
-VIEWER_MODES = ("none", "save", "spawn", "serve")
 
 
 @dataclass(frozen=True)
 class ViewerNodeConfig:
-    """The swarm's viewer process (orchestrator/viewer_node.py), in its config file."""
+    """The swarm's viewer process (orchestrator/viewer/node.py), in its config file."""
 
     world: WorldSpec
     save: str | None = None  # recording path (.rrd)
@@ -87,23 +86,25 @@ def _wait_port(port: int, timeout_s: float = 15.0) -> bool:
 
 def prepare(mode: str, out_dir: Path) -> ViewerTarget:
     """Start what the mode needs (nothing is started for none and save)."""
-    if mode == "none":
+    if mode == ViewerMode.NONE:
         return ViewerTarget(mode)
     target = ViewerTarget(mode, save_path=out_dir / RECORDING)
-    if mode == "save":
+    if mode == ViewerMode.SAVE:
         return target
     cli = rerun_cli()
     if cli is None:
         target.note = "no rerun viewer executable found; the recording is saved instead"
         return target
-    if mode == "spawn" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if mode == ViewerMode.SPAWN and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
         target.note = (
             f"no display for the native viewer (DISPLAY unset); recording saved to "
             f"{target.save_path} (open it later with: ringmpc view {out_dir})"
         )
         return target
     port = free_loopback_port()
-    if mode == "spawn":
+    if mode == ViewerMode.SPAWN:
         args = [cli, "--port", str(port), "--expect-data-soon"]
     else:
         web = free_loopback_port()
@@ -128,7 +129,7 @@ def prepare(mode: str, out_dir: Path) -> ViewerTarget:
 
 def keep_serving(target: ViewerTarget) -> None:
     """After a run with --viewer serve: keep the web viewer up until Ctrl-C (terminals only)."""
-    if target.mode != "serve" or target.server is None or not sys.stdin.isatty():
+    if target.mode != ViewerMode.SERVE or target.server is None or not sys.stdin.isatty():
         return
     print(f"serving {target.web_url} ; Ctrl-C to stop", file=sys.stderr)
     try:
@@ -152,8 +153,8 @@ def viewer_report(
     """result.json's ``viewer`` section: the viewer is an observer, so its failure is reported
     here, never turned into a failed run. The recording is complete when every step's truth
     made it in (``steps_expected`` = steps simulated + the final state)."""
-    if mode == "none":
-        return {"mode": "none", "status": "off"}
+    if mode == ViewerMode.NONE:
+        return {"mode": ViewerMode.NONE, "status": "off"}
     return {
         "mode": mode,
         "status": "ok" if failure is None else "failed",

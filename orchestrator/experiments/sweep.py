@@ -1,10 +1,10 @@
 """Sweeps: the paper's design (Sec. 4.5) as a pure grid expansion plus a resumable runner.
 
 Scenario j draws its deorbited set from seed ``seed + j`` and keeps that initial condition
-across every neighbour count p and controller, so a change of p or controller is the only
+across every neighbor count p and controller, so a change of p or controller is the only
 difference between two runs of one scenario. Each run has its own folder,
 ``runs/<controller>-p<P>-s<j>/``; a run is complete iff its ``result.json`` exists and
-names the expected controller, neighbours and seed (``write_run`` writes it last, atomically),
+names the expected controller, neighbors and seed (``write_run`` writes it last, atomically),
 so a killed sweep resumes where it stopped and never reads a half-written run.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS
-from orchestrator.scenario import Scenario, ScenarioError, neighbors_ok
+from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
@@ -153,8 +153,8 @@ def read_result(folder: Path, spec: RunSpec) -> dict | None:
 
 def execute_run(spec: RunSpec, out_dir: str) -> str:
     """Run one spec into its folder, from scratch (pool worker entry point); returns its name."""
-    from orchestrator.results import write_run
-    from orchestrator.runner import run_in_process
+    from orchestrator.sim.results import write_run
+    from orchestrator.sim.runner import run_in_process
 
     folder = run_dir(Path(out_dir), spec)
     if folder.exists():

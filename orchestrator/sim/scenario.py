@@ -295,7 +295,7 @@ def validate(s: Scenario) -> None:
 
 
 def neighbors_ok(p) -> bool:
-    """The one rule for a neighbour count (the scenario's and each of a sweep's)."""
+    """The one rule for a neighbor count (the scenario's and each of a sweep's)."""
     return isinstance(p, int) and p >= 2 and p % 2 == 0
 
 

@@ -9,12 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.qp import FALLBACK
-from orchestrator.metrics import input_totals, position_error_km, timing_stats
-from orchestrator.runner import RunOutput
-from plant.record import PATH_CODES
+from messages.names import PATH_CODES, PATH_NAMES, QpPath
+from orchestrator.sim.metrics import input_totals, position_error_km, timing_stats
+from orchestrator.sim.runner import RunOutput
 
-PATH_NAMES = {code: name for name, code in PATH_CODES.items()}
 TRACE_COLUMNS = (
     "step", "t_s", "sat",
     "rho_m", "theta_rad", "z_m", "rho_dot_m_s", "theta_dot_rad_s", "z_dot_m_s",
@@ -29,7 +27,7 @@ def summarize(out: RunOutput) -> dict:
     s, tr = out.scenario, out.traces
     kind = s.controller.kind
     dt_s = s.controller.dt_s
-    total_input, delta_v = input_totals(tr.accel, dt_s)
+    total_input, delta_v = input_totals(tr.accel_rtn_m_s2, dt_s)
     # CentMPC solves one joint QP per step; the local controllers one per satellite and step.
     per_qp = tr.step_solve_s if kind == "centmpc" else tr.solve_s.ravel()
     paths = tr.qp_path[:, :1] if kind == "centmpc" else tr.qp_path
@@ -46,7 +44,7 @@ def summarize(out: RunOutput) -> dict:
         "steps": tr.steps,  # as simulated (a stopped swarm has fewer)
         "dt_s": dt_s,
         "position_error_km": position_error_km(
-            tr.eci[-1][ring, :3], tr.cyl[-1][ring, 1], s.reference_orbit().radius_m
+            tr.eci_m[-1][ring, :3], tr.cyl[-1][ring, 1], s.reference_orbit().radius_m
         ),
         "total_input": total_input,
         "delta_v_m_s": delta_v,
@@ -55,7 +53,7 @@ def summarize(out: RunOutput) -> dict:
         "qp": {
             "solves": int(per_qp.size),
             **timing_stats(per_qp),
-            "failures": counts[FALLBACK],
+            "failures": counts[QpPath.FALLBACK],
             "paths": counts,
         },
         "plans_missing": int(np.sum(tr.plans_missing)),
@@ -89,7 +87,7 @@ def write_traces(path: Path, out: RunOutput) -> None:
         for k in range(tr.steps + 1):
             last = k == tr.steps
             for col, sat in enumerate(tr.ids):
-                cmd = nan3 if last else tr.accel[k, col].tolist()
+                cmd = nan3 if last else tr.accel_rtn_m_s2[k, col].tolist()
                 extra = (
                     [float("nan"), float("nan"), "", 0]
                     if last
@@ -106,7 +104,7 @@ def write_traces(path: Path, out: RunOutput) -> None:
                         k * dt_s,
                         sat,
                         *tr.cyl[k, col].tolist(),
-                        *tr.eci[k, col].tolist(),
+                        *tr.eci_m[k, col].tolist(),
                         *cmd,
                         *extra,
                     ]

@@ -9,32 +9,33 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from orchestrator.argtypes import endpoint, integer
+from messages.names import Role, ViewerMode
+from orchestrator.cli.argtypes import endpoint, integer
 
-ROLES = ("plant", "agent", "viewer")
+ROLES = (Role.PLANT, Role.AGENT, Role.VIEWER)
 
 
 def add_node_parsers(sub) -> None:
     for role, text in (
-        ("plant", "the plant node: clock, truth and the dynamics of every satellite"),
-        ("agent", "one spacecraft node (claims a satellite when --sat is not given)"),
-        ("viewer", "the Rerun recorder node"),
+        (Role.PLANT, "the plant node: clock, truth and the dynamics of every satellite"),
+        (Role.AGENT, "one spacecraft node (claims a satellite when --sat is not given)"),
+        (Role.VIEWER, "the Rerun recorder node"),
     ):
         p = sub.add_parser(role, help=text)
         p.add_argument("--scenario", type=Path, required=True, metavar="FILE.toml")
         p.add_argument("--run", required=True, help="run id shared by every node of the swarm")
         p.add_argument("--connect", type=endpoint, required=True, metavar="tcp/HOST:PORT")
-        if role == "agent":
+        if role == Role.AGENT:
             p.add_argument("--sat", type=integer, metavar="ID", help="default: claim one")
         else:
             p.add_argument("--out", type=Path, required=True, metavar="DIR")
-        if role in ("plant", "agent"):
+        if role in (Role.PLANT, Role.AGENT):
             p.add_argument(
                 "--deadline-s", type=float, default=30.0, metavar="S",
                 help="the plant's wait for a step's commands; give every node the same (an "
-                "agent waits for its neighbours' plans at most half of it)",
+                "agent waits for its neighbors' plans at most half of it)",
             )  # fmt: skip
-        if role == "plant":
+        if role == Role.PLANT:
             p.add_argument("--ready-s", type=float, default=600.0, metavar="S")
             p.add_argument("--expect-viewer", action="store_true", help="wait for a viewer too")
         p.set_defaults(func=cmd_node, role=role)
@@ -43,7 +44,7 @@ def add_node_parsers(sub) -> None:
 def scenario_and_run(args):
     """--scenario loaded and --run checked; raises ScenarioError naming the option."""
     from messages import keys
-    from orchestrator.scenario import ScenarioError, load_scenario
+    from orchestrator.sim.scenario import ScenarioError, load_scenario
 
     scenario = load_scenario(args.scenario)
     try:
@@ -54,28 +55,32 @@ def scenario_and_run(args):
 
 def cmd_node(args) -> int:
     """The node's typed configuration, built from the scenario as the swarm builds it."""
-    from orchestrator.swarm_nodes import SwarmNodes, SwarmOptions
+    from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
 
     scenario, run = scenario_and_run(args)
     out = getattr(args, "out", None) or Path(".")
-    viewer = "save" if args.role == "viewer" or getattr(args, "expect_viewer", False) else "none"
+    viewer = (
+        ViewerMode.SAVE
+        if args.role == Role.VIEWER or getattr(args, "expect_viewer", False)
+        else ViewerMode.NONE
+    )
     options = SwarmOptions(
         deadline_s=getattr(args, "deadline_s", 30.0),
         ready_s=getattr(args, "ready_s", 600.0),
         viewer=viewer,
     )
     nodes = SwarmNodes(scenario, out, options, run)
-    if args.role == "plant":
+    if args.role == Role.PLANT:
         out.mkdir(parents=True, exist_ok=True)
         from plant.node import run_plant
 
         return run_plant(nodes.plant_config(), run, args.connect)
-    if args.role == "viewer":
+    if args.role == Role.VIEWER:
         out.mkdir(parents=True, exist_ok=True)
-        from orchestrator.viewer_node import run_viewer
-        from orchestrator.viewing import ViewerTarget
+        from orchestrator.viewer.node import run_viewer
+        from orchestrator.viewer.observer import ViewerTarget
 
-        nodes.viewer = ViewerTarget("save", save_path=out / "recording.rrd")
+        nodes.viewer = ViewerTarget(ViewerMode.SAVE, save_path=out / "recording.rrd")
         return run_viewer(nodes.viewer_config(), run, args.connect)
     if scenario.controller.kind == "centmpc":  # the one controller is the ground station
         from agents.central_node import run_central

@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from agents.controllers import CONTROLLERS
-from orchestrator.argtypes import (
+from messages.names import Exit, ViewerMode
+from orchestrator.cli.argtypes import (
     at_least,
     crash_spec,
     deorbit_spec,
@@ -18,21 +19,11 @@ from orchestrator.argtypes import (
     number,
     positive_float,
 )
-from orchestrator.credentials_cli import add_credentials_parser
-from orchestrator.node_cli import add_node_parsers
-from orchestrator.scenario import Scenario, ScenarioError, load_scenario
-from orchestrator.sweep_cli import add_report_parser, add_sweep_parser
-
-VIEWER_MODES = ("none", "save", "spawn", "serve")  # orchestrator.viewing (kept light to import)
-
-EXIT_USAGE = 2
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports errors as one line (no usage dump) and exits with status 2."""
-
-    def error(self, message: str):  # noqa: D102 - argparse hook
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+from orchestrator.cli.credentials import add_credentials_parser
+from orchestrator.cli.nodes import add_node_parsers
+from orchestrator.cli.parsing import OneLineParser
+from orchestrator.cli.sweep import add_report_parser, add_sweep_parser
+from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 
 
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
@@ -151,10 +142,10 @@ def default_out(scenario: Scenario, verb: str) -> Path:
 
 
 def cmd_run(args) -> int:
-    from orchestrator.progress import step_progress
-    from orchestrator.results import human_summary, write_run
-    from orchestrator.runner import run_in_process
-    from orchestrator.viewing import keep_serving, viewer_report
+    from orchestrator.cli.progress import step_progress
+    from orchestrator.sim.results import human_summary, write_run
+    from orchestrator.sim.runner import run_in_process
+    from orchestrator.viewer.observer import keep_serving, viewer_report
 
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "run")
@@ -183,16 +174,16 @@ def cmd_run(args) -> int:
 def open_view(mode: str, scenario: Scenario, out_dir: Path):
     """(GuardedView or None, ViewerTarget) for ``--viewer``; imports Rerun only when used.
     A viewer that cannot start is a warning and a failed GuardedView, never a failed run."""
-    from orchestrator.viewing import GuardedView, prepare
+    from orchestrator.viewer.observer import GuardedView, prepare
 
     (out_dir / "logs").mkdir(exist_ok=True)
     target = prepare(mode, out_dir)
     if target.note:
         print(f"ringmpc: {target.note}", file=sys.stderr)
-    if mode == "none":
+    if mode == ViewerMode.NONE:
         return None, target
     try:
-        from orchestrator.ring_view import RingLogger, open_recording
+        from orchestrator.viewer.ring_view import RingLogger, open_recording
 
         rec = open_recording(f"run-{out_dir.name}", target.save_path, target.grpc_url)
     except Exception as exc:  # Rerun missing or broken, an unwritable recording path
@@ -207,7 +198,7 @@ def cmd_view(args) -> int:
     import os
     import subprocess
 
-    from orchestrator.viewing import RECORDING, rerun_cli
+    from orchestrator.viewer.observer import RECORDING, rerun_cli
 
     path = args.dir / RECORDING if args.dir.is_dir() else args.dir
     if not path.is_file():
@@ -219,16 +210,16 @@ def cmd_view(args) -> int:
         cmd = [cli, "--web-viewer", "--bind", "127.0.0.1", str(path)]
     elif not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print(f"ringmpc view: no display for the native viewer; try: ringmpc view {args.dir} --web")
-        return 1
+        return Exit.FAILED
     else:
         cmd = [cli, str(path)]
     return subprocess.call(cmd)
 
 
 def cmd_swarm(args) -> int:
-    from orchestrator.progress import step_progress
-    from orchestrator.results import human_summary
-    from orchestrator.swarm import SwarmError, SwarmOptions, run_swarm
+    from orchestrator.cli.progress import step_progress
+    from orchestrator.sim.results import human_summary
+    from orchestrator.swarm.supervisor import SwarmError, SwarmOptions, run_swarm
 
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "swarm")
@@ -247,7 +238,7 @@ def cmd_swarm(args) -> int:
             result = run_swarm(scenario, out_dir, options, progress=tick)
     except SwarmError as exc:
         print(f"ringmpc swarm: error: {exc}", file=sys.stderr)
-        return 1
+        return Exit.FAILED
     msg = result["messaging"]
     print(human_summary(result))
     print(
@@ -255,10 +246,10 @@ def cmd_swarm(args) -> int:
         f"/step, step wall median {msg['step_wall_ms']['median']:.1f} ms, "
         f"{msg['deadline_misses']} deadline misses, status {msg['status']}"
     )
-    recorded = ", recording.rrd" if args.viewer != "none" else ""
+    recorded = ", recording.rrd" if args.viewer != ViewerMode.NONE else ""
     print(f"  wrote            {out_dir}/result.json, traces.csv{recorded}, logs/")
     if not result.get("complete", False):
-        return 130 if result.get("interrupted_by") else 1
+        return Exit.INTERRUPTED if result.get("interrupted_by") else Exit.FAILED
     return 0
 
 
@@ -267,7 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     run = sub.add_parser("run", help="simulate a scenario in this process")
     add_scenario_options(run)
-    run.add_argument("--viewer", choices=VIEWER_MODES, default="none", help="default: none")
+    run.add_argument(
+        "--viewer", choices=list(ViewerMode), default=ViewerMode.NONE, help="default: none"
+    )
     run.set_defaults(func=cmd_run)
     swarm = sub.add_parser("swarm", help="every spacecraft its own process, over Zenoh")
     add_scenario_options(swarm)
@@ -279,7 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--deadline-s", type=positive_float, default=30.0, metavar="S",
         help="plant waits this long for a step's commands (missing = zero thrust)",
     )  # fmt: skip
-    swarm.add_argument("--viewer", choices=VIEWER_MODES, default="save", help="default: save")
+    swarm.add_argument(
+        "--viewer", choices=list(ViewerMode), default=ViewerMode.SAVE, help="default: save"
+    )
     swarm.add_argument(
         "--router-restart", type=at_least(1), action="append", metavar="STEP",
         help="faults.router_restarts: SIGKILL the router at STEP and start a new one; repeatable",
@@ -308,10 +303,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except ScenarioError as exc:
         print(f"ringmpc {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return Exit.USAGE
     except KeyboardInterrupt:
         print(f"ringmpc {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return Exit.INTERRUPTED
 
 
 if __name__ == "__main__":

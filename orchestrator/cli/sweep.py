@@ -1,7 +1,7 @@
 """`ringmpc sweep` and `ringmpc report`: parser wiring and the two command functions.
 
 ``add_sweep_parser(subparsers)`` and ``add_report_parser(subparsers)`` add the subcommands to
-``ringmpc``'s parser. Until then (or for scripts) ``python -m orchestrator.sweep_cli sweep ...``
+``ringmpc``'s parser. Until then (or for scripts) ``python -m orchestrator.cli.sweep sweep ...``
 runs the same code. Bad input: one line on stderr naming the option, exit status 2, nothing
 written.
 """
@@ -12,9 +12,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from orchestrator.argtypes import at_least, integer
+from messages.names import Exit
+from orchestrator.cli.argtypes import at_least, integer
+from orchestrator.cli.parsing import OneLineParser, fail
 
-EXIT_USAGE = 2  # as orchestrator.cli; not imported, so cli.py may import this module at its top
 DEFAULTS = "defaults: the paper's design, 10 scenarios x p in 2..10 x 3 controllers, Table 1"
 
 
@@ -55,14 +56,9 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def _fail(command: str, message: str) -> int:
-    print(f"ringmpc {command}: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
-
-
 def sweep_params_from_args(args):
     from agents.controllers import CONTROLLERS
-    from orchestrator.sweep import SweepParams
+    from orchestrator.experiments.sweep import SweepParams
 
     return SweepParams(
         scenarios=args.scenarios,
@@ -76,16 +72,16 @@ def sweep_params_from_args(args):
 
 
 def cmd_sweep(args) -> int:
-    from orchestrator.sweep import SweepError, run_sweep
+    from orchestrator.experiments.sweep import SweepError, run_sweep
 
     params = sweep_params_from_args(args)
     try:
         summary = run_sweep(params, args.out, args.jobs)
     except SweepError as exc:
-        return _fail("sweep", str(exc))
+        return fail("sweep", str(exc))
     except KeyboardInterrupt:
         print("ringmpc sweep: interrupted (rerun the same command to resume)", file=sys.stderr)
-        return 130
+        return Exit.INTERRUPTED
     print(
         f"sweep: {summary.total} runs ({summary.skipped} already complete, {summary.ran} run)"
         f"\n  wrote {summary.runs_csv}"
@@ -94,12 +90,12 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from orchestrator.report import ReportError, write_report
+    from orchestrator.experiments.report import ReportError, write_report
 
     try:
         written = write_report(args.dir)
     except ReportError as exc:
-        return _fail("report", str(exc))
+        return fail("report", str(exc))
     for path in written:
         print(f"  wrote {path}")
     return 0
@@ -107,8 +103,6 @@ def cmd_report(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """A stand-alone parser with just these two subcommands (for scripts and tests)."""
-    from orchestrator.cli import OneLineParser
-
     parser = OneLineParser(prog="ringmpc")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     add_sweep_parser(sub)

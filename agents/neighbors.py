@@ -1,4 +1,4 @@
-"""Neighbour selection in ring order and wrapped angle arithmetic, from sensed states only.
+"""Neighbor selection in ring order and wrapped angle arithmetic, from sensed states only.
 
 A satellite knows its own angle and the angles of the satellites it senses; never how many
 satellites the ring holds.
@@ -26,8 +26,8 @@ def offset_ahead(theta_own: float, theta_other):
 
 
 @dataclass(frozen=True)
-class Neighbours:
-    """Chosen neighbour ids, nearest first on each side."""
+class Neighbors:
+    """Chosen neighbor ids, nearest first on each side."""
 
     ahead: tuple[int, ...]
     behind: tuple[int, ...]
@@ -37,7 +37,7 @@ class Neighbours:
         return self.ahead + self.behind
 
 
-def select_neighbours(theta_own: float, sensed_theta: Mapping[int, float], p: int) -> Neighbours:
+def select_neighbors(theta_own: float, sensed_theta: Mapping[int, float], p: int) -> Neighbors:
     """The p/2 nearest satellites ahead and the p/2 nearest behind, in ring order.
 
     ``sensed_theta`` maps satellite ids (never our own) to their angles (rad). When fewer
@@ -51,20 +51,20 @@ def select_neighbours(theta_own: float, sensed_theta: Mapping[int, float], p: in
     ahead = tuple(by_ahead[: p // 2])
     room = min(p, len(ids)) - len(ahead)
     behind = tuple([i for i in by_behind if i not in ahead][:room])
-    return Neighbours(ahead, behind)
+    return Neighbors(ahead, behind)
 
 
-def neighbour_offsets(
+def neighbor_offsets(
     theta_own: float,
     sensed_theta: Mapping[int, float],
-    chosen: Neighbours,
+    chosen: Neighbors,
     predicted_theta: Mapping[int, float] | None = None,
 ) -> np.ndarray:
-    """Signed ring offsets (rad) of the chosen neighbours from our own current angle.
+    """Signed ring offsets (rad) of the chosen neighbors from our own current angle.
 
     Ahead ones lie in [0, 2 pi), behind ones in (-2 pi, 0]: ring order, not a plain wrap, so
-    a neighbour stays on the side it was chosen for even across a gap wider than pi. A
-    predicted angle (DMPC-IS) moves a neighbour by the wrapped change from its sensed angle.
+    a neighbor stays on the side it was chosen for even across a gap wider than pi. A
+    predicted angle (DMPC-IS) moves a neighbor by the wrapped change from its sensed angle.
     """
     out = []
     for i in chosen.ids:
@@ -77,8 +77,8 @@ def neighbour_offsets(
     return np.asarray(out)
 
 
-def setpoint_offset(theta_own, sensed_theta, chosen: Neighbours, predicted_theta=None) -> float:
-    """theta_bar - theta_own (rad): the mean of the neighbours' offsets (paper eq. 7)."""
+def setpoint_offset(theta_own, sensed_theta, chosen: Neighbors, predicted_theta=None) -> float:
+    """theta_bar - theta_own (rad): the mean of the neighbors' offsets (paper eq. 7)."""
     if not chosen.ids:
         return 0.0
-    return float(np.mean(neighbour_offsets(theta_own, sensed_theta, chosen, predicted_theta)))
+    return float(np.mean(neighbor_offsets(theta_own, sensed_theta, chosen, predicted_theta)))

@@ -13,8 +13,9 @@ import json
 import os
 from pathlib import Path
 
+from messages.names import Role
 from messages.security import DICTIONARY_FILE, RunCredentials, acl_config
-from orchestrator.argtypes import endpoint
+from orchestrator.cli.argtypes import endpoint
 
 ROUTER_CONFIG = "router.json5"
 
@@ -43,8 +44,8 @@ def private_write(path: Path, text: str) -> None:
 def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path=None) -> list:
     """Write the users, the router config and one .env per node into ``out`` (must not
     exist); returns the users."""
-    brain = "central" if scenario.controller.kind == "centmpc" else "agent"
-    roles = ("plant", brain, "viewer", "orchestrator")
+    brain = Role.CENTRAL if scenario.controller.kind == "centmpc" else Role.AGENT
+    roles = (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)
     sats = scenario.survivor_ids()
     creds = RunCredentials(sats, roles)
     out.mkdir(mode=0o700, parents=True)
@@ -66,8 +67,8 @@ def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path
 
 
 def cmd_credentials(args) -> int:
-    from orchestrator.node_cli import scenario_and_run
-    from orchestrator.scenario import ScenarioError
+    from orchestrator.cli.nodes import scenario_and_run
+    from orchestrator.sim.scenario import ScenarioError
 
     scenario, run = scenario_and_run(args)
     if args.out.exists():

@@ -1,7 +1,7 @@
 """Viewer node: the one swarm process that imports Rerun (it costs ~80 MB a process).
 
 It subscribes to the truth, the commands and (DMPC-IS) the plans on the inter-satellite
-links, and logs them with :class:`orchestrator.ring_view.RingLogger`. A step's commands are
+links, and logs them with :class:`orchestrator.viewer.ring_view.RingLogger`. A step's commands are
 logged when the next truth arrives, so a command that never came counts as a deadline miss.
 """
 
@@ -12,12 +12,13 @@ import zenoh
 
 from messages import keys
 from messages.config_file import read_config
+from messages.names import Role
 from messages.node_args import node_parser
-from messages.schemas import Command, NeighbourPlan, NodeStats, Truth
+from messages.schemas import Command, NeighborPlan, NodeStats, Truth
 from messages.signals import StopFlag
 from messages.transport import MAX_AHEAD, Bus, Lifecycle, client_config
-from orchestrator.ring_view import RingLogger, open_recording
-from orchestrator.viewing import ViewerNodeConfig
+from orchestrator.viewer.observer import ViewerNodeConfig
+from orchestrator.viewer.ring_view import RingLogger, open_recording
 from plant.orbit import ReferenceOrbit
 
 
@@ -38,7 +39,7 @@ class ViewerNode:
         if plans:
             self.bus.subscribe(keys.inbox_every(self.run), "plan")
         self.life.declare()
-        self.bus.declare_token(keys.alive(self.run, "viewer", 0))
+        self.bus.declare_token(keys.alive(self.run, Role.VIEWER, 0))
 
     def flush_step(self) -> None:
         """Log the pending step's commands (missing ones as zero thrust)."""
@@ -56,7 +57,7 @@ class ViewerNode:
         for col, sat in enumerate(ids):
             cmd = self.commands.get(sat)
             if cmd is not None and on[col]:
-                accel[col], setpoint[col] = cmd.accel_m_s2, cmd.setpoint_theta_rad
+                accel[col], setpoint[col] = cmd.accel_rtn_m_s2, cmd.setpoint_theta_rad
                 times.append(cmd.solve_s)
                 paths.append(cmd.qp_path)
         missing = int(on.sum()) - len(paths)
@@ -85,7 +86,7 @@ class ViewerNode:
         col = {sat: c for c, sat in enumerate(self.view.ids)}
         rows = [col[sat] for sat in truth.ids]
         eci, cyl = np.zeros((len(col), 6)), np.zeros((len(col), 6))
-        eci[rows], cyl[rows] = truth.eci, truth.cyl
+        eci[rows], cyl[rows] = truth.eci_m, truth.cyl
         return eci, cyl
 
     def log_plans(self, step: int) -> None:
@@ -113,14 +114,14 @@ class ViewerNode:
                 self.commands[msg.sat] = msg
                 self.counts["commands"] += 1
         elif tag == "plan":
-            msg = self.bus.decode(data, NeighbourPlan, "plan")
+            msg = self.bus.decode(data, NeighborPlan, "plan")
             if msg is None:
                 return
             known = msg.sender == keys.last_int(key) and msg.sender in self.view.ids
             if not known or msg.step > self.current_step():  # nobody plans ahead of the truth
                 self.bus.rejected["plan"] = self.bus.rejected.get("plan", 0) + 1
                 return
-            # Every plan comes twice (one copy per neighbour's inbox): keep the first.
+            # Every plan comes twice (one copy per neighbor's inbox): keep the first.
             fresh = msg.step > self.plans_logged
             if fresh and msg.sender not in self.plans.get(msg.step, {}):
                 self.plans.setdefault(msg.step, {})[msg.sender] = msg.states
@@ -135,7 +136,7 @@ class ViewerNode:
 
 
 def main(argv=None) -> int:
-    args = node_parser("python -m orchestrator.viewer_node", __doc__).parse_args(argv)
+    args = node_parser("python -m orchestrator.viewer.node", __doc__).parse_args(argv)
     return run_viewer(read_config(args.config, ViewerNodeConfig), args.run, args.connect)
 
 
@@ -150,7 +151,7 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
     with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            central = world.controller == "central"
+            central = world.controller == Role.CENTRAL
             node = ViewerNode(bus, run, view, central, world.steps)
             node.declare(config.plans)
             node.serve(stop)
@@ -158,8 +159,8 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
             for step in sorted(node.plans):  # the last step's late plans
                 node.log_plans(step)
             bus.put(
-                keys.stats(run, "viewer", 0),
-                NodeStats(0, "viewer", 0, node.counts | bus.counters()),
+                keys.stats(run, Role.VIEWER, 0),
+                NodeStats(0, Role.VIEWER, 0, node.counts | bus.counters()),
             )
         finally:
             bus.close()

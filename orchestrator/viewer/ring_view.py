@@ -22,6 +22,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from messages.names import QpPath
 from plant.frames import cylindrical_to_eci
 from plant.orbit import ReferenceOrbit
 
@@ -32,7 +33,6 @@ SAT_SERIES = {
     "rho_km": "rho (km)",
     "thrust_mm_s2": "thrust |a| (mm/s^2)",
 }
-PATH_FALLBACK = "fallback"
 
 
 def sat_colors(ids) -> np.ndarray:
@@ -118,7 +118,7 @@ class RingLogger:
     def log_truth(self, step: int, eci: np.ndarray, cyl: np.ndarray, active=None) -> None:
         """All satellites' true state at the start of ``step``; (M, 6) in ``ids`` order.
         ``active`` (M,) bool: who is still in the ring (a deorbited one is not drawn)."""
-        from orchestrator.metrics import equal_spacing_error_rad
+        from orchestrator.sim.metrics import equal_spacing_error_rad
 
         self._time(step)
         on = self._ring(active)
@@ -150,7 +150,7 @@ class RingLogger:
         )
         rec.log("ring/setpoints", rr.Points2D(marks[on], colors=self.colors[on], radii=[0.8]))
         rec.log("stats/qp_ms", rr.Scalars(solve_s * 1e3))
-        rec.log("stats/fallbacks", rr.Scalars(sum(p == PATH_FALLBACK for p in paths)))
+        rec.log("stats/fallbacks", rr.Scalars(sum(p == QpPath.FALLBACK for p in paths)))
         rec.log("stats/deadline_misses", rr.Scalars(missing))
 
     def log_plans(self, step: int, plans: dict[int, np.ndarray]) -> None:

@@ -1,4 +1,4 @@
-"""Neighbour selection and the wrapped setpoint: properties that hold for any ring."""
+"""Neighbor selection and the wrapped setpoint: properties that hold for any ring."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.neighbours import (
-    Neighbours,
-    neighbour_offsets,
-    select_neighbours,
+from agents.neighbors import (
+    Neighbors,
+    neighbor_offsets,
+    select_neighbors,
     setpoint_offset,
     wrap_angle,
 )
@@ -37,7 +37,7 @@ rings = (
 
 def all_sets(thetas, p):
     return {
-        i: select_neighbours(thetas[i], {j: t for j, t in enumerate(thetas) if j != i}, p)
+        i: select_neighbors(thetas[i], {j: t for j, t in enumerate(thetas) if j != i}, p)
         for i in range(len(thetas))
     }
 
@@ -68,7 +68,7 @@ def test_selection_is_symmetric_when_the_ring_is_larger_than_p(ring):
 
 @settings(max_examples=150, deadline=None)
 @given(rings)
-def test_ahead_neighbours_are_the_nearest_in_ring_order(ring):
+def test_ahead_neighbors_are_the_nearest_in_ring_order(ring):
     thetas, p = ring
     if len(thetas) <= p:
         return
@@ -80,9 +80,9 @@ def test_ahead_neighbours_are_the_nearest_in_ring_order(ring):
 
 def test_wrap_around_zero_is_handled():
     thetas = {1: 0.05, 2: 6.2, 3: 3.0}
-    nb = select_neighbours(6.25, thetas, 2)
-    assert nb == Neighbours(ahead=(1,), behind=(2,))
-    offsets = neighbour_offsets(6.25, thetas, nb)
+    nb = select_neighbors(6.25, thetas, 2)
+    assert nb == Neighbors(ahead=(1,), behind=(2,))
+    offsets = neighbor_offsets(6.25, thetas, nb)
     np.testing.assert_allclose(offsets, [0.05 + 2 * np.pi - 6.25, 6.2 - 6.25])
     assert np.isclose(setpoint_offset(6.25, thetas, nb), 0.5 * (offsets[0] + offsets[1]))
 
@@ -96,17 +96,17 @@ def test_an_equally_spaced_ring_has_zero_setpoint_offset_for_every_p():
             assert abs(setpoint_offset(thetas[i], others, nb)) < 1e-12
 
 
-def test_predicted_angles_move_neighbours_by_the_wrapped_change():
+def test_predicted_angles_move_neighbors_by_the_wrapped_change():
     sensed = {1: 0.2, 2: 6.2}
-    nb = select_neighbours(0.0, sensed, 2)
+    nb = select_neighbors(0.0, sensed, 2)
     predicted = {1: 0.25, 2: 6.2 + 2 * np.pi - 0.1}  # unwrapped plan values
-    offsets = neighbour_offsets(0.0, sensed, nb, predicted)
+    offsets = neighbor_offsets(0.0, sensed, nb, predicted)
     np.testing.assert_allclose(offsets, [0.25, 6.2 - 2 * np.pi - 0.1])
 
 
 def test_odd_or_non_positive_p_is_rejected_by_the_scenario():
-    """The one place a neighbour count is checked (the core trusts its configuration)."""
-    from orchestrator.scenario import Scenario, ScenarioError, neighbors_ok
+    """The one place a neighbor count is checked (the core trusts its configuration)."""
+    from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
 
     assert [p for p in (-2, 0, 1, 2, 3, 4, 10) if neighbors_ok(p)] == [2, 4, 10]
     for p in (0, 1, 3, -2):

@@ -19,11 +19,13 @@ from messages import keys
 from messages.security import ROLES, acl_config, router_auth
 from messages.signals import StopFlag
 from messages.transport import router_config
-from orchestrator.argtypes import endpoint, id_list
+from orchestrator.cli.argtypes import endpoint, id_list
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.router_node", description=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="python -m orchestrator.swarm.router_node", description=__doc__
+    )
     ap.add_argument("--listen", type=endpoint, required=True, help="e.g. tcp/127.0.0.1:7447")
     ap.add_argument("--secure-dir", help="directory holding the run's user dictionary")
     ap.add_argument("--run", help="run id (secure: the key space the ACL covers)")

@@ -21,12 +21,11 @@ from agents.controllers import CENTMPC, DMPC_IS
 from agents.protocol import AgentProtocol
 from agents.qp import ScaledModel
 from messages.links import fault_counters
-from orchestrator.scenario import Scenario
+from messages.names import PATH_NAMES, Role
+from orchestrator.sim.scenario import Scenario
 from plant.protocol import PlantProtocol, Put, WorldSpec
-from plant.record import PATH_CODES, Traces
+from plant.record import Traces
 from plant.world import Plant
-
-PATH_NAMES = {code: name for name, code in PATH_CODES.items()}
 
 
 def world_spec(scenario: Scenario, observers=()) -> dict:
@@ -41,7 +40,7 @@ def world_spec(scenario: Scenario, observers=()) -> dict:
         "steps": scenario.run.steps,
         "per_side": scenario.controller.neighbors // 2,
         "integrator": dataclasses.asdict(scenario.integrator()),
-        "controller": "central" if scenario.controller.kind == CENTMPC else "agents",
+        "controller": Role.CENTRAL if scenario.controller.kind == CENTMPC else Role.AGENT,
         "observers": list(observers),
         "events": scenario.events().to_json(),
     }
@@ -54,11 +53,11 @@ def make_plant(scenario: Scenario) -> Plant:
 def show_step(view, k: int, traces: Traces, decided: dict, plans: dict | None) -> None:
     """Step k in the viewer, once the plant has recorded it; ``decided``: sat -> anything."""
     ring = traces.active[k]
-    view.log_truth(k, traces.eci[k], traces.cyl[k], ring)
+    view.log_truth(k, traces.eci_m[k], traces.cyl[k], ring)
     paths = [PATH_NAMES[int(code)] for code in traces.qp_path[k]]
     view.log_commands(
         k,
-        traces.accel[k],
+        traces.accel_rtn_m_s2[k],
         traces.setpoint[k],
         traces.cyl[k, :, 1],
         traces.step_solve_s[k],
@@ -83,7 +82,7 @@ class LocalSwarm:
         self.config = scenario.agent_config()
         self.agents = {i: self._agent(i, 0) for i in plant.ids}
         for sat, agent in self.agents.items():
-            plant.on_presence("agent", sat, appeared=True, alive=True)
+            plant.on_presence(Role.AGENT, sat, appeared=True, alive=True)
             for peer in self.agents:
                 if peer != sat:
                     agent.on_peer(peer, appeared=True, alive=True)
@@ -113,7 +112,7 @@ class LocalSwarm:
     def crash(self, sat: int) -> None:
         """The agent's process is gone: the plant and the peers see its token vanish."""
         self._count(sat, "crashes")
-        self.plant.on_presence("agent", sat, appeared=False, alive=False)
+        self.plant.on_presence(Role.AGENT, sat, appeared=False, alive=False)
         for peer, agent in self.agents.items():
             if peer != sat:
                 agent.on_peer(sat, appeared=False, alive=False)
@@ -123,7 +122,7 @@ class LocalSwarm:
         self._count(sat, "restarts")
         fresh = self.agents[sat] = self._agent(sat, k)
         self.lives[sat].append(fresh)
-        self.plant.on_presence("agent", sat, appeared=True, alive=True)
+        self.plant.on_presence(Role.AGENT, sat, appeared=True, alive=True)
         for peer, agent in self.agents.items():
             if peer != sat:
                 agent.on_peer(sat, appeared=True, alive=True)
@@ -167,7 +166,7 @@ class CentralStation:
     def __init__(self, scenario: Scenario, plant: PlantProtocol):
         c = scenario.controller
         self.protocol = CentralProtocol(scenario.mpc_params(), c.neighbors, time.perf_counter)
-        plant.on_presence("central", 0, appeared=True, alive=True)
+        plant.on_presence(Role.CENTRAL, 0, appeared=True, alive=True)
         self.decided: dict = {}
         self.counts = None
 
@@ -205,7 +204,7 @@ class LockstepStalled(RuntimeError):
 def run_in_process(scenario: Scenario, progress=None, view=None) -> RunOutput:
     """Run the whole scenario in this process; ``progress`` is called with each finished step.
 
-    ``view`` (an :class:`orchestrator.ring_view.RingLogger`, optional) is shown every step.
+    ``view`` (an :class:`orchestrator.viewer.ring_view.RingLogger`, optional) is shown every step.
     """
     t_start = time.perf_counter()
     spec = WorldSpec(**world_spec(scenario))
@@ -234,7 +233,7 @@ def run_in_process(scenario: Scenario, progress=None, view=None) -> RunOutput:
     traces = plant.traces
     if view is not None:
         steps = spec.steps
-        view.log_truth(steps, traces.eci[steps], traces.cyl[steps], traces.active[steps])
+        view.log_truth(steps, traces.eci_m[steps], traces.cyl[steps], traces.active[steps])
     return RunOutput(
         scenario,
         scenario.deorbited_ids(),

@@ -14,9 +14,10 @@ from agents.central_node import CentralNodeConfig
 from agents.controllers import CENTMPC, DMPC_IS
 from agents.protocol import AgentNodeConfig
 from messages.config_file import write_config
-from orchestrator.runner import world_spec
-from orchestrator.scenario import Scenario
-from orchestrator.viewing import ViewerNodeConfig, ViewerTarget
+from messages.names import Role, ViewerMode
+from orchestrator.sim.runner import world_spec
+from orchestrator.sim.scenario import Scenario
+from orchestrator.viewer.observer import ViewerNodeConfig, ViewerTarget
 from plant.node import PlantNodeConfig
 from plant.protocol import WorldSpec
 
@@ -25,12 +26,12 @@ from plant.protocol import WorldSpec
 class SwarmOptions:
     connect: str | None = None  # external router endpoint; None = run one here
     deadline_s: float = 30.0  # plant: wait for commands, per step
-    plan_wait_s: float = 10.0  # agents: wait for neighbours' plans, per step
+    plan_wait_s: float = 10.0  # agents: wait for neighbors' plans, per step
     ready_s: float = 120.0  # plant: wait for every controller's token
     # tests: per satellite, the program to run instead of ``-m agents`` (a fault injected from
     # outside the production agent, e.g. ["-m", "tests.silent_agent", "2"])
     agent_program: dict = field(default_factory=dict)
-    viewer: str = "save"  # none | save | spawn | serve (see orchestrator.viewing)
+    viewer: str = ViewerMode.SAVE  # none | save | spawn | serve (see orchestrator.viewer.observer)
     secure: bool = False  # per-run Zenoh users and an access-control list (messages.security)
     observer_grace_s: float = 10.0  # plant: wait for the viewer's token after the controllers'
 
@@ -40,11 +41,11 @@ class SwarmNodes:
 
     def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id: str):
         self.scenario, self.out_dir, self.options, self.run_id = scenario, out_dir, options, run_id
-        self.viewer = ViewerTarget("none")  # where the recording goes, once prepared
+        self.viewer = ViewerTarget(ViewerMode.NONE)  # where the recording goes, once prepared
 
     # Node configurations: one typed file each, written once per run --------------------
     def world(self) -> WorldSpec:
-        observers = ("viewer",) if self.viewer.mode != "none" else ()
+        observers = (Role.VIEWER,) if self.viewer.mode != ViewerMode.NONE else ()
         spec = world_spec(self.scenario, observers)
         return WorldSpec(**spec | {"observer_grace_s": self.options.observer_grace_s})
 
@@ -55,7 +56,7 @@ class SwarmNodes:
 
     def agent_config(self) -> AgentNodeConfig:
         """What every agent is told. Its plan wait is at most half the plant's deadline: an
-        agent that waits past the deadline makes its neighbours wait at the next step, and so
+        agent that waits past the deadline makes its neighbors wait at the next step, and so
         on round the ring."""
         o = self.options
         return self.scenario.agent_config(plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2))
@@ -74,10 +75,12 @@ class SwarmNodes:
 
     def write_configs(self) -> None:
         central = self.scenario.controller.kind == CENTMPC
-        configs = {"plant": self.plant_config()}
-        configs |= {"central": self.central_config()} if central else {}
-        configs |= {} if central else {"agent": self.agent_config()}
-        configs |= {"viewer": self.viewer_config()} if self.viewer.mode != "none" else {}
+        configs = {Role.PLANT: self.plant_config()}
+        configs |= {Role.CENTRAL: self.central_config()} if central else {}
+        configs |= {} if central else {Role.AGENT: self.agent_config()}
+        configs |= (
+            {Role.VIEWER: self.viewer_config()} if self.viewer.mode != ViewerMode.NONE else {}
+        )
         for role, config in configs.items():
             write_config(self.config_path(role), config)
 
@@ -87,13 +90,15 @@ class SwarmNodes:
         return ["--run", self.run_id, "--connect", endpoint, "--config", config]
 
     def plant_args(self, endpoint: str) -> list[str]:
-        return ["-m", "plant", *self.node_args(endpoint, "plant")]
+        return ["-m", "plant", *self.node_args(endpoint, Role.PLANT)]
 
     def controller_args(self, endpoint: str) -> dict[str, list[str]]:
         """Command lines of the controllers by process name."""
         s, o = self.scenario, self.options
         if s.controller.kind == CENTMPC:
-            return {"central": ["-m", "agents", "--central", *self.node_args(endpoint, "central")]}
+            return {
+                Role.CENTRAL: ["-m", "agents", "--central", *self.node_args(endpoint, Role.CENTRAL)]
+            }
         out = {}
         for sat in s.survivor_ids():
             program = o.agent_program.get(sat, ["-m", "agents"])
@@ -102,13 +107,28 @@ class SwarmNodes:
 
     def agent_args(self, endpoint: str) -> list[str]:
         """An agent's command line without --sat (a restarted agent claims its satellite)."""
-        return self.node_args(endpoint, "agent")
+        return self.node_args(endpoint, Role.AGENT)
+
+    def restarted_agent_args(self, endpoint: str, sat: int, from_step: int, bound: bool):
+        """A new agent for a crashed satellite, answering from ``from_step``. ``bound`` (a
+        secured run: each agent's user is bound to its satellite) names the satellite;
+        otherwise it claims the orphan from the plant, as a deployment would."""
+        claim = ["--sat", str(sat)] if bound else []
+        return ["-m", "agents", *claim, "--from-step", str(from_step), *self.agent_args(endpoint)]
+
+    def router_args(self, endpoint: str, secure_dir: str | None) -> list[str]:
+        """The swarm's own router; ``secure_dir``: its user dictionary and access list."""
+        args = ["-m", "orchestrator.swarm.router_node", "--listen", endpoint, "--run", self.run_id]
+        if secure_dir is not None:
+            sats = ",".join(map(str, self.scenario.survivor_ids()))
+            args += ["--secure-dir", secure_dir, "--sats", sats, "--roles", ",".join(self.roles())]
+        return args
 
     def viewer_args(self, endpoint: str) -> list[str] | None:
-        if self.viewer.mode == "none":
+        if self.viewer.mode == ViewerMode.NONE:
             return None
-        return ["-m", "orchestrator.viewer_node", *self.node_args(endpoint, "viewer")]
+        return ["-m", "orchestrator.viewer.node", *self.node_args(endpoint, Role.VIEWER)]
 
     def roles(self) -> tuple[str, ...]:
-        brain = "central" if self.scenario.controller.kind == CENTMPC else "agent"
-        return ("plant", brain, "viewer", "orchestrator")
+        brain = Role.CENTRAL if self.scenario.controller.kind == CENTMPC else Role.AGENT
+        return (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)

@@ -16,9 +16,15 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from agents.controllers import CONTROLLERS
-from agents.neighbours import wrap_angle
-from orchestrator.results import read_traces
-from orchestrator.sweep import RUNS_CSV, SWEEP_FILE, SweepParams, collect_rows, expand_grid
+from agents.neighbors import wrap_angle
+from orchestrator.experiments.sweep import (
+    RUNS_CSV,
+    SWEEP_FILE,
+    SweepParams,
+    collect_rows,
+    expand_grid,
+)
+from orchestrator.sim.results import read_traces
 
 REPORT_DIR = "report"
 LABELS = {"centmpc": "CentMPC", "fd-mpc": "FD-MPC", "dmpc-is": "DMPC-IS"}
@@ -105,7 +111,7 @@ def format_cell(stats: tuple[float, float, int] | None, full: int) -> str:
     return text if n == full else f"{text} (n = {n})"
 
 
-def neighbour_rows(rows: list[dict], params: SweepParams | None) -> list[int]:
+def neighbor_rows(rows: list[dict], params: SweepParams | None) -> list[int]:
     if params is not None:
         return sorted(params.neighbors)
     return sorted({row["neighbors"] for row in rows})
@@ -136,7 +142,7 @@ def time_table(rows: list[dict]) -> list[str]:
 
 
 def tables_md(rows: list[dict], params: SweepParams | None = None) -> str:
-    ps = neighbour_rows(rows, params)
+    ps = neighbor_rows(rows, params)
     full = params.scenarios if params else max((_count_scenarios(rows), 1))
     note = f"Each cell: mean μ and sample standard deviation σ over {full} scenarios."
     parts = [
@@ -259,7 +265,7 @@ def fig3_error_and_input(rows: list[dict], ps: list[int]) -> Figure:
     top.set_yscale("log")
     top.set_ylabel("mean position error [km]")
     bottom.set_ylabel("mean total input [m/s²]")
-    bottom.set_xlabel("|N| (neighbours)")
+    bottom.set_xlabel("|N| (neighbors)")
     bottom.set_xticks(ps)
     for ax in (top, bottom):
         ax.grid(alpha=0.3, which="both")
@@ -289,7 +295,7 @@ def write_report(sweep_dir: Path) -> list[Path]:
         "fig1_angular_difference.png": fig1_angular_difference(traces, picks),
         "fig2_total_input.png": fig2_total_input(traces, picks, satellites),
         "fig3_error_and_input_vs_neighbors.png": fig3_error_and_input(
-            rows, neighbour_rows(rows, params)
+            rows, neighbor_rows(rows, params)
         ),
     }
     for name, fig in figures.items():

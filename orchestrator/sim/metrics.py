@@ -8,8 +8,8 @@ import numpy as np
 def position_error_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: float) -> dict:
     """Mean and max |D_i - D_bar| in km at the end of a run.
 
-    D_i is the mean Euclidean distance from satellite i to its two ring neighbours (ring
-    order by angle); D_bar the chord between neighbours of an equally spaced ring of the
+    D_i is the mean Euclidean distance from satellite i to its two ring neighbors (ring
+    order by angle); D_bar the chord between neighbors of an equally spaced ring of the
     same survivors on the reference orbit, 2 R sin(pi / M).
     """
     count = len(thetas_rad)
@@ -23,10 +23,10 @@ def position_error_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: flo
     return {"mean": float(np.mean(err)), "max": float(np.max(err))}
 
 
-def input_totals(accel_m_s2: np.ndarray, dt_s: float) -> tuple[float, float]:
+def input_totals(accel_rtn_m_s2: np.ndarray, dt_s: float) -> tuple[float, float]:
     """(total input = sum |a|_1 in m/s^2, the paper's index; delta-v = sum |a|_2 dt in m/s)."""
-    total = float(np.sum(np.abs(accel_m_s2)))
-    delta_v = float(np.sum(np.linalg.norm(accel_m_s2, axis=-1)) * dt_s)
+    total = float(np.sum(np.abs(accel_rtn_m_s2)))
+    delta_v = float(np.sum(np.linalg.norm(accel_rtn_m_s2, axis=-1)) * dt_s)
     return total, delta_v
 
 

@@ -1,0 +1,57 @@
+"""The project's vocabulary, spelled once: node roles, QP paths, viewer modes, exit statuses.
+
+The string enums compare equal to their values, so a role read off the wire or a key is
+simply ``== Role.PLANT``; ``tests/test_names.py`` fails when one of these words turns up as
+a bare literal anywhere else in the code.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum, StrEnum
+
+
+class Role(StrEnum):
+    """Who a node (or a Zenoh user) is; the ``<role>`` of the stats and liveliness keys."""
+
+    PLANT = "plant"
+    AGENT = "agent"  # one per satellite
+    CENTRAL = "central"  # the CentMPC ground station
+    VIEWER = "viewer"  # the Rerun recorder, an observer
+    ORCHESTRATOR = "orchestrator"  # not a node: a user of the secured router only
+
+
+NODE_ROLES = (Role.AGENT, Role.PLANT, Role.CENTRAL, Role.VIEWER)  # the ones that report stats
+
+
+class QpPath(StrEnum):
+    """How a controller's decision was made (trace column ``qp_path``)."""
+
+    UNCONSTRAINED = "unconstrained"  # the box-free optimum was inside the box
+    CLARABEL = "clarabel"  # the constrained QP, solved
+    FALLBACK = "fallback"  # the solver failed: the clipped box-free optimum
+    MISSING = "missing"  # no command reached the plant in time (zero thrust); traces only
+
+
+QP_PATHS = (QpPath.UNCONSTRAINED, QpPath.CLARABEL, QpPath.FALLBACK)  # what a command may say
+PATH_CODES = {path: code for code, path in enumerate(QpPath)}  # traces store the code
+PATH_NAMES = {code: str(path) for path, code in PATH_CODES.items()}
+
+
+class ViewerMode(StrEnum):
+    """``--viewer``: what becomes of the Rerun stream."""
+
+    NONE = "none"
+    SAVE = "save"  # a recording in the run folder
+    SPAWN = "spawn"  # a native viewer process, and the recording
+    SERVE = "serve"  # a web viewer on loopback, and the recording
+
+
+class Exit(IntEnum):
+    """Exit statuses of ``ringmpc`` and of every node (128 + n: ended by signal n)."""
+
+    OK = 0
+    FAILED = 1  # the run failed or did not complete
+    USAGE = 2  # bad input, refused before anything started
+    INCOMPLETE = 3  # a node ended before its run did (no satellite to claim, a stopped plant)
+    INTERRUPTED = 130  # SIGINT
+    TERMINATED = 143  # SIGTERM

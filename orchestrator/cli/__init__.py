@@ -1,0 +1,1 @@
+"""The command line: `ringmpc ...` (parsing and the command functions; no simulation here)."""

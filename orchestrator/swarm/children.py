@@ -1,0 +1,135 @@
+"""The swarm's OS processes: started, watched, stopped and reaped, by name.
+
+Children are spawned (never forked from a process with a Zenoh session), each in its own
+session and process group, so a signal reaches them only through the orchestrator, in order.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from messages.names import Role
+from messages.transport import ENV_PASSWORD, ENV_USER
+
+TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
+RESTARTED = "-restarted"  # the suffix of an agent started again after its crash
+
+
+@dataclass
+class Child:
+    name: str  # the role, "agent-<sat>", "router", "router-<i>", "agent-<sat>-restarted"
+    proc: subprocess.Popen
+    log: Path
+    killed: bool = False  # by the fault schedule: its death is not a failure
+
+    @property
+    def router(self) -> bool:
+        return self.name.startswith("router")
+
+    @property
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def kill(self) -> None:
+        """SIGKILL by the fault schedule, and reap."""
+        self.killed = True
+        self.proc.kill()
+        self.proc.wait()
+
+
+class Children:
+    """Every process of one swarm. ``env_for(name)`` adds a child's own credentials (they
+    travel by environment: never on a command line, in a log or in a result)."""
+
+    def __init__(self, log_dir: Path, env_for: Callable[[str], dict[str, str]]):
+        self.log_dir, self.env_for = log_dir, env_for
+        self.all: list[Child] = []
+
+    def __iter__(self):
+        return iter(self.all)
+
+    def __len__(self) -> int:
+        return len(self.all)
+
+    def spawn(self, name: str, args: list[str]) -> Child:
+        log = self.log_dir / f"{name}.log"
+        env = {k: v for k, v in os.environ.items() if k not in (ENV_USER, ENV_PASSWORD)}
+        with open(log, "wb") as fh:
+            proc = subprocess.Popen(
+                [sys.executable, *args],
+                stdin=subprocess.DEVNULL,
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                env=env | self.env_for(name.removesuffix(RESTARTED)),
+                start_new_session=True,
+            )
+        child = Child(name, proc, log)
+        self.all.append(child)
+        return child
+
+    def named(self, name: str) -> list[Child]:
+        return [c for c in self.all if c.name == name]
+
+    def kill_running(self, name: str) -> None:
+        for child in self.named(name):
+            if child.running:
+                child.kill()
+
+    def kill_routers(self) -> None:
+        for child in self.all:
+            if child.router and child.running:
+                child.kill()
+
+    def nodes_running(self) -> bool:
+        return any(c.running for c in self.all if not c.router)
+
+    def failed(self) -> str | None:
+        """A controller (or router) that died with an error while the plant still runs,
+        described, or None. The plant's own end is the run's; a dead viewer is only noted."""
+        for child in self.all:
+            code = child.proc.poll()
+            if child.name in (Role.PLANT, Role.VIEWER) or child.killed or code in (None, 0):
+                continue
+            return f"{child.name} exited with status {code} (see {child.log})"
+        return None
+
+    def viewer_failure(self) -> str | None:
+        """How the viewer failed (a non-zero status, a signal), or None. It exits 0 by itself
+        when told the run is over."""
+        for child in self.named(Role.VIEWER):
+            code = child.proc.poll()
+            if code not in (None, 0):
+                how = f"signal {-code}" if code < 0 else f"status {code}"
+                return f"exited with {how} (see {child.log})"
+        return None
+
+    def expected_reports(self, viewer_gone: bool) -> int:
+        """How many nodes should send their stats at exit (not routers, not killed ones)."""
+        return sum(
+            not c.killed and not c.router and not (c.name == Role.VIEWER and viewer_gone)
+            for c in self.all
+        )
+
+    def stop_all(self, grace_s: float = TERM_GRACE_S) -> None:
+        """SIGTERM every live child (the plant first, so it flushes; the routers last, so the
+        others' last words get through), then SIGKILL stragglers; reap all."""
+        routers = [c for c in self.all if c.router]
+        nodes = sorted((c for c in self.all if not c.router), key=lambda c: c.name != Role.PLANT)
+        for group in (nodes, routers):
+            for child in group:
+                if child.running:
+                    child.proc.send_signal(signal.SIGTERM)
+            until = time.monotonic() + grace_s
+            for child in group:
+                try:
+                    child.proc.wait(max(until - time.monotonic(), 0.01))
+                except subprocess.TimeoutExpired:
+                    child.proc.kill()
+                    child.proc.wait()

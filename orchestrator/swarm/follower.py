@@ -1,0 +1,60 @@
+"""What the orchestrator hears on the bus: the plant's truths and every node's stats at exit.
+
+The truths give progress and the steps at which scheduled faults fall due (``on_step``); a
+truth is taken in lockstep (the next step, or a later one when truths were lost to a router
+restart) and anything else is counted as rejected.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from messages import keys
+from messages.schemas import NodeStats, Truth
+from messages.transport import MAX_AHEAD, Bus, next_event
+
+
+class Follower:
+    def __init__(self, run_id: str, on_step: Callable[[int], None]):
+        self.run_id, self.on_step = run_id, on_step
+        self.last_truth_step = -1
+        self.first_truth_s: float | None = None  # perf_counter when step 0 was seen
+        self.stats: dict[str, NodeStats] = {}  # "<role>-<node>" -> its report
+
+    def subscribe(self, bus: Bus) -> None:
+        bus.subscribe(keys.truth(self.run_id), "truth")
+        bus.subscribe(keys.stats_all(self.run_id), "stats")
+
+    def pump(self, bus: Bus, timeout_s: float, progress=None) -> None:
+        """Take every message that arrives within ``timeout_s`` (then all already queued)."""
+        event = next_event(bus, timeout_s)
+        while event is not None:
+            tag, key, data = event
+            if tag == "truth":
+                self.take_truth(bus, bus.decode(data, Truth, "truth"), progress)
+            elif tag == "stats":
+                self.take_stats(bus, key, bus.decode(data, NodeStats, "stats"))
+            event = next_event(bus, 0.0)
+
+    def take_truth(self, bus: Bus, msg: Truth | None, progress) -> None:
+        if msg is None:
+            return
+        if self.first_truth_s is None:
+            self.first_truth_s = time.perf_counter()
+        if 0 < msg.step - self.last_truth_step <= MAX_AHEAD:
+            for k in range(self.last_truth_step + 1, msg.step + 1):
+                if progress is not None and k > 0:
+                    progress(k - 1)
+                self.on_step(k)
+            self.last_truth_step = msg.step
+        elif msg.step != self.last_truth_step:  # not a re-ask
+            bus.rejected["truth"] = bus.rejected.get("truth", 0) + 1
+
+    def take_stats(self, bus: Bus, key: str, msg: NodeStats | None) -> None:
+        if msg is None:
+            return
+        if key == keys.stats(self.run_id, msg.role, msg.node):
+            self.stats[f"{msg.role}-{msg.node}"] = msg
+        else:  # a node speaks for itself only
+            bus.rejected["stats"] = bus.rejected.get("stats", 0) + 1

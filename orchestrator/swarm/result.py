@@ -1,0 +1,101 @@
+"""A finished swarm as a result: the same result.json as ``ringmpc run`` (from the plant's
+traces), plus what only a swarm has: per-node messaging counts, per-satellite faults, and the
+viewer's report."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from messages.names import PATH_CODES, QpPath, Role, ViewerMode
+from orchestrator.sim.runner import RunOutput
+from orchestrator.viewer.observer import viewer_report, warn
+
+
+def swarm_faults(swarm, meta: dict) -> dict[int, dict]:
+    """Per-satellite fault counters from the agents' reports and the plant's deadline misses."""
+    out: dict[int, dict] = {}
+    for stats in swarm.stats.values():
+        if stats.role == Role.AGENT:
+            c = stats.counters
+            names = ("dropped", "delayed", "plan_shifted", "plan_sensed", "resent")
+            row = {k: c.get(k, 0) for k in names}
+            row["rejected"] = sum(c.get("rejected", {}).values())
+            out[stats.node] = row
+    for sat, misses in zip(meta["ids"], meta["deadline_misses"], strict=True):
+        out.setdefault(sat, {})["deadline_misses"] = misses
+    for sat in swarm.crashed:
+        out.setdefault(sat, {})["crashes"] = 1
+    for sat in meta["rejoined"]:  # restarted, and answering at its restart step
+        out.setdefault(sat, {})["restarts"] = 1
+    return out
+
+
+def messaging_section(swarm, meta: dict, wall_s: float) -> dict:
+    """Counts from every node, and the plant's per-step wall time."""
+    per_node = {name: s.counters for name, s in sorted(swarm.stats.items())}
+    total = {"messages_sent": 0, "bytes_sent": 0, "rejected": 0, "plan_timeouts": 0}
+    for counters in per_node.values():
+        total["messages_sent"] += counters.get("messages_sent", 0)
+        total["bytes_sent"] += counters.get("bytes_sent", 0)
+        total["rejected"] += sum(counters.get("rejected", {}).values())
+        total["plan_timeouts"] += counters.get("plan_timeouts", 0)
+    steps = max(meta["steps_completed"], 1)
+    walls = np.asarray(meta["step_wall_s"] or [0.0]) * 1e3
+    started, first_truth = swarm.started_s, swarm.first_truth_s
+    return {
+        "run_id": swarm.run_id,
+        "endpoint": swarm.endpoint,
+        "secure": swarm.credentials is not None,
+        "status": meta["status"],
+        "steps_completed": meta["steps_completed"],
+        "processes": len(swarm.children),
+        "router_processes": sum(c.router for c in swarm.children),
+        "nodes_reported": len(per_node),
+        **total,
+        "messages_per_step": total["messages_sent"] / steps,
+        "deadline_misses": int(sum(meta["deadline_misses"])),
+        "deadline_misses_per_sat": dict(
+            zip(map(str, meta["ids"]), meta["deadline_misses"], strict=True)
+        ),
+        "fallbacks": int(meta.get("fallbacks", 0)),
+        "step_wall_ms": {
+            "median": float(np.median(walls)),
+            "p95": float(np.percentile(walls, 95)),
+            "max": float(np.max(walls)),
+        },
+        "swarm_wall_time_s": wall_s,
+        "startup_s": (first_truth - started) if first_truth else None,
+        "stepping_s": float(np.sum(meta["step_wall_s"])),
+        "nodes": per_node,
+        "orchestrator": swarm.own_counters,
+    }
+
+
+def swarm_output(swarm, traces, meta: dict, wall_s: float) -> RunOutput:
+    """The run's output as ``ringmpc run`` has it, with the swarm's fault counts."""
+    meta["fallbacks"] = int(np.sum(traces.qp_path == PATH_CODES[QpPath.FALLBACK]))
+    plant = meta.get("counters", {})
+    run_faults = {
+        "router_restarts": swarm.router_restarts,
+        "plant_asked_again": int(plant.get("asked_again", 0)),  # steps published again
+        "late_commands": int(plant.get("late_commands", 0)),  # answers that came twice
+        "restarts_missed": int(plant.get("restarts_missed", 0)),
+    }
+    s = swarm.scenario
+    faults = swarm_faults(swarm, meta)
+    return RunOutput(
+        s, s.deorbited_ids(), traces, wall_s, meta["rhs_evaluations"], faults, run_faults
+    )
+
+
+def viewer_section(swarm, meta: dict, status: str) -> dict:
+    """The viewer's report; a recording that stopped early is caught by its step count."""
+    mode = swarm.options.viewer
+    viewer_stats = swarm.stats.get(f"{Role.VIEWER}-0")
+    logged = viewer_stats.counters.get("truths", 0) if viewer_stats is not None else 0
+    expected = meta["steps_completed"] + (status == "complete")  # and the final state
+    failure = swarm.viewer_failure
+    if failure is None and mode != ViewerMode.NONE and logged < expected:
+        failure = f"the recording stopped after {logged} of {expected} steps"
+        warn("ringmpc swarm", failure)
+    return viewer_report(mode, failure, logged, expected, swarm.viewer.save_path)

@@ -1,0 +1,211 @@
+"""`ringmpc swarm`: every spacecraft its own OS process, a plant process, a Zenoh router.
+
+The orchestrator runs the router (a Zenoh session in router mode on a free loopback port)
+unless ``--connect`` names an external one, spawns the plant and one process per satellite
+(or the CentMPC central node), follows progress on the truth key, injects the scheduled
+faults, and at the end builds the same ``result.json`` as ``ringmpc run`` from the plant's
+traces, plus a ``messaging`` section. Every child is stopped and reaped on completion, Ctrl-C
+or SIGTERM. The parts: children (processes), secured (users), follower (the bus), faults,
+result; this module only puts them in order.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import sys
+import time
+from pathlib import Path
+
+import zenoh
+
+from messages.names import Role, ViewerMode
+from messages.signals import StopFlag
+from messages.transport import Bus, client_config, free_loopback_port
+from orchestrator.sim.results import write_run
+from orchestrator.sim.scenario import Scenario
+from orchestrator.swarm.children import Children
+from orchestrator.swarm.faults import FaultInjector
+from orchestrator.swarm.follower import Follower
+from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
+from orchestrator.swarm.result import messaging_section, swarm_output, viewer_section
+from orchestrator.swarm.secured import SecuredRun
+from orchestrator.viewer.observer import keep_serving, prepare, warn
+from plant.trace_file import load_traces
+
+STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
+
+
+class Swarm:
+    def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id=None):
+        self.scenario, self.out_dir, self.options = scenario, out_dir, options
+        self.run_id = run_id or f"r{os.getpid()}-{secrets.token_hex(4)}"
+        self.nodes = SwarmNodes(scenario, out_dir, options, self.run_id)
+        self.children = Children(out_dir / "logs", self.env_for)
+        self.follower = Follower(self.run_id, self.on_step)
+        self.faults = FaultInjector(
+            scenario, self.children, self.start_router, self.restarted_agent_args
+        )
+        self.endpoint = ""
+        self.secured: SecuredRun | None = None
+        self.started_s: float | None = None  # perf_counter at launch
+        self.own_counters: dict = {}  # the orchestrator's own bus (rejected truths, stats)
+        self.viewer_failure: str | None = None  # the viewer is an observer: noted, not fatal
+
+    # What the parts know, by the names the result and the tests use --------------------
+    viewer = property(lambda self: self.nodes.viewer)
+    stats = property(lambda self: self.follower.stats)
+    last_truth_step = property(lambda self: self.follower.last_truth_step)
+    first_truth_s = property(lambda self: self.follower.first_truth_s)
+    crashed = property(lambda self: self.faults.crashed)
+    router_restarts = property(lambda self: self.faults.router_restarts)
+
+    @property
+    def credentials(self):
+        return None if self.secured is None else self.secured.credentials
+
+    def env_for(self, user: str) -> dict[str, str]:
+        return {} if self.secured is None else self.secured.env_for(user)
+
+    def restarted_agent_args(self, sat: int, from_step: int) -> list[str]:
+        bound = self.secured is not None
+        return self.nodes.restarted_agent_args(self.endpoint, sat, from_step, bound)
+
+    def on_step(self, k: int) -> None:
+        self.faults.at_step(k)
+
+    # Start and stop --------------------------------------------------------------------
+    def start_router(self) -> None:
+        n = self.faults.router_restarts
+        secure_dir = None if self.secured is None else self.secured.dir
+        self.children.spawn(
+            "router" if not n else f"router-{n}", self.nodes.router_args(self.endpoint, secure_dir)
+        )
+
+    def open_session(self) -> zenoh.Session:
+        """The router (unless external; with its users when secured), then our own session."""
+        own = None
+        try:
+            if self.options.connect is None:
+                if self.options.secure:
+                    self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
+                    own = self.secured.own_auth()
+                self.start_router()
+            return zenoh.open(client_config(self.endpoint, own))
+        except Exception:
+            self.close()
+            raise
+
+    def launch(self):
+        """Every node's configuration file, then the viewer, the plant, the controllers."""
+        self.nodes.write_configs()
+        viewer = self.nodes.viewer_args(self.endpoint)
+        if viewer is not None:
+            self.children.spawn(Role.VIEWER, viewer)
+        plant = self.children.spawn(Role.PLANT, self.nodes.plant_args(self.endpoint))
+        for name, args in self.nodes.controller_args(self.endpoint).items():
+            self.children.spawn(name, args)
+        return plant
+
+    def close(self) -> None:
+        """Stop and reap every child, and delete the run's secrets."""
+        self.faults.closed = True  # from now on nothing is injected (a truth still queued, say)
+        self.children.stop_all()
+        if self.secured is not None:
+            self.secured.forget()
+
+    # Watching --------------------------------------------------------------------------
+    def watch_viewer(self) -> None:
+        """Note a viewer that failed while the run goes on: one warning, and result.json says
+        so (one that stopped recording early is caught by its step count, see result.py)."""
+        if self.viewer_failure is None and not self.faults.closed:
+            self.viewer_failure = self.children.viewer_failure()
+            if self.viewer_failure is not None:
+                warn("ringmpc swarm", self.viewer_failure)
+
+    def follow(self, bus: Bus, plant, stop: StopFlag, progress) -> str:
+        """Until the plant ends, a child fails or we are stopped: the run's status."""
+        dead = None
+        while plant.running and not stop.stopped and dead is None:
+            self.follower.pump(bus, 0.1, progress)
+            self.watch_viewer()
+            dead = self.children.failed()
+        if stop.stopped:
+            return "interrupted"
+        if dead is not None:
+            print(f"ringmpc swarm: {dead}; stopping the run", file=sys.stderr)
+            return dead
+        return "complete" if plant.proc.returncode == 0 else "plant exited with an error"
+
+    def collect_reports(self, bus: Bus) -> None:
+        """After the plant: every node's stats, and the nodes' own exits, within the grace."""
+        until = time.monotonic() + STOP_GRACE_S
+        while (
+            len(self.stats) < self.children.expected_reports(self.viewer_failure is not None)
+            and time.monotonic() < until
+        ):
+            self.follower.pump(bus, 0.05)
+            self.watch_viewer()
+        while time.monotonic() < until and self.children.nodes_running():
+            self.follower.pump(bus, 0.05)
+
+    # The run ---------------------------------------------------------------------------
+    def execute(self, stop: StopFlag, progress=None) -> tuple[str, float]:
+        (self.out_dir / "logs").mkdir(parents=True, exist_ok=True)
+        self.nodes.viewer = prepare(self.options.viewer, self.out_dir)
+        if self.viewer.note:
+            print(f"ringmpc swarm: {self.viewer.note}", file=sys.stderr)
+        t_start = time.perf_counter()
+        self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
+        session = self.open_session()
+        bus = Bus(session)
+        status = "failed"
+        try:
+            self.follower.subscribe(bus)
+            self.started_s = time.perf_counter()
+            plant = self.launch()
+            status = self.follow(bus, plant, stop, progress)
+            if status == "complete" or status == "plant exited with an error":
+                self.collect_reports(bus)
+        finally:
+            self.close()
+            self.follower.pump(bus, 0.2)  # stats that stopped nodes sent on their way out
+            self.own_counters = bus.counters()
+            bus.close()
+            if self.options.viewer == ViewerMode.SERVE and not stop.stopped:
+                keep_serving(self.viewer)
+            self.viewer.stop()
+            session.close()
+        return status, time.perf_counter() - t_start
+
+
+def run_swarm(
+    scenario: Scenario, out_dir: Path, options: SwarmOptions, progress=None, swarm=None
+) -> dict:
+    """Run the swarm (``swarm``: a Swarm built by the caller, to watch it) and write the run
+    folder; returns result.json's content."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    swarm = swarm or Swarm(scenario, out_dir, options)
+    with StopFlag() as stop:
+        status, wall_s = swarm.execute(stop, progress)
+    traces_path = out_dir / "swarm_traces.npz"
+    if not traces_path.exists():
+        raise SwarmError(f"swarm {status}: the plant wrote no traces (see {out_dir / 'logs'})")
+    traces, meta = load_traces(traces_path)
+    output = swarm_output(swarm, traces, meta, wall_s)
+    extra = {
+        "messaging": messaging_section(swarm, meta, wall_s),
+        "complete": status == "complete",
+        "viewer": viewer_section(swarm, meta, status),
+    }
+    if stop.stopped:
+        extra["interrupted_by"] = signal.Signals(stop.signal).name
+    return write_run(out_dir, output, extra)
+
+
+class SwarmError(RuntimeError):
+    pass
+
+
+__all__ = ["Swarm", "SwarmError", "SwarmOptions", "run_swarm"]

@@ -1,0 +1,2 @@
+"""Rerun views: the ring logger, the viewer as an observer (targets, guard, report),
+the viewer node."""

@@ -1,0 +1,117 @@
+"""The layout shows the architecture: one subpackage per concern in orchestrator/, no import
+cycles anywhere (function-level imports included), and every package is installed."""
+
+from __future__ import annotations
+
+import ast
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("agents", "plant", "messages", "orchestrator")
+CONCERNS = {"cli", "sim", "swarm", "viewer", "experiments"}
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def our_modules() -> dict[str, Path]:
+    return {module_name(p): p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def imports_of(path: Path, known: set[str]) -> set[str]:
+    """Our modules that ``path`` imports anywhere in its body (``from a import b`` counts as
+    a.b when that is a module, else as a)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [f"{node.module}.{a.name}" for a in node.names] + [node.module]
+        else:
+            continue
+        for name in names:
+            if name in known:
+                found.add(name)
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    modules = our_modules()
+    known = set(modules)
+    return {name: imports_of(path, known) - {name} for name, path in modules.items()}
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            # a package's __init__ is imported with its modules; skip that edge
+            if nxt == node.rsplit(".", 1)[0]:
+                continue
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (cycle := visit(nxt)):
+                return cycle
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def test_there_is_no_import_cycle():
+    cycle = find_cycle(import_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def test_the_cycle_finder_finds_a_planted_cycle():
+    graph = {"a.x": {"a.y"}, "a.y": {"a.z"}, "a.z": {"a.x"}, "a.w": set()}
+    assert find_cycle(graph) == ["a.x", "a.y", "a.z", "a.x"]
+    assert find_cycle({"a.x": {"a.y"}, "a.y": set()}) is None
+
+
+def test_the_old_cli_cycle_is_gone():
+    graph = import_graph()
+    assert "orchestrator.cli.main" not in graph["orchestrator.cli.sweep"]
+
+
+def test_orchestrator_is_one_subpackage_per_concern():
+    top = ROOT / "orchestrator"
+    loose = sorted(p.name for p in top.glob("*.py") if p.name not in ("__init__.py", "__main__.py"))
+    assert loose == [], f"modules outside a concern's subpackage: {loose}"
+    found = {p.parent.name for p in top.glob("*/__init__.py")}
+    assert found == CONCERNS
+
+
+def test_the_pure_packages_import_nothing_of_the_orchestrator():
+    graph = import_graph()
+    bad = [
+        f"{m} imports {t}"
+        for m, targets in graph.items()
+        if m.split(".")[0] in ("agents", "plant", "messages")
+        for t in targets
+        if t.startswith("orchestrator")
+    ]
+    assert bad == []
+
+
+def test_every_package_is_installed_by_the_build():
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    include = config["tool"]["setuptools"]["packages"]["find"]["include"]
+    packages = {
+        module_name(p.parent) for pkg in PACKAGES for p in (ROOT / pkg).rglob("__init__.py")
+    }
+    from fnmatch import fnmatch
+
+    missed = sorted(p for p in packages if not any(fnmatch(p, pattern) for pattern in include))
+    assert missed == []

@@ -1,0 +1,38 @@
+"""Every scenario file the project ships loads and runs: a short in-process run of each, and
+the paper's file is exactly the defaults (Table 1)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.sim.results import summarize
+from orchestrator.sim.runner import run_in_process
+from orchestrator.sim.scenario import Scenario, load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted((ROOT / "scenarios").glob("*.toml"))
+
+
+def test_the_project_ships_scenario_files():
+    assert {p.name for p in SHIPPED} >= {"demo.toml", "paper.toml", "faults.toml"}
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_every_shipped_scenario_runs(path):
+    scenario = load_scenario(path)
+    f = scenario.faults
+    scheduled = f.crashes or f.deorbits or f.link_cuts or f.partitions or f.router_restarts
+    long_and_plain = scenario.run.steps > 100 and not scheduled
+    steps = 3 if long_and_plain else scenario.run.steps  # a schedule is run as shipped
+    output = run_in_process(scenario.replace("run", steps=steps))
+    result = summarize(output)
+    assert result["steps"] == steps
+    assert np.isfinite(result["position_error_km"]["max"])
+    assert np.isfinite(output.traces.eci_m).all()
+
+
+def test_the_paper_file_is_table_1():
+    assert load_scenario(ROOT / "scenarios" / "paper.toml") == Scenario()
