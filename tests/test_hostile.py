@@ -89,7 +89,7 @@ class Flood(threading.Thread):
 
 
 def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_path):
-    scenario = small("dmpc-is", steps=400)
+    scenario = small("dmpc-is", steps=200)  # long enough that the flood lands mid-run
     swarm = Swarm(scenario, tmp_path, SwarmOptions(viewer="save"))
     flood = Flood(swarm, scenario.survivor_ids(), total=12_000)
     flood.start()
@@ -100,7 +100,7 @@ def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_p
         kill_all(processes_with(swarm.run_id))
     assert flood.error is None, flood.error
     assert sum(flood.sent.values()) == 12_000 and min(flood.sent.values()) >= 1000
-    assert 5 <= flood.started_at and flood.finished_at < 400, "the flood hit a running swarm"
+    assert 5 <= flood.started_at and flood.finished_at < 200, "the flood hit a running swarm"
     assert result["complete"]
     got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces

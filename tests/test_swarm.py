@@ -112,7 +112,9 @@ def port_open(port: int) -> bool:
 def test_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind)
     expected = run_in_process(scenario)
-    result = run_swarm(scenario, tmp_path / kind, SwarmOptions())
+    # one controller with the viewer attached (an observer changes nothing), two without
+    viewer = "save" if kind == "dmpc-is" else "none"
+    result = run_swarm(scenario, tmp_path / kind, SwarmOptions(viewer=viewer))
     try:
         assert result["complete"] is True
 
@@ -155,7 +157,10 @@ def _metrics(out):
 def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
     scenario = small("dmpc-is", steps=5, sats=6, ids=(4,))
     options = SwarmOptions(
-        deadline_s=0.5, plan_wait_s=0.3, agent_program={3: ["-m", "tests.silent_agent", "2"]}
+        deadline_s=0.5,
+        plan_wait_s=0.3,
+        agent_program={3: ["-m", "tests.silent_agent", "2"]},
+        viewer="none",
     )
     result = run_swarm(scenario, tmp_path / "run", options)
     run_id = result["messaging"]["run_id"]
