@@ -1,26 +1,46 @@
-"""SIGTERM / SIGINT as a flag the main loop polls (never block or lock in a handler)."""
+"""SIGTERM / SIGINT, and the death of the process that started us, as a flag the main loop
+polls (never block or lock in a handler).
+
+A child of ``ringmpc swarm`` is given its parent's PID in ``RINGMPC_PARENT_PID``. Killed or
+not, a dead parent leaves its children re-parented, so ``os.getppid()`` changes: a watcher
+thread notices within ``PARENT_POLL_S`` and stops the node as SIGTERM would. No node outlives
+the orchestrator that started it (a node started by hand has no such variable: no watch).
+"""
 
 from __future__ import annotations
 
+import os
 import signal
+import threading
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+ENV_PARENT_PID = "RINGMPC_PARENT_PID"
+PARENT_POLL_S = 0.25
 
 
 class StopFlag:
-    """Set by SIGTERM or SIGINT; as a context manager it restores the previous handlers."""
+    """Set by SIGTERM or SIGINT (``signal``) or by the parent's death (``parent_gone``); as a
+    context manager it restores the previous handlers."""
 
     def __init__(self) -> None:
         self.stopped = False
         self.signal: int | None = None
+        self.parent_gone = False
         self._previous: dict = {}
+        self._done = threading.Event()
 
     def install(self) -> StopFlag:
         for sig in STOP_SIGNALS:
             self._previous[sig] = signal.signal(sig, self._handler)
+        parent = os.environ.get(ENV_PARENT_PID, "")
+        if parent.isdigit():
+            threading.Thread(
+                target=self._watch_parent, args=(int(parent),), name="parent-watch", daemon=True
+            ).start()
         return self
 
     def restore(self) -> None:
+        self._done.set()
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
@@ -34,3 +54,15 @@ class StopFlag:
     def _handler(self, signum, _frame) -> None:
         self.stopped = True
         self.signal = signum
+
+    def _watch_parent(self, parent_pid: int) -> None:
+        while not self._done.wait(PARENT_POLL_S):
+            if os.getppid() != parent_pid:
+                self.parent_gone = True
+                self.stopped = True
+                return
+
+
+def child_env(parent_pid: int | None = None) -> dict[str, str]:
+    """The variable that makes a child watch us (or ``parent_pid``)."""
+    return {ENV_PARENT_PID: str(os.getpid() if parent_pid is None else parent_pid)}

@@ -101,7 +101,7 @@ class PlantNode:
         protocol = self.protocol
         while True:
             if stop.stopped:
-                protocol.stop()
+                protocol.stop("orchestrator gone" if stop.parent_gone else "interrupted")
             for put in protocol.poll(time.monotonic()):
                 self.put(put)
             if protocol.phase == "done":

@@ -117,10 +117,11 @@ class PlantProtocol:
         else:
             self.commands[msg.sat] = msg
 
-    def stop(self) -> None:
-        """Stopped from outside (a signal): the step in progress is not finished."""
+    def stop(self, status: str = "interrupted") -> None:
+        """Stopped from outside (a signal, the orchestrator's death): the step in progress is
+        not finished."""
         if self.phase != "done":
-            self.phase, self.status = "done", "interrupted"
+            self.phase, self.status = "done", status
 
     # Who is waited for -------------------------------------------------------------------
     def controllers(self) -> set[tuple[str, int]]:

@@ -71,7 +71,7 @@ def test_anonymous_agents_get_distinct_satellites(tmp_path):
 
 def test_a_restarted_agent_reclaims_the_orphaned_satellite(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    args = common(tmp_path, endpoint, steps=120)  # while the orphan waits, a step costs 0.3 s
+    args = common(tmp_path, endpoint, steps=400)  # the run must outlast the new agent's start
     procs = []
     with zenoh.open(router_config(endpoint)):
         try:

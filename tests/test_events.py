@@ -162,7 +162,7 @@ def test_sigterm_during_a_faulty_run_leaves_no_process_and_flushes_partial_resul
         wait_for_step(port, 8)  # the restarted agent answers (from step 6) and the run steps on
         orch.send_signal(signal.SIGTERM)
         _stdout, stderr = orch.communicate(timeout=60)
-        assert orch.returncode != 0, stderr.decode()
+        assert orch.returncode == 143, stderr.decode()
         assert not processes_with(marker), "every child, the restarted one too, is reaped"
         assert not port_open(port)
         result = json.loads((out / "result.json").read_text())

@@ -86,11 +86,12 @@ def router_port(pids) -> int:
     raise AssertionError("no process names a router endpoint")
 
 
-def wait_for_step(port: int, step: int, timeout_s: float = 60.0) -> None:
-    """Until a truth of ``step`` or later passes the router on ``port`` (any run)."""
-    with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as session:
+def wait_for_step(port: int, step: int, timeout_s: float = 60.0, auth=None, run="*") -> None:
+    """Until a truth of ``step`` or later passes the router on ``port`` (of ``run``: any by
+    default); ``auth``: the client config entries of a user (a secured router)."""
+    with zenoh.open(client_config(f"tcp/127.0.0.1:{port}", auth)) as session:
         bus = Bus(session)
-        bus.subscribe("ringmpc/*/truth", "truth")
+        bus.subscribe(f"ringmpc/{run}/truth", "truth")
         until = time.monotonic() + timeout_s
         try:
             while time.monotonic() < until:
@@ -227,7 +228,7 @@ def test_sigterm_of_the_orchestrator_leaves_no_process_behind(tmp_path):
         wait_for_step(port, 3)  # let it step a while
         orch.send_signal(signal.SIGTERM)
         _stdout, stderr = orch.communicate(timeout=60)
-        assert orch.returncode != 0
+        assert orch.returncode == 143, "128 + SIGTERM"
         assert not processes_with(marker), "every child is stopped and reaped"
         assert not port_open(port), "the router's port is closed"
         result = json.loads((out / "result.json").read_text())

@@ -1,7 +1,8 @@
 """The swarm's OS processes: started, watched, stopped and reaped, by name.
 
 Children are spawned (never forked from a process with a Zenoh session), each in its own
-session and process group, so a signal reaches them only through the orchestrator, in order.
+session and process group, so a signal reaches them only through the orchestrator, in order;
+each one watches the orchestrator and stops by itself when it dies (messages/signals.py).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from messages.names import Role
+from messages.signals import child_env
 from messages.transport import ENV_PASSWORD, ENV_USER
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
@@ -67,7 +69,7 @@ class Children:
                 stdin=subprocess.DEVNULL,
                 stdout=fh,
                 stderr=subprocess.STDOUT,
-                env=env | self.env_for(name.removesuffix(RESTARTED)),
+                env=env | child_env() | self.env_for(name.removesuffix(RESTARTED)),
                 start_new_session=True,
             )
         child = Child(name, proc, log)

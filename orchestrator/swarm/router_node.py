@@ -10,6 +10,7 @@ dictionary in that directory and applies the run's access-control list
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 
@@ -43,6 +44,9 @@ def config_from(args) -> zenoh.Config:
     return router_config(args.listen, extra)
 
 
+PARENT_GONE_GRACE_S = 2.0  # the orchestrator died: the nodes' last words still get through
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     stop = StopFlag().install()
@@ -50,6 +54,12 @@ def main(argv=None) -> int:
         print(f"router: listening on {args.listen}", file=sys.stderr, flush=True)
         while not stop.stopped:
             time.sleep(0.1)
+        if stop.parent_gone:
+            print("router: the orchestrator is gone; stopping", file=sys.stderr, flush=True)
+            time.sleep(PARENT_GONE_GRACE_S)
+    if stop.parent_gone and args.secure_dir:
+        # nobody else is left to delete the run's passwords
+        shutil.rmtree(args.secure_dir, ignore_errors=True)
     return 0
 
 

@@ -1,0 +1,117 @@
+"""No child outlives the orchestrator: SIGKILL it (start-up, mid-run) and every node, the
+router included, stops by itself within seconds; the router's port closes and the run's
+passwords are deleted. Real processes on loopback."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from messages.names import Role
+from messages.security import DICTIONARY_FILE
+from messages.signals import ENV_PARENT_PID, StopFlag
+from tests.test_swarm import ROOT, kill_all, port_open, processes_with, router_port, wait_for_step
+
+GONE_WITHIN_S = 10.0  # parent poll 0.25 s, the router's 2 s grace, the plant's flush
+
+
+def start_swarm(out: Path, *flags: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
+         "--steps", "5000", "--out", str(out), *flags],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+
+
+def secure_dir(pids) -> Path | None:
+    for pid in pids:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        if b"--secure-dir" in cmd:
+            return Path(cmd[cmd.index(b"--secure-dir") + 1].decode())
+    return None
+
+
+def run_id(pids) -> str:
+    for pid in pids:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        if b"--run" in cmd:
+            return cmd[cmd.index(b"--run") + 1].decode()
+    raise AssertionError("no process names its run")
+
+
+def wait_until(condition, timeout_s: float) -> bool:
+    until = time.monotonic() + timeout_s
+    while time.monotonic() < until:
+        if condition():
+            return True
+        time.sleep(0.1)
+    return condition()
+
+
+@pytest.mark.parametrize("when", ["start-up", "mid-run"])
+def test_a_killed_orchestrator_leaves_no_process_port_or_secret(tmp_path, when):
+    orch = start_swarm(tmp_path / "run", "--secure", "--viewer", "save")
+    marker = f"--run r{orch.pid}-"
+    try:
+        # start-up: as soon as the router is up (the nodes are still importing)
+        wanted = 1 if when == "start-up" else 9
+        assert wait_until(lambda: len(processes_with(marker)) >= wanted, 60)
+        children = processes_with(marker)
+        port, secrets = router_port(children), secure_dir(children)
+        assert secrets is not None and secrets.is_dir()
+        if when == "mid-run":  # as the orchestrator's user: its password is in the dictionary
+            users = dict(
+                line.split(":", 1) for line in (secrets / DICTIONARY_FILE).read_text().split()
+            )
+            auth = {
+                "transport/auth/usrpwd/user": Role.ORCHESTRATOR,
+                "transport/auth/usrpwd/password": users[Role.ORCHESTRATOR],
+            }
+            wait_for_step(port, 3, auth=auth, run=run_id(children))
+        orch.send_signal(signal.SIGKILL)
+        orch.wait(10)
+        t0 = time.monotonic()
+        assert wait_until(lambda: not processes_with(marker), GONE_WITHIN_S), (
+            f"still running {GONE_WITHIN_S} s after the orchestrator died: {processes_with(marker)}"
+        )
+        gone_s = time.monotonic() - t0
+        assert wait_until(lambda: not port_open(port), 2.0), "the router's port is closed"
+        assert not secrets.exists(), "the run's passwords are deleted"
+        print(f"{when}: every child gone {gone_s:.1f} s after the SIGKILL")
+    finally:
+        if orch.poll() is None:
+            orch.kill()
+            orch.wait()
+        kill_all(processes_with(marker))
+
+
+def test_the_parent_watch_stops_a_node_whose_parent_dies(tmp_path):
+    """The watch itself, on a bare child: its parent (a shell) exits, the flag is set."""
+    script = (
+        "import sys, time; from messages.signals import StopFlag\n"
+        "stop = StopFlag().install(); until = time.monotonic() + 20\n"
+        "while not stop.stopped and time.monotonic() < until: time.sleep(0.05)\n"
+        "print('parent_gone' if stop.parent_gone else 'timeout', flush=True)\n"
+    )
+    out = tmp_path / "out.txt"
+    # the shell starts the watcher with its own pid as the parent, then exits at once
+    shell = subprocess.Popen(
+        ["sh", "-c", f'{ENV_PARENT_PID}=$$ "$0" -c "$1" > "$2" & sleep 0.5', sys.executable,
+         script, str(out)],
+        cwd=ROOT,
+    )  # fmt: skip
+    assert shell.wait(10) == 0
+    assert wait_until(lambda: out.exists() and out.read_text().strip() != "", 10)
+    assert out.read_text().strip() == "parent_gone"
+
+
+def test_without_the_variable_nothing_is_watched(monkeypatch):
+    monkeypatch.delenv(ENV_PARENT_PID, raising=False)
+    with StopFlag() as stop:
+        time.sleep(0.6)
+        assert not stop.stopped and not stop.parent_gone
