@@ -57,14 +57,16 @@ def endpoint(text: str) -> str:
     return text
 
 
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
+def seconds(max_s: float):
+    """A duration in seconds: finite, > 0 and at most ``max_s``."""
+
+    def parse(text: str) -> float:
+        value = number(text)
+        if not 0 < value <= max_s:
+            raise argparse.ArgumentTypeError(f"must lie in (0, {max_s:g}] seconds, got {text!r}")
+        return value
+
+    return parse
 
 
 def crash_spec(text: str) -> list[int]:

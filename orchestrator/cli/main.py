@@ -17,11 +17,12 @@ from orchestrator.cli.argtypes import (
     int_tuple,
     integer,
     number,
-    positive_float,
+    seconds,
 )
 from orchestrator.cli.credentials import add_credentials_parser
 from orchestrator.cli.nodes import add_node_parsers
 from orchestrator.cli.parsing import OneLineParser
+from orchestrator.cli.preflight import check_out_dir, check_reachable
 from orchestrator.cli.sweep import add_report_parser, add_sweep_parser
 from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 
@@ -63,6 +64,10 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--scenario", type=Path, metavar="FILE.toml", help="scenario file; flags override it"
     )
+    p.add_argument(
+        "--dry-run", action="store_true",
+        help="check every input (scenario, --out, --connect) and exit; start and write nothing",
+    )  # fmt: skip
 
 
 def scenario_from_args(args) -> Scenario:
@@ -118,6 +123,7 @@ _FLAG_FOR_FIELD = {
     "controller.neighbors": "--neighbors",
     "controller.kind": "--controller",
     "run.steps": "--steps",
+    "ring.seed": "--seed",
     "faults.crashes": "--crash",
     "faults.link_cuts": "--link-cut",
     "faults.partitions": "--partition",
@@ -141,6 +147,17 @@ def default_out(scenario: Scenario, verb: str) -> Path:
     return Path("runs") / f"{verb}-{c.kind}-p{c.neighbors}-seed{scenario.ring.seed}"
 
 
+def dry_run(verb: str, scenario: Scenario, out_dir: Path) -> int:
+    """--dry-run: every input checked, what would run said, nothing started or written."""
+    r, c = scenario.ring, scenario.controller
+    print(
+        f"ringmpc {verb}: valid; would run {c.kind} (p = {c.neighbors}) on "
+        f"{len(scenario.survivor_ids())} of {r.satellites} satellites for {scenario.run.steps} "
+        f"steps into {out_dir}"
+    )
+    return Exit.OK
+
+
 def cmd_run(args) -> int:
     from orchestrator.cli.progress import step_progress
     from orchestrator.sim.results import human_summary, write_run
@@ -149,6 +166,9 @@ def cmd_run(args) -> int:
 
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "run")
+    check_out_dir(out_dir)
+    if args.dry_run:
+        return dry_run("run", scenario, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     view, target = open_view(args.viewer, scenario, out_dir)
     try:
@@ -219,7 +239,12 @@ def cmd_view(args) -> int:
 def cmd_swarm(args) -> int:
     from orchestrator.cli.progress import step_progress
     from orchestrator.sim.results import human_summary
-    from orchestrator.swarm.supervisor import SwarmError, SwarmOptions, run_swarm
+    from orchestrator.swarm.supervisor import (
+        SwarmError,
+        SwarmInterrupted,
+        SwarmOptions,
+        run_swarm,
+    )
 
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "swarm")
@@ -230,12 +255,20 @@ def cmd_swarm(args) -> int:
         )
     if args.connect and scenario.faults.router_restarts:
         raise ScenarioError("--router-restart: needs the swarm's own router, drop --connect")
+    check_out_dir(out_dir)
+    if args.connect:
+        check_reachable(args.connect, args.connect_timeout_s)
+    if args.dry_run:
+        return dry_run("swarm", scenario, out_dir)
     options = SwarmOptions(
         connect=args.connect, deadline_s=args.deadline_s, viewer=args.viewer, secure=args.secure
     )
     try:
         with step_progress(scenario.run.steps, "swarm") as tick:
             result = run_swarm(scenario, out_dir, options, progress=tick)
+    except SwarmInterrupted as exc:
+        print(f"ringmpc swarm: {exc} before the first step; nothing to write", file=sys.stderr)
+        return Exit.TERMINATED if str(exc) == "SIGTERM" else Exit.INTERRUPTED
     except SwarmError as exc:
         print(f"ringmpc swarm: error: {exc}", file=sys.stderr)
         return Exit.FAILED
@@ -249,7 +282,10 @@ def cmd_swarm(args) -> int:
     recorded = ", recording.rrd" if args.viewer != ViewerMode.NONE else ""
     print(f"  wrote            {out_dir}/result.json, traces.csv{recorded}, logs/")
     if not result.get("complete", False):
-        return Exit.INTERRUPTED if result.get("interrupted_by") else Exit.FAILED
+        by = result.get("interrupted_by")
+        return (
+            Exit.FAILED if by is None else Exit.TERMINATED if by == "SIGTERM" else Exit.INTERRUPTED
+        )
     return 0
 
 
@@ -269,7 +305,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="use this Zenoh router instead of running one on loopback",
     )  # fmt: skip
     swarm.add_argument(
-        "--deadline-s", type=positive_float, default=30.0, metavar="S",
+        "--connect-timeout-s", type=seconds(600.0), default=5.0, metavar="S",
+        help="with --connect: how long the router may take to accept us (default 5)",
+    )  # fmt: skip
+    swarm.add_argument(
+        "--deadline-s", type=seconds(3600.0), default=30.0, metavar="S",
         help="plant waits this long for a step's commands (missing = zero thrust)",
     )  # fmt: skip
     swarm.add_argument(

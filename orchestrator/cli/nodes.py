@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from messages.names import Role, ViewerMode
-from orchestrator.cli.argtypes import endpoint, integer
+from orchestrator.cli.argtypes import endpoint, integer, seconds
 
 ROLES = (Role.PLANT, Role.AGENT, Role.VIEWER)
 
@@ -31,12 +31,12 @@ def add_node_parsers(sub) -> None:
             p.add_argument("--out", type=Path, required=True, metavar="DIR")
         if role in (Role.PLANT, Role.AGENT):
             p.add_argument(
-                "--deadline-s", type=float, default=30.0, metavar="S",
+                "--deadline-s", type=seconds(3600.0), default=30.0, metavar="S",
                 help="the plant's wait for a step's commands; give every node the same (an "
                 "agent waits for its neighbors' plans at most half of it)",
             )  # fmt: skip
         if role == Role.PLANT:
-            p.add_argument("--ready-s", type=float, default=600.0, metavar="S")
+            p.add_argument("--ready-s", type=seconds(86_400.0), default=600.0, metavar="S")
             p.add_argument("--expect-viewer", action="store_true", help="wait for a viewer too")
         p.set_defaults(func=cmd_node, role=role)
 

@@ -192,9 +192,11 @@ def _check_type(where: str, value, tp):
             raise ScenarioError(f"{where}: expected a list of {_type_name(item)}, got {value!r}")
         return [_check_type(f"{where}[{k}]", v, item) for k, v in enumerate(value)]
     if tp is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
+        value = float(value)
     if isinstance(value, bool) or not isinstance(value, tp):
         raise ScenarioError(f"{where}: expected {_type_name(tp)}, got {value!r}")
+    if tp is float and not math.isfinite(value):
+        raise ScenarioError(f"{where}: expected a finite number, got {value!r}")
     return value
 
 
@@ -234,6 +236,8 @@ def load_scenario(path) -> Scenario:
         raise ScenarioError(f"--scenario: cannot read {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"--scenario: {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"--scenario: {path} is not UTF-8 text (a TOML file is)") from None
     return scenario_from_dict(data)
 
 
@@ -245,13 +249,51 @@ def _require(ok: bool, message: str) -> None:
         raise ScenarioError(message)
 
 
+# The sane range of every number, inclusive; the unit is the field name's. A value outside
+# is refused before anything starts (docs/ARCHITECTURE.md, "Input").
+LIMITS = {
+    "orbit.altitude_m": (100e3, 50e6),  # from low Earth orbit to beyond GEO
+    "orbit.inclination_deg": (0.0, 180.0),
+    "orbit.raan_deg": (-360.0, 360.0),
+    "orbit.mu_m3_s2": (1e5, 1e18),
+    "orbit.earth_radius_m": (1e3, 1e9),
+    "ring.satellites": (2, 5000),
+    "ring.seed": (0, 2**63 - 1),
+    "controller.horizon": (1, 1000),
+    "controller.dt_s": (1e-3, 86_400.0),
+    "controller.thrust_n": (1e-9, 1e4),
+    "controller.mass_kg": (1e-3, 1e6),
+    "controller.alpha_u": (1e-12, 1e12),
+    "controller.alpha_theta": (1e-12, 1e12),
+    "controller.alpha_rho": (1e-12, 1e12),
+    "controller.alpha_end": (1e-12, 1e12),
+    "controller.rho_scale_m": (1e-3, 1e9),
+    "run.steps": (1, 100_000),
+    "plant.rtol": (1e-14, 1e-1),
+    "plant.atol": (1e-14, 1e3),
+    "faults.seed": (0, 2**63 - 1),
+}
+MAX_SAT_STEPS = 2_000_000  # ring.satellites x run.steps: the traces stay near 300 MB
+
+
+def _value(s: Scenario, dotted: str):
+    section, name = dotted.split(".")
+    return getattr(getattr(s, section), name)
+
+
+def _in_range(s: Scenario, dotted: str) -> None:
+    lo, hi = LIMITS[dotted]
+    value = _value(s, dotted)
+    ok = math.isfinite(value) and lo <= value <= hi
+    span = f"{lo}..{hi}" if isinstance(lo, int) else f"[{lo:g}, {hi:g}]"
+    _require(ok, f"{dotted}: must lie in {span}, got {value!r}")
+
+
 def validate(s: Scenario) -> None:
-    """Raise ScenarioError naming the first bad field."""
-    o, r, c = s.orbit, s.ring, s.controller
-    _require(o.altitude_m > 0, f"orbit.altitude_m: must be > 0, got {o.altitude_m}")
-    _require(o.mu_m3_s2 > 0, f"orbit.mu_m3_s2: must be > 0, got {o.mu_m3_s2}")
-    _require(o.earth_radius_m > 0, f"orbit.earth_radius_m: must be > 0, got {o.earth_radius_m}")
-    _require(r.satellites >= 2, f"ring.satellites: must be >= 2, got {r.satellites}")
+    """Raise ScenarioError naming the first bad field and what is allowed."""
+    r, c = s.ring, s.controller
+    for dotted in LIMITS:
+        _in_range(s, dotted)
     ids = r.deorbit_ids
     _require(len(set(ids)) == len(ids), f"ring.deorbit_ids: duplicate ids in {ids}")
     bad = [i for i in ids if not 0 <= i < r.satellites]
@@ -270,28 +312,24 @@ def validate(s: Scenario) -> None:
         neighbors_ok(c.neighbors),
         f"controller.neighbors: must be a positive even number, got {c.neighbors}",
     )
-    _require(c.horizon >= 1, f"controller.horizon: must be >= 1, got {c.horizon}")
-    for name in (
-        "dt_s",
-        "thrust_n",
-        "mass_kg",
-        "alpha_u",
-        "alpha_theta",
-        "alpha_rho",
-        "alpha_end",
-        "rho_scale_m",
-    ):
-        value = getattr(c, name)
-        _require(value > 0 and math.isfinite(value), f"controller.{name}: must be > 0, got {value}")
-    _require(s.run.steps >= 1, f"run.steps: must be >= 1, got {s.run.steps}")
-    _validate_faults(s.faults, r.satellites)
+    survivors = r.satellites - count
+    _require(
+        c.neighbors < survivors,
+        f"controller.neighbors: must be less than the {survivors} surviving satellites, "
+        f"got {c.neighbors}",
+    )
+    _require(
+        r.satellites * s.run.steps <= MAX_SAT_STEPS,
+        f"run.steps: ring.satellites x run.steps must be <= {MAX_SAT_STEPS:,}, got "
+        f"{r.satellites} x {s.run.steps}",
+    )
+    _validate_faults(s.faults, r.satellites, s.run.steps)
     _validate_events(s)
     p = s.plant
     _require(
         p.method in INTEGRATORS,
         f"plant.method: must be one of {', '.join(INTEGRATORS)}, got {p.method!r}",
     )
-    _require(p.rtol > 0 and p.atol > 0, f"plant.rtol/atol: must be > 0, got {p.rtol}, {p.atol}")
 
 
 def neighbors_ok(p) -> bool:
@@ -301,14 +339,17 @@ def neighbors_ok(p) -> bool:
 
 def link_drop_ok(drop) -> bool:
     """The one rule for a link-drop probability."""
-    return isinstance(drop, int | float) and 0.0 <= drop <= 1.0
+    return isinstance(drop, int | float) and math.isfinite(drop) and 0.0 <= drop <= 1.0
 
 
-def _validate_faults(f: FaultsConfig, satellites: int) -> None:
-    drop, delay = f.link_drop, f.link_delay_steps
+def _validate_faults(f: FaultsConfig, satellites: int, steps: int) -> None:
+    drop, delay, age = f.link_drop, f.link_delay_steps, f.max_plan_age
     _require(link_drop_ok(drop), f"faults.link_drop: must lie in [0, 1], got {drop}")
-    _require(delay >= 0, f"faults.link_delay_steps: must be >= 0, got {delay}")
-    _require(f.max_plan_age >= 0, f"faults.max_plan_age: must be >= 0, got {f.max_plan_age}")
+    _require(
+        0 <= delay < steps,
+        f"faults.link_delay_steps: must lie in 0..{steps - 1} (run.steps - 1), got {delay}",
+    )
+    _require(0 <= age <= 100_000, f"faults.max_plan_age: must lie in 0..100000, got {age}")
     ids = range(satellites)
     for cut in f.link_cuts:
         ok = len(cut) == 4 and cut[0] in ids and cut[1] in ids and cut[0] != cut[1]

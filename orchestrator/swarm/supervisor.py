@@ -191,6 +191,8 @@ def run_swarm(
         status, wall_s = swarm.execute(stop, progress)
     traces_path = out_dir / "swarm_traces.npz"
     if not traces_path.exists():
+        if stop.stopped:  # before the plant had anything to write
+            raise SwarmInterrupted(signal.Signals(stop.signal).name)
         raise SwarmError(f"swarm {status}: the plant wrote no traces (see {out_dir / 'logs'})")
     traces, meta = load_traces(traces_path)
     output = swarm_output(swarm, traces, meta, wall_s)
@@ -208,4 +210,8 @@ class SwarmError(RuntimeError):
     pass
 
 
-__all__ = ["Swarm", "SwarmError", "SwarmOptions", "run_swarm"]
+class SwarmInterrupted(SwarmError):
+    """Stopped by a signal (its name) before the first step: there is nothing to write."""
+
+
+__all__ = ["Swarm", "SwarmError", "SwarmInterrupted", "SwarmOptions", "run_swarm"]
