@@ -4,18 +4,32 @@ passwords are deleted. Real processes on loopback."""
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from messages.names import Role
 from messages.security import DICTIONARY_FILE
 from messages.signals import ENV_PARENT_PID, StopFlag
-from tests.test_swarm import ROOT, kill_all, port_open, processes_with, router_port, wait_for_step
+from orchestrator.sim.results import read_traces
+from orchestrator.sim.runner import run_in_process
+from orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions, run_swarm
+from tests.test_swarm import (
+    ROOT,
+    kill_all,
+    port_open,
+    processes_with,
+    router_port,
+    small,
+    wait_for_step,
+)
 
 GONE_WITHIN_S = 10.0  # parent poll 0.25 s, the router's 2 s grace, the plant's flush
 
@@ -115,3 +129,44 @@ def test_without_the_variable_nothing_is_watched(monkeypatch):
     with StopFlag() as stop:
         time.sleep(0.6)
         assert not stop.stopped and not stop.parent_gone
+
+
+def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_path):
+    scenario = small("dmpc-is", steps=400)
+    out = tmp_path / "swarm"
+    swarm = Swarm(scenario, out, SwarmOptions(viewer="none"))
+    killed_at: list[float] = []
+
+    def kill_the_plant_at_step_5():
+        until = time.monotonic() + 120
+        while time.monotonic() < until and not killed_at:
+            plant = swarm.children.named(Role.PLANT)
+            if plant and swarm.last_truth_step >= 5:
+                plant[0].proc.send_signal(signal.SIGKILL)
+                killed_at.append(time.monotonic())
+            time.sleep(0.01)
+
+    watcher = threading.Thread(target=kill_the_plant_at_step_5, daemon=True)
+    watcher.start()
+    try:
+        result = run_swarm(scenario, out, swarm.options, swarm=swarm)
+        took_s = time.monotonic() - killed_at[0]
+    finally:
+        watcher.join(5)
+        kill_all(processes_with(swarm.run_id))
+    assert killed_at, "the plant was never seen stepping"
+    assert result["complete"] is False and result["status"] == "plant killed by SIGKILL"
+    assert result["traces_from"] == "orchestrator truths" and result["commands_known"] is False
+    assert result["total_input"] is None and result["delta_v_m_s"] is None
+    assert took_s < STOP_GRACE_S, f"{took_s:.1f} s: the healthy run's grace was waited out"
+    steps = result["steps"]
+    assert 5 <= steps < 400
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["status"] == result["status"] and saved["steps"] == steps
+    # every step seen is the in-process run's, bit for bit
+    expected = run_in_process(scenario.replace("run", steps=steps)).traces
+    got = read_traces(out / "traces.csv")
+    for column, index in (("x_eci_m", 0), ("vy_eci_m_s", 4)):
+        want = expected.eci_m[:, :, index].ravel()  # rows: step-major, satellites in id order
+        np.testing.assert_array_equal(got[column], want)
+    assert not processes_with(swarm.run_id)

@@ -128,12 +128,15 @@ def read_traces(path) -> dict[str, np.ndarray]:
     return cols
 
 
-def write_run(out_dir: Path, out: RunOutput, extra: dict | None = None) -> dict:
-    """Write result.json and traces.csv atomically (a half-written folder never looks done)."""
+def write_run(out_dir: Path, out: RunOutput, extra: dict | None = None, adjust=None) -> dict:
+    """Write result.json and traces.csv atomically (a half-written folder never looks done);
+    ``adjust(result)``: a last say on the summary (what a partial run cannot know)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     result = summarize(out)
     if extra:
         result.update(extra)
+    if adjust is not None:
+        result = adjust(result)
     write_traces(out_dir / "traces.csv", out)
     tmp = out_dir / "result.json.tmp"
     tmp.write_text(json.dumps(result, indent=2) + "\n")
@@ -149,8 +152,12 @@ def human_summary(result: dict) -> str:
         f"{result['satellites']} satellites (deorbited {result['deorbited']})  "
         f"{result['steps']} steps\n"
         f"  position error   mean {pe['mean']:.3f} km   max {pe['max']:.3f} km\n"
-        f"  total input      {total:.4f} m/s^2   delta-v {dv:.2f} m/s\n"
-        f"  optimization     {opt:.2f} s   QP median {qp['median_ms']:.3f} ms"
+        + (
+            f"  total input      {total:.4f} m/s^2   delta-v {dv:.2f} m/s\n"
+            if total is not None
+            else "  total input      unknown (the commands died with the plant)\n"
+        )
+        + f"  optimization     {opt:.2f} s   QP median {qp['median_ms']:.3f} ms"
         f"  p95 {qp['p95_ms']:.3f} ms  ({qp['solves']} solves, {qp['failures']} fallbacks)\n"
         f"  wall time        {result['wall_time_s']:.2f} s"
     )

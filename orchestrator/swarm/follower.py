@@ -21,6 +21,7 @@ class Follower:
         self.last_truth_step = -1
         self.first_truth_s: float | None = None  # perf_counter when step 0 was seen
         self.stats: dict[str, NodeStats] = {}  # "<role>-<node>" -> its report
+        self.truths: dict[int, Truth] = {}  # every step's truth, for a plant that dies
 
     def subscribe(self, bus: Bus) -> None:
         bus.subscribe(keys.truth(self.run_id), "truth")
@@ -43,6 +44,7 @@ class Follower:
         if self.first_truth_s is None:
             self.first_truth_s = time.perf_counter()
         if 0 < msg.step - self.last_truth_step <= MAX_AHEAD:
+            self.truths[msg.step] = msg
             for k in range(self.last_truth_step + 1, msg.step + 1):
                 if progress is not None and k > 0:
                     progress(k - 1)

@@ -9,6 +9,7 @@ import numpy as np
 from messages.names import PATH_CODES, QpPath, Role, ViewerMode
 from orchestrator.sim.runner import RunOutput
 from orchestrator.viewer.observer import viewer_report, warn
+from plant.record import Traces
 
 
 def swarm_faults(swarm, meta: dict) -> dict[int, dict]:
@@ -99,3 +100,34 @@ def viewer_section(swarm, meta: dict, status: str) -> dict:
         failure = f"the recording stopped after {logged} of {expected} steps"
         warn("ringmpc swarm", failure)
     return viewer_report(mode, failure, logged, expected, swarm.viewer.save_path)
+
+
+def traces_from_truths(swarm, status: str) -> tuple[Traces, dict] | None:
+    """The plant died without writing its traces: the steps the orchestrator saw, from the
+    truths it received (states only: the commands went to the plant), and a plant-like meta.
+    None if no step was seen."""
+    truths = swarm.follower.truths
+    if not truths:
+        return None
+    ids = swarm.scenario.survivor_ids()
+    col = {sat: k for k, sat in enumerate(ids)}
+    steps = max(truths)  # steps completed: the state after the last one is its truth
+    traces = Traces(ids, steps)
+    traces.cyl[:] = traces.eci_m[:] = np.nan  # a step or a satellite never seen stays unknown
+    for k, truth in sorted(truths.items()):
+        rows = [col[sat] for sat in truth.ids]
+        traces.cyl[k, rows], traces.eci_m[k, rows] = truth.cyl, truth.eci_m
+        traces.active[k] = np.isin(ids, truth.ids)
+    meta = {
+        "ids": ids, "steps": steps, "steps_completed": steps, "status": status,
+        "deadline_misses": [0] * len(ids), "rejoined": [], "step_wall_s": [],
+        "rhs_evaluations": 0, "counters": {},
+    }  # fmt: skip
+    return traces, meta
+
+
+def unknown_commands(result: dict) -> dict:
+    """What a result built from truths alone cannot know, said so instead of made up."""
+    result["total_input"] = result["delta_v_m_s"] = None
+    result["commands_known"] = False
+    return result

@@ -29,7 +29,13 @@ from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
 from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
-from orchestrator.swarm.result import messaging_section, swarm_output, viewer_section
+from orchestrator.swarm.result import (
+    messaging_section,
+    swarm_output,
+    traces_from_truths,
+    unknown_commands,
+    viewer_section,
+)
 from orchestrator.swarm.secured import SecuredRun
 from orchestrator.viewer.observer import keep_serving, prepare, warn
 from plant.trace_file import load_traces
@@ -136,7 +142,12 @@ class Swarm:
         if dead is not None:
             print(f"ringmpc swarm: {dead}; stopping the run", file=sys.stderr)
             return dead
-        return "complete" if plant.proc.returncode == 0 else "plant exited with an error"
+        code = plant.proc.returncode
+        if code == 0:
+            return "complete"
+        how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with {code}"
+        print(f"ringmpc swarm: the plant {how}; stopping the run", file=sys.stderr)
+        return f"plant {how}"
 
     def collect_reports(self, bus: Bus) -> None:
         """After the plant: every node's stats, and the nodes' own exits, within the grace."""
@@ -166,7 +177,7 @@ class Swarm:
             self.started_s = time.perf_counter()
             plant = self.launch()
             status = self.follow(bus, plant, stop, progress)
-            if status == "complete" or status == "plant exited with an error":
+            if status == "complete":  # a failed run is stopped at once: no grace to wait out
                 self.collect_reports(bus)
         finally:
             self.close()
@@ -190,11 +201,12 @@ def run_swarm(
     with StopFlag() as stop:
         status, wall_s = swarm.execute(stop, progress)
     traces_path = out_dir / "swarm_traces.npz"
-    if not traces_path.exists():
+    from_truths = None if traces_path.exists() else traces_from_truths(swarm, status)
+    if not traces_path.exists() and from_truths is None:
         if stop.stopped:  # before the plant had anything to write
             raise SwarmInterrupted(signal.Signals(stop.signal).name)
         raise SwarmError(f"swarm {status}: the plant wrote no traces (see {out_dir / 'logs'})")
-    traces, meta = load_traces(traces_path)
+    traces, meta = from_truths or load_traces(traces_path)
     output = swarm_output(swarm, traces, meta, wall_s)
     extra = {
         "messaging": messaging_section(swarm, meta, wall_s),
@@ -203,6 +215,9 @@ def run_swarm(
     }
     if stop.stopped:
         extra["interrupted_by"] = signal.Signals(stop.signal).name
+    if from_truths is not None:  # the plant died: what the orchestrator saw
+        extra |= {"status": status, "traces_from": "orchestrator truths"}
+        return write_run(out_dir, output, extra, adjust=unknown_commands)
     return write_run(out_dir, output, extra)
 
 
