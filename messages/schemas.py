@@ -82,7 +82,7 @@ class NodeStats:
 
     step: int
     role: str  # agent | plant | central
-    node: int  # satellite id, or -1
+    node: int  # satellite id, or 0
     counters: dict = field(default_factory=dict)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from agents.controllers import CONTROLLERS
 from messages.names import Exit, ViewerMode
+from messages.node_args import run_id
 from orchestrator.cli.argtypes import (
     at_least,
     crash_spec,
@@ -240,6 +241,7 @@ def cmd_swarm(args) -> int:
     from orchestrator.cli.progress import step_progress
     from orchestrator.sim.results import human_summary
     from orchestrator.swarm.supervisor import (
+        Swarm,
         SwarmError,
         SwarmInterrupted,
         SwarmOptions,
@@ -265,7 +267,8 @@ def cmd_swarm(args) -> int:
     )
     try:
         with step_progress(scenario.run.steps, "swarm") as tick:
-            result = run_swarm(scenario, out_dir, options, progress=tick)
+            swarm = Swarm(scenario, out_dir, options, run_id=args.run)
+            result = run_swarm(scenario, out_dir, options, progress=tick, swarm=swarm)
     except SwarmInterrupted as exc:
         print(f"ringmpc swarm: {exc} before the first step; nothing to write", file=sys.stderr)
         return Exit.TERMINATED if str(exc) == "SIGTERM" else Exit.INTERRUPTED
@@ -303,6 +306,10 @@ def build_parser() -> argparse.ArgumentParser:
     swarm.add_argument(
         "--connect", type=endpoint, metavar="tcp/HOST:PORT",
         help="use this Zenoh router instead of running one on loopback",
+    )  # fmt: skip
+    swarm.add_argument(
+        "--run", type=run_id, metavar="ID",
+        help="the run id (key prefix) to use, e.g. for a client that joins (docs/PROTOCOL.md)",
     )  # fmt: skip
     swarm.add_argument(
         "--connect-timeout-s", type=seconds(600.0), default=5.0, metavar="S",

@@ -1,0 +1,119 @@
+"""docs/PROTOCOL.md is enough to join a run: a client that knows only zenoh, msgpack and the
+document (no ringmpc import, no numpy) watches a live swarm chosen by `--run`, and what it
+decodes is what the swarm wrote."""
+
+from __future__ import annotations
+
+import json
+import secrets
+import subprocess
+import sys
+
+from messages.transport import free_loopback_port
+from orchestrator.sim.results import read_traces
+from tests.test_swarm import ROOT, kill_all, processes_with
+
+# Written from docs/PROTOCOL.md alone.
+CLIENT = r"""
+import json, struct, sys
+import msgpack, zenoh
+
+endpoint, run = sys.argv[1], sys.argv[2]
+seen = {"truth": {}, "sense": 0, "plan": 0, "cmd": 0, "stop": None}
+
+def floats(raw):
+    return list(struct.unpack("<%dd" % (len(raw) // 8), raw))
+
+def on_truth(sample):
+    m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
+    assert m["v"] == 2 and m["t"] == "truth"
+    eci = floats(m["eci_m"])
+    assert len(eci) == 6 * len(m["ids"]) and len(m["cyl"]) == 8 * 6 * len(m["ids"])
+    rows = {sat: eci[6 * i : 6 * i + 6] for i, sat in enumerate(m["ids"])}
+    seen["truth"][m["step"]] = {str(s): r[0] for s, r in rows.items()}  # x_eci_m
+
+def on_sat(sample):
+    m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
+    assert m["v"] == 2
+    if m["t"] == "sense":
+        assert len(m["own"]) == 48 and len(m["neighbor_states"]) == 48 * len(m["neighbor_ids"])
+        theta = floats(m["own"])[1]
+        assert 0.0 <= theta < 6.283185307179587
+    elif m["t"] == "plan":
+        assert len(m["states"]) % 48 == 0 and str(sample.key_expr).endswith("/%d" % m["sender"])
+    elif m["t"] == "cmd":
+        assert len(floats(m["accel_rtn_m_s2"])) == 3
+        assert m["qp_path"] in ("unconstrained", "clarabel", "fallback")
+    seen[m["t"]] += 1
+
+def on_control(sample):
+    m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
+    if m["t"] == "control" and m["action"] == "stop":
+        seen["stop"] = m["reason"]
+
+conf = zenoh.Config()
+conf.insert_json5("mode", json.dumps("client"))
+conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+with zenoh.open(conf) as session:
+    subs = [
+        session.declare_subscriber(f"ringmpc/{run}/truth", on_truth),
+        session.declare_subscriber(f"ringmpc/{run}/sat/**", on_sat),
+        session.declare_subscriber(f"ringmpc/{run}/control", on_control),
+    ]
+    print("ready", flush=True)
+    import time
+    until = time.monotonic() + 120
+    while seen["stop"] is None and time.monotonic() < until:
+        time.sleep(0.05)
+ours = ("agents", "plant", "messages", "orchestrator", "numpy")
+assert not [m for m in sys.modules if m.split(".")[0] in ours], "the document alone"
+print(json.dumps(seen))
+"""
+
+
+def test_a_client_written_from_the_document_watches_a_live_swarm(tmp_path):
+    run = f"doc-{secrets.token_hex(3)}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    # the client needs the router first: an external one, as a third party would have
+    router = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator.swarm.router_node", "--listen", endpoint],
+        cwd=ROOT, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    client = swarm = None
+    try:
+        assert "listening" in router.stderr.readline()
+        client = subprocess.Popen(
+            [sys.executable, "-c", CLIENT, endpoint, run],
+            cwd=tmp_path, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert client.stdout.readline().strip() == "ready"
+        out = tmp_path / "swarm"
+        swarm = subprocess.run(
+            [sys.executable, "-m", "orchestrator", "swarm", "--run", run, "--connect", endpoint,
+             "--sats", "6", "--deorbit", "1", "--steps", "12", "--viewer", "none",
+             "--out", str(out)],
+            cwd=ROOT, capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        assert swarm.returncode == 0, swarm.stderr
+        stdout, _ = client.communicate(timeout=60)
+        assert client.returncode == 0, stdout
+        seen = json.loads(stdout.strip().splitlines()[-1])
+    finally:
+        for proc in (client, router):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                proc.wait(10)
+            for stream in (proc.stdout, proc.stderr) if proc is not None else ():
+                if stream is not None:
+                    stream.close()
+        kill_all(processes_with(f"--run {run}"))
+    assert seen["stop"] == "complete"
+    assert sorted(map(int, seen["truth"])) == list(range(13)), "every step's truth"
+    assert seen["sense"] == seen["cmd"] == 5 * 12 and seen["plan"] > 0
+    traces = read_traces(out / "traces.csv")
+    for step, rows in seen["truth"].items():
+        for sat, x in rows.items():
+            at = (traces["step"] == int(step)) & (traces["sat"] == int(sat))
+            assert traces["x_eci_m"][at][0] == x, "decoded bit for bit"
+    result = json.loads((out / "result.json").read_text())
+    assert result["messaging"]["run_id"] == run
