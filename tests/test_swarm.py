@@ -118,6 +118,8 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
     result = run_swarm(scenario, tmp_path / kind, SwarmOptions(viewer=viewer))
     try:
         assert result["complete"] is True
+        router = result["messaging"]["routers"]["router"]  # the router reports no stats itself
+        assert router["cpu_s"] > 0 and router["max_rss_mb"] > 10
 
         got, meta = load_traces(tmp_path / kind / "swarm_traces.npz")
         assert meta["steps_completed"] == scenario.run.steps

@@ -30,6 +30,7 @@ class Child:
     proc: subprocess.Popen
     log: Path
     killed: bool = False  # by the fault schedule: its death is not a failure
+    usage: dict | None = None  # its CPU time and peak memory, read just before it was stopped
 
     @property
     def router(self) -> bool:
@@ -39,8 +40,25 @@ class Child:
     def running(self) -> bool:
         return self.proc.poll() is None
 
+    def sample_usage(self) -> None:
+        """CPU seconds and peak RSS from /proc while it still runs (a node reports its own
+        at exit; this is for the router, which reports nothing). Linux only: else None."""
+        try:
+            stat = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            status = Path(f"/proc/{self.proc.pid}/status").read_text()
+        except OSError:
+            return
+        ticks = os.sysconf("SC_CLK_TCK")
+        hwm_kb = next((int(line.split()[1]) for line in status.splitlines()
+                       if line.startswith("VmHWM:")), 0)  # fmt: skip
+        self.usage = {
+            "cpu_s": (int(stat[11]) + int(stat[12])) / ticks,  # utime + stime
+            "max_rss_mb": hwm_kb / 1024.0,
+        }
+
     def kill(self) -> None:
         """SIGKILL by the fault schedule, and reap."""
+        self.sample_usage()
         self.killed = True
         self.proc.kill()
         self.proc.wait()
@@ -127,6 +145,8 @@ class Children:
         for group in (nodes, routers):
             for child in group:
                 if child.running:
+                    if child.router:
+                        child.sample_usage()
                     child.proc.send_signal(signal.SIGTERM)
             until = time.monotonic() + grace_s
             for child in group:

@@ -68,6 +68,7 @@ def messaging_section(swarm, meta: dict, wall_s: float) -> dict:
         "startup_s": (first_truth - started) if first_truth else None,
         "stepping_s": float(np.sum(meta["step_wall_s"])),
         "nodes": per_node,
+        "routers": {c.name: c.usage for c in swarm.children if c.router and c.usage},
         "orchestrator": swarm.own_counters,
     }
 
