@@ -101,6 +101,7 @@ class AgentProtocol:
         self.pending: Sensing | None = None
         self.pending_since = 0.0
         self.last_step = -1
+        self.far_ahead: int | None = None  # the latest sensing refused as too far ahead
         self.first_step = 0  # the step of this process's first decision (a restart: later)
         self.joined: dict[int, int] = {}  # peer -> our last step when its token appeared
         self.alive_peers: set[int] = set()  # a dead neighbor's plan is not waited for
@@ -125,8 +126,13 @@ class AgentProtocol:
             self.counts["repeats"] = self.counts.get("repeats", 0) + 1
         elif self.last_step >= 0 and msg.step == self.last_step:
             return self.resend(now_s)  # the plant asks again: our answer may have been lost
+        elif self.catching_up(msg.step):  # we were frozen and the plant ran far ahead
+            self.counts["caught_up"] = self.counts.get("caught_up", 0) + 1
+            self.pending, self.pending_since = msg, now_s
         elif not self.newest() < msg.step <= self.newest() + MAX_AHEAD:
             self.reject("sense")  # long past, or further ahead than any plant can run
+            if msg.step > self.newest():
+                self.far_ahead = msg.step
         elif self.pending is not None:  # a later step: the plant went on without us
             # so do we; the wait goes on counting from the step we first waited for, or a
             # wait longer than the plant's deadline would start again at every step
@@ -149,6 +155,15 @@ class AgentProtocol:
             self.reject("plan")
         else:
             self.memory.receive(msg.sender, msg.step, msg.states)
+
+    def catching_up(self, step: int) -> bool:
+        """A sensing beyond the window right after one of the step before: the plant itself
+        moving on while we were frozen (stopped, swapped out, past the lease), not a stray
+        message (those do not come in sequence). Only an agent that has decided before: a
+        fresh one is told its first step by the plant's claim or its restart step."""
+        started = self.last_step >= 0 or self.pending is not None
+        beyond = step > self.newest() + MAX_AHEAD
+        return started and beyond and self.far_ahead is not None and step == self.far_ahead + 1
 
     def newest(self) -> int:
         """The latest step we decided or are deciding (before any: the one before the first

@@ -79,3 +79,28 @@ def test_controls_outside_the_window_are_refused(bus):
     assert not node.life.stopping and node.bus.rejected["control"] == 2
     node.life.handle("control", codec.encode(RunControl(300, "deorbit", sats=(3,))))
     assert node.life.stopping and node.life.deorbited_at == 300
+
+
+def test_an_agent_frozen_past_the_window_catches_up_with_the_plant():
+    protocol = agent()
+    sense(protocol, 0)
+    far = 1 + MAX_AHEAD + 57  # the plant ran on while we were stopped
+    sense(protocol, far)
+    assert protocol.rejected["sense"] == 1, "one far step alone may be a stray message"
+    sense(protocol, far + 1)  # the next one in sequence: it is the plant
+    assert protocol.pending.step == far + 1 and protocol.counts["caught_up"] == 1
+
+
+def test_stray_far_steps_out_of_sequence_do_not_move_the_agent():
+    protocol = agent()
+    sense(protocol, 0)
+    for step in (5_000_000, 7_123_456, 5_000_002, 9_999_999):
+        sense(protocol, step)
+    assert protocol.pending.step == 0 and protocol.rejected["sense"] == 4
+
+
+def test_a_fresh_agent_does_not_catch_up_on_its_own():
+    protocol = agent()
+    for step in (5_000_000, 5_000_001):
+        sense(protocol, step)
+    assert protocol.pending is None and protocol.rejected["sense"] == 2

@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 
 from messages.names import Role
+from messages.schemas import MAX_AHEAD
 from messages.security import DICTIONARY_FILE
 from messages.signals import ENV_PARENT_PID, StopFlag
 from orchestrator.sim.results import read_traces
 from orchestrator.sim.runner import run_in_process
 from orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions, run_swarm
+from plant.trace_file import load_traces
 from tests.test_swarm import (
     ROOT,
     kill_all,
@@ -170,3 +172,58 @@ def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_p
         want = expected.eci_m[:, :, index].ravel()  # rows: step-major, satellites in id order
         np.testing.assert_array_equal(got[column], want)
     assert not processes_with(swarm.run_id)
+
+
+@pytest.mark.parametrize(
+    ("freeze_s", "ahead", "steps"),
+    # shorter than the Zenoh lease (10 s); longer, and until the plant is beyond the window
+    [(3.0, 0, 100), (11.0, MAX_AHEAD + 20, 500)],
+    ids=["within-the-lease", "past-the-lease-and-the-window"],
+)
+def test_a_frozen_agent_costs_only_its_own_steps_and_rejoins_when_it_thaws(
+    tmp_path, freeze_s, ahead, steps
+):
+    scenario = small("dmpc-is", steps=steps)
+    out = tmp_path / "swarm"
+    swarm = Swarm(scenario, out, SwarmOptions(viewer="none", deadline_s=0.5))
+    frozen: list[int] = []  # the steps at SIGSTOP and SIGCONT
+
+    def freeze_agent_3():
+        until = time.monotonic() + 120
+        while time.monotonic() < until:
+            agent = swarm.children.named("agent-3")
+            if agent and swarm.last_truth_step >= 5:
+                agent[0].proc.send_signal(signal.SIGSTOP)
+                frozen.append(swarm.last_truth_step)
+                thaw_at = time.monotonic() + freeze_s
+                while time.monotonic() < until and (
+                    time.monotonic() < thaw_at or swarm.last_truth_step - frozen[0] <= ahead
+                ):
+                    time.sleep(0.01)
+                agent[0].proc.send_signal(signal.SIGCONT)
+                frozen.append(swarm.last_truth_step)
+                return
+            time.sleep(0.01)
+
+    watcher = threading.Thread(target=freeze_agent_3, daemon=True)
+    watcher.start()
+    try:
+        result = run_swarm(scenario, out, swarm.options, swarm=swarm)
+    finally:
+        watcher.join(5)
+        kill_all(processes_with(swarm.run_id))
+    assert result["complete"] and len(frozen) == 2
+    stopped, thawed = frozen
+    assert thawed - stopped > ahead, "the plant ran on while the agent was frozen"
+    assert thawed + 30 < steps, "the run goes on long enough after the thaw to tell"
+    misses = result["messaging"]["deadline_misses_per_sat"]
+    assert misses.pop("3") >= 1 and set(misses.values()) == {0}, "only the frozen one misses"
+    traces = read_traces(out / "traces.csv")
+    late = (traces["sat"] == 3) & (traces["qp_path"] == "missing")
+    missed_steps = traces["step"][late]
+    assert missed_steps.min() >= stopped and missed_steps.max() <= thawed + 3, (
+        f"frozen over steps {stopped}..{thawed}, missed {sorted(set(missed_steps))}"
+    )
+    _, meta = load_traces(out / "swarm_traces.npz")
+    after_ms = 1e3 * float(np.median(meta["step_wall_s"][thawed + 5 :]))
+    assert after_ms < 250, f"a step costs {after_ms:.0f} ms after the thaw (deadline 500 ms)"
