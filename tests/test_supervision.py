@@ -8,7 +8,6 @@ import json
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from orchestrator.sim.results import read_traces
 from orchestrator.sim.runner import run_in_process
 from orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
+from tests.swarm_watch import AtStep
 from tests.test_swarm import (
     ROOT,
     kill_all,
@@ -137,26 +137,14 @@ def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_p
     scenario = small("dmpc-is", steps=400)
     out = tmp_path / "swarm"
     swarm = Swarm(scenario, out, SwarmOptions(viewer="none"))
-    killed_at: list[float] = []
-
-    def kill_the_plant_at_step_5():
-        until = time.monotonic() + 120
-        while time.monotonic() < until and not killed_at:
-            plant = swarm.children.named(Role.PLANT)
-            if plant and swarm.last_truth_step >= 5:
-                plant[0].proc.send_signal(signal.SIGKILL)
-                killed_at.append(time.monotonic())
-            time.sleep(0.01)
-
-    watcher = threading.Thread(target=kill_the_plant_at_step_5, daemon=True)
+    watcher = AtStep(swarm, 5, Role.PLANT, lambda plant: plant.proc.send_signal(signal.SIGKILL))
     watcher.start()
     try:
         result = run_swarm(scenario, out, swarm.options, swarm=swarm)
-        took_s = time.monotonic() - killed_at[0]
+        took_s = time.monotonic() - watcher.acted_at
     finally:
         watcher.join(5)
         kill_all(processes_with(swarm.run_id))
-    assert killed_at, "the plant was never seen stepping"
     assert result["complete"] is False and result["status"] == "plant killed by SIGKILL"
     assert result["traces_from"] == "orchestrator truths" and result["commands_known"] is False
     assert result["total_input"] is None and result["delta_v_m_s"] is None
@@ -188,24 +176,18 @@ def test_a_frozen_agent_costs_only_its_own_steps_and_rejoins_when_it_thaws(
     swarm = Swarm(scenario, out, SwarmOptions(viewer="none", deadline_s=0.5))
     frozen: list[int] = []  # the steps at SIGSTOP and SIGCONT
 
-    def freeze_agent_3():
-        until = time.monotonic() + 120
-        while time.monotonic() < until:
-            agent = swarm.children.named("agent-3")
-            if agent and swarm.last_truth_step >= 5:
-                agent[0].proc.send_signal(signal.SIGSTOP)
-                frozen.append(swarm.last_truth_step)
-                thaw_at = time.monotonic() + freeze_s
-                while time.monotonic() < until and (
-                    time.monotonic() < thaw_at or swarm.last_truth_step - frozen[0] <= ahead
-                ):
-                    time.sleep(0.01)
-                agent[0].proc.send_signal(signal.SIGCONT)
-                frozen.append(swarm.last_truth_step)
-                return
+    def freeze(agent) -> None:
+        agent.proc.send_signal(signal.SIGSTOP)
+        frozen.append(swarm.last_truth_step)
+        thaw_at, until = time.monotonic() + freeze_s, time.monotonic() + 120
+        while time.monotonic() < until and (
+            time.monotonic() < thaw_at or swarm.last_truth_step - frozen[0] <= ahead
+        ):
             time.sleep(0.01)
+        agent.proc.send_signal(signal.SIGCONT)
+        frozen.append(swarm.last_truth_step)
 
-    watcher = threading.Thread(target=freeze_agent_3, daemon=True)
+    watcher = AtStep(swarm, 5, "agent-3", freeze)
     watcher.start()
     try:
         result = run_swarm(scenario, out, swarm.options, swarm=swarm)

@@ -7,19 +7,18 @@ the viewer process mid-run) and checks the run's metrics against a run without a
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import pytest
 
+from messages.names import Role
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
+from tests.swarm_watch import AtStep
 from tests.test_swarm import kill_all, processes_with
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,24 +115,13 @@ def test_swarm_whose_viewer_is_killed_mid_run_runs_to_the_end(tmp_path, capfd):
     scenario = small(30)
     out = tmp_path / "swarm"
     swarm = Swarm(scenario, out, SwarmOptions())
-    killed: list[int] = []
-
-    def kill_the_viewer_at_step_5():
-        until = time.monotonic() + 120
-        while time.monotonic() < until and not killed:
-            viewer = [c for c in swarm.children if c.name == "viewer"]
-            if viewer and swarm.last_truth_step >= 5:
-                os.kill(viewer[0].proc.pid, signal.SIGKILL)
-                killed.append(viewer[0].proc.pid)
-            time.sleep(0.01)
-
-    watcher = threading.Thread(target=kill_the_viewer_at_step_5, daemon=True)
+    watcher = AtStep(swarm, 5, Role.VIEWER, lambda viewer: viewer.proc.send_signal(signal.SIGKILL))
     watcher.start()
     try:
         result = run_swarm(scenario, out, SwarmOptions(), swarm=swarm)
     finally:
         watcher.join(5)
         kill_all(processes_with(swarm.run_id))
-    assert killed, "the viewer was never seen"
+    assert watcher.acted_at is not None, "the viewer was never seen"
     assert_complete_without_the_viewer(result, scenario, 30, "signal 9", capfd.readouterr().err)
     assert not processes_with(swarm.run_id)
