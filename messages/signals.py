@@ -63,6 +63,6 @@ class StopFlag:
                 return
 
 
-def child_env(parent_pid: int | None = None) -> dict[str, str]:
-    """The variable that makes a child watch us (or ``parent_pid``)."""
-    return {ENV_PARENT_PID: str(os.getpid() if parent_pid is None else parent_pid)}
+def child_env() -> dict[str, str]:
+    """The variable that makes a child watch us."""
+    return {ENV_PARENT_PID: str(os.getpid())}

@@ -27,3 +27,19 @@ class AtStep(threading.Thread):
                 self.action(child[0])
                 return
             time.sleep(0.01)
+
+
+def run_beside(swarm, thread: threading.Thread, join_s: float = 5.0, stop=None) -> dict:
+    """``run_swarm`` with ``thread`` started beside it; afterwards ``stop()`` (if given), the
+    thread joined, and every process of the run killed, whatever happened."""
+    from orchestrator.swarm.supervisor import run_swarm
+    from tests.test_swarm import kill_all, processes_with
+
+    thread.start()
+    try:
+        return run_swarm(swarm.scenario, swarm.out_dir, swarm.options, swarm=swarm)
+    finally:
+        if stop is not None:
+            stop()
+        thread.join(join_s)
+        kill_all(processes_with(swarm.run_id))

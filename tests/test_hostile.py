@@ -14,10 +14,11 @@ from messages import keys
 from messages.schemas import Truth
 from messages.transport import Bus, client_config, next_event
 from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions
 from plant.trace_file import load_traces
 from tests.hostile import MUTATIONS, payload
-from tests.test_swarm import kill_all, processes_with, small
+from tests.swarm_watch import run_beside
+from tests.test_swarm import small
 
 KINDS = ("sense", "plan", "cmd", "truth", "control", "stats")
 NO_STEP_WINDOW = {("stats", "stale"), ("stats", "future")}  # end-of-run reports: any step
@@ -92,12 +93,7 @@ def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_p
     scenario = small("dmpc-is", steps=200)  # long enough that the flood lands mid-run
     swarm = Swarm(scenario, tmp_path, SwarmOptions(viewer="save"))
     flood = Flood(swarm, scenario.survivor_ids(), total=12_000)
-    flood.start()
-    try:
-        result = run_swarm(scenario, tmp_path, swarm.options, swarm=swarm)
-    finally:
-        flood.join(60)
-        kill_all(processes_with(swarm.run_id))
+    result = run_beside(swarm, flood, join_s=60)
     assert flood.error is None, flood.error
     assert sum(flood.sent.values()) == 12_000 and min(flood.sent.values()) >= 1000
     assert 5 <= flood.started_at and flood.finished_at < 200, "the flood hit a running swarm"

@@ -18,6 +18,7 @@ from orchestrator.sim.runner import run_in_process
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
+from tests.swarm_watch import run_beside
 from tests.test_swarm import kill_all, port_open, processes_with, small
 
 
@@ -51,13 +52,7 @@ def run_with_rogue(tmp_path, secure: bool):
     out = tmp_path / ("secure" if secure else "open")
     swarm = Swarm(scenario, out, SwarmOptions(viewer="none", secure=secure))
     rogue = Rogue(swarm)
-    rogue.start()
-    try:
-        result = run_swarm(scenario, out, swarm.options, swarm=swarm)
-    finally:
-        rogue.done.set()
-        rogue.join(30)
-        kill_all(processes_with(swarm.run_id))
+    result = run_beside(swarm, rogue, join_s=30, stop=rogue.done.set)
     return scenario, swarm, result, rogue
 
 

@@ -20,9 +20,9 @@ from messages.security import DICTIONARY_FILE
 from messages.signals import ENV_PARENT_PID, StopFlag
 from orchestrator.sim.results import read_traces
 from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions, run_swarm
+from orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions
 from plant.trace_file import load_traces
-from tests.swarm_watch import AtStep
+from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import (
     ROOT,
     kill_all,
@@ -138,13 +138,8 @@ def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_p
     out = tmp_path / "swarm"
     swarm = Swarm(scenario, out, SwarmOptions(viewer="none"))
     watcher = AtStep(swarm, 5, Role.PLANT, lambda plant: plant.proc.send_signal(signal.SIGKILL))
-    watcher.start()
-    try:
-        result = run_swarm(scenario, out, swarm.options, swarm=swarm)
-        took_s = time.monotonic() - watcher.acted_at
-    finally:
-        watcher.join(5)
-        kill_all(processes_with(swarm.run_id))
+    result = run_beside(swarm, watcher)
+    took_s = time.monotonic() - watcher.acted_at
     assert result["complete"] is False and result["status"] == "plant killed by SIGKILL"
     assert result["traces_from"] == "orchestrator truths" and result["commands_known"] is False
     assert result["total_input"] is None and result["delta_v_m_s"] is None
@@ -188,12 +183,7 @@ def test_a_frozen_agent_costs_only_its_own_steps_and_rejoins_when_it_thaws(
         frozen.append(swarm.last_truth_step)
 
     watcher = AtStep(swarm, 5, "agent-3", freeze)
-    watcher.start()
-    try:
-        result = run_swarm(scenario, out, swarm.options, swarm=swarm)
-    finally:
-        watcher.join(5)
-        kill_all(processes_with(swarm.run_id))
+    result = run_beside(swarm, watcher)
     assert result["complete"] and len(frozen) == 2
     stopped, thawed = frozen
     assert thawed - stopped > ahead, "the plant ran on while the agent was frozen"

@@ -18,7 +18,7 @@ from messages.names import Role
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
-from tests.swarm_watch import AtStep
+from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import kill_all, processes_with
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,12 +116,7 @@ def test_swarm_whose_viewer_is_killed_mid_run_runs_to_the_end(tmp_path, capfd):
     out = tmp_path / "swarm"
     swarm = Swarm(scenario, out, SwarmOptions())
     watcher = AtStep(swarm, 5, Role.VIEWER, lambda viewer: viewer.proc.send_signal(signal.SIGKILL))
-    watcher.start()
-    try:
-        result = run_swarm(scenario, out, SwarmOptions(), swarm=swarm)
-    finally:
-        watcher.join(5)
-        kill_all(processes_with(swarm.run_id))
+    result = run_beside(swarm, watcher)
     assert watcher.acted_at is not None, "the viewer was never seen"
     assert_complete_without_the_viewer(result, scenario, 30, "signal 9", capfd.readouterr().err)
     assert not processes_with(swarm.run_id)
