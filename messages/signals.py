@@ -1,15 +1,18 @@
 """SIGTERM / SIGINT, and the death of the process that started us, as a flag the main loop
 polls (never block or lock in a handler).
 
-A child of ``ringmpc swarm`` is given its parent's PID in ``RINGMPC_PARENT_PID``. Killed or
-not, a dead parent leaves its children re-parented, so ``os.getppid()`` changes: a watcher
-thread notices within ``PARENT_POLL_S`` and stops the node as SIGTERM would. No node outlives
-the orchestrator that started it (a node started by hand has no such variable: no watch).
+A child of ``ringmpc swarm`` is given the orchestrator's PID in ``RINGMPC_PARENT_PID`` (the
+process that started the swarm; a node's parent is the fork server in between, see
+orchestrator/swarm/launcher.py). A watcher thread holds a pidfd of that process, which becomes
+readable when it dies, killed or not (and names that process only, whatever PID is reused
+after it): within ``PARENT_POLL_S`` the node stops as SIGTERM would. No node outlives the
+orchestrator that started it (a node started by hand has no such variable: no watch).
 """
 
 from __future__ import annotations
 
 import os
+import select
 import signal
 import threading
 
@@ -56,11 +59,22 @@ class StopFlag:
         self.signal = signum
 
     def _watch_parent(self, parent_pid: int) -> None:
-        while not self._done.wait(PARENT_POLL_S):
-            if os.getppid() != parent_pid:
-                self.parent_gone = True
-                self.stopped = True
-                return
+        try:
+            pidfd = os.pidfd_open(parent_pid)
+        except ProcessLookupError:  # gone before we looked
+            self._parent_died()
+            return
+        try:
+            while not self._done.is_set():
+                if select.select([pidfd], [], [], PARENT_POLL_S)[0]:
+                    self._parent_died()
+                    return
+        finally:
+            os.close(pidfd)
+
+    def _parent_died(self) -> None:
+        self.parent_gone = True
+        self.stopped = True
 
 
 def child_env() -> dict[str, str]:

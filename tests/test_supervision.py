@@ -25,6 +25,7 @@ from plant.trace_file import load_traces
 from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import (
     ROOT,
+    command_line,
     kill_all,
     port_open,
     processes_with,
@@ -46,7 +47,7 @@ def start_swarm(out: Path, *flags: str) -> subprocess.Popen:
 
 def secure_dir(pids) -> Path | None:
     for pid in pids:
-        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        cmd = command_line(pid)
         if b"--secure-dir" in cmd:
             return Path(cmd[cmd.index(b"--secure-dir") + 1].decode())
     return None
@@ -54,7 +55,7 @@ def secure_dir(pids) -> Path | None:
 
 def run_id(pids) -> str:
     for pid in pids:
-        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        cmd = command_line(pid)
         if b"--run" in cmd:
             return cmd[cmd.index(b"--run") + 1].decode()
     raise AssertionError("no process names its run")

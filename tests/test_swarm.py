@@ -76,10 +76,16 @@ def stop_processes(procs) -> None:
             p.wait()
 
 
+def command_line(pid: int) -> list[bytes]:
+    """The words of a process's command line (a forked node's is its title, one string with
+    spaces: orchestrator/swarm/launcher.py)."""
+    return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").split()
+
+
 def router_port(pids) -> int:
     """The router port in the command line of the first of ``pids`` that names one."""
     for pid in pids:
-        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        cmd = command_line(pid)
         for flag in (b"--connect", b"--listen"):
             if flag in cmd:
                 return int(cmd[cmd.index(flag) + 1].rsplit(b":", 1)[1])

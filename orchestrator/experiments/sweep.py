@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing
 import os
 import shutil
 import sys
@@ -24,6 +23,7 @@ from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS
 from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
+from orchestrator.swarm.launcher import warm_context
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
@@ -258,9 +258,9 @@ def _progress_bar(total: int, done: int) -> tqdm:
 
 
 def run_pool(out_dir: Path, todo: list[RunSpec], jobs: int, bar: tqdm) -> None:
-    """Run specs on a spawn-started process pool; re-raises the first failure."""
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    """Run specs on a process pool forked from the warm server (its workers import nothing
+    themselves); re-raises the first failure."""
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=warm_context()) as pool:
         futures = [pool.submit(execute_run, spec, str(out_dir)) for spec in todo]
         try:
             for future in as_completed(futures):

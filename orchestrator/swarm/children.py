@@ -1,7 +1,7 @@
 """The swarm's OS processes: started, watched, stopped and reaped, by name.
 
-Children are spawned (never forked from a process with a Zenoh session), each in its own
-session and process group, so a signal reaches them only through the orchestrator, in order;
+Children are forked from a warm server that holds no Zenoh session (launcher.py), each in its
+own session and process group, so a signal reaches them only through the orchestrator, in order;
 each one watches the orchestrator and stops by itself when it dies (messages/signals.py).
 """
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from pathlib import Path
 from messages.names import Role
 from messages.signals import child_env
 from messages.transport import ENV_PASSWORD, ENV_USER
+from orchestrator.swarm.launcher import ForkedProcess
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
 RESTARTED = "-restarted"  # the suffix of an agent started again after its crash
@@ -27,7 +27,7 @@ RESTARTED = "-restarted"  # the suffix of an agent started again after its crash
 @dataclass
 class Child:
     name: str  # the role, "agent-<sat>", "router", "router-<i>", "agent-<sat>-restarted"
-    proc: subprocess.Popen
+    proc: ForkedProcess
     log: Path
     killed: bool = False  # by the fault schedule: its death is not a failure
     usage: dict | None = None  # its CPU time and peak memory, read just before it was stopped
@@ -81,15 +81,8 @@ class Children:
     def spawn(self, name: str, args: list[str]) -> Child:
         log = self.log_dir / f"{name}.log"
         env = {k: v for k, v in os.environ.items() if k not in (ENV_USER, ENV_PASSWORD)}
-        with open(log, "wb") as fh:
-            proc = subprocess.Popen(
-                [sys.executable, *args],
-                stdin=subprocess.DEVNULL,
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                env=env | child_env() | self.env_for(name.removesuffix(RESTARTED)),
-                start_new_session=True,
-            )
+        env |= child_env() | self.env_for(name.removesuffix(RESTARTED))
+        proc = ForkedProcess(args, env, log)
         child = Child(name, proc, log)
         self.all.append(child)
         return child

@@ -1,0 +1,19 @@
+"""`python -m tests.forked_probe MODE [ARG]`: a node stand-in for tests/test_launcher.py.
+
+Prints what a forked node sees (argv, environment, process group, stdin, whether numpy was
+already imported), then: ``exit N`` exits with status N, ``wait`` sleeps until a signal."""
+
+import os
+import sys
+import time
+
+print("argv", sys.argv[1:])
+print("probe-env", os.environ.get("PROBE", "<unset>"))
+print("own-session", os.getsid(0) == os.getpid())
+print("stdin", os.path.realpath(f"/proc/self/fd/{sys.stdin.fileno()}"))
+print("preloaded-numpy", "numpy" in sys.modules, flush=True)
+print("to-stderr", file=sys.stderr, flush=True)
+if sys.argv[1] == "exit":
+    sys.exit(int(sys.argv[2]))
+while True:
+    time.sleep(0.05)
