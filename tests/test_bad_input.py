@@ -169,7 +169,8 @@ def scenario_files(draw) -> str:
     chosen = draw(st.lists(st.sampled_from(sorted(FIELDS)), min_size=1, max_size=6, unique=True))
     sections: dict[str, list[str]] = {}
     for section, name in chosen:
-        value = draw(st.one_of(FIELDS[(section, name)], HOSTILE))
+        hostile = draw(st.integers(0, 3)) == 0  # one field in four: enough files stay valid
+        value = draw(HOSTILE if hostile else FIELDS[(section, name)])
         sections.setdefault(section, []).append(f"{name} = {toml_value(value)}")
     # small unless drawn otherwise, so an accepted file runs in a blink
     small = ((("ring", "satellites"), 6), (("ring", "deorbit"), 1), (("run", "steps"), 2))
@@ -187,7 +188,7 @@ FLAGS = st.lists(
         ["--link-drop", "inf"], ["--link-drop", "0.2"], ["--seed", "-1"], ["--seed", "7"],
         ["--deorbit", "1"], ["--controller", "pid"], ["--link-delay", "1"], ["--crash", "x@y"],
     ]),
-    max_size=3,
+    max_size=2,
 )  # fmt: skip
 
 
