@@ -1,13 +1,16 @@
-"""The 35-agent 400-step DMPC-IS swarm against the same run in one process (one script).
+"""The paper's 35-agent 400-step swarm against the same run in one process (one script).
 
-Reports both wall times and their ratio (target: swarm <= 3x in-process), the swarm's start-up
-(spawn to step 0) and stepping time separately, per-step wall time, messages and bytes per
-step, and CPU and peak RSS per agent process.
+Reports, side by side: both wall times and their ratio, the swarm's start-up (launch to step
+0) and stepping time, per-step wall time against the in-process step, messages and bytes per
+step, and per process kind (agent, plant, viewer, router, and the orchestrator's own helpers:
+the fork server and its resource tracker) CPU seconds, peak RSS and PSS, with the tree's PSS.
+The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -17,67 +20,107 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
+from messages.transport import pss_mb  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
+
+TARGETS = {
+    "ratio": 2.0,
+    "swarm_startup_s": 2.0,
+    "step_ratio": 1.5,
+    "agent_pss_mb": 40.0,
+    "router_pss_mb": 100.0,
+    "tree_pss_mb": 2048.0,
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--controller", default="dmpc-is")
     ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--viewer", default="save", help="none | save (the default of ringmpc swarm)")
     args = ap.parse_args()
     scenario = (
         Scenario().replace("controller", kind=args.controller).replace("run", steps=args.steps)
     )
     inproc = run_in_process(scenario)
     with tempfile.TemporaryDirectory() as tmp:
-        result = run_swarm(scenario, Path(tmp) / "swarm", SwarmOptions(viewer="none"))
+        result = run_swarm(scenario, Path(tmp) / "swarm", SwarmOptions(viewer=args.viewer))
+        helpers = [pss_mb(pid) for pid in _children_of(os.getpid())]  # the fork server, ...
     msg = result["messaging"]
-    agents = [v for k, v in msg["nodes"].items() if k.startswith("agent")]
+    usage = {name: u for name, u in msg["nodes"].items()} | msg["routers"]
+    kinds = {}
+    for kind in ("agent", "central", "plant", "viewer", "router"):
+        rows = [u for name, u in usage.items() if name.split("-")[0] == kind]
+        if rows:
+            kinds[kind] = {
+                "processes": len(rows),
+                **{k: _spread(rows, k) for k in ("cpu_s", "max_rss_mb", "pss_mb")},
+            }
+    own = pss_mb("self")
+    tree = sum(u["pss_mb"] or 0.0 for u in usage.values()) + own + sum(h or 0 for h in helpers)
+    in_step_ms = inproc.wall_time_s / args.steps * 1e3
     same = np.isclose(result["position_error_km"]["mean"], _pe(inproc), rtol=1e-9)
+    measured = {
+        "ratio": msg["swarm_wall_time_s"] / inproc.wall_time_s,
+        "swarm_startup_s": msg["startup_s"],
+        "step_ratio": msg["step_wall_ms"]["median"] / in_step_ms,
+        "agent_pss_mb": kinds.get("agent", {}).get("pss_mb", {}).get("max"),
+        "router_pss_mb": kinds["router"]["pss_mb"]["max"],
+        "tree_pss_mb": tree,
+    }
     emit(
         {
             "benchmark": "swarm_vs_in_process",
             "controller": args.controller,
+            "viewer": args.viewer,
             "satellites": len(inproc.traces.ids),
             "steps": args.steps,
             "in_process_wall_s": inproc.wall_time_s,
             "swarm_wall_s": msg["swarm_wall_time_s"],
-            "ratio": msg["swarm_wall_time_s"] / inproc.wall_time_s,
-            "swarm_startup_s": msg["startup_s"],
             "swarm_stepping_s": msg["stepping_s"],
-            "stepping_ratio": msg["stepping_s"] / inproc.wall_time_s,
-            "in_process_step_ms": inproc.wall_time_s / args.steps * 1e3,
+            "in_process_step_ms": in_step_ms,
             "swarm_step_wall_ms": msg["step_wall_ms"],
             "messages_per_step": msg["messages_per_step"],
             "bytes_per_step": msg["bytes_sent"] / args.steps,
             "deadline_misses": msg["deadline_misses"],
             "processes": msg["processes"],
-            "agent_cpu_s": {"mean": _mean(agents, "cpu_s"), "max": _max(agents, "cpu_s")},
-            "agent_rss_mb": {
-                "mean": _mean(agents, "max_rss_mb"),
-                "max": _max(agents, "max_rss_mb"),
-            },
-            "plant_cpu_s": msg["nodes"].get("plant-0", {}).get("cpu_s"),
+            "per_kind": kinds,
+            "orchestrator_pss_mb": own,
+            "fork_server_and_helpers_pss_mb": helpers,
             "same_result_as_in_process": bool(same),
-            "target_ratio": 3.0,
+            "measured": measured,
+            "targets": TARGETS,
+            "met": {k: v is not None and v <= TARGETS[k] for k, v in measured.items()},
         }
     )
+
+
+def _children_of(pid: int) -> list[int]:
+    found = []
+    for entry in os.listdir("/proc"):
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if entry.isdigit() and int(stat[1]) == pid:
+            found.append(int(entry))
+    return found
+
+
+def _spread(rows, key) -> dict | None:
+    values = [r[key] for r in rows if r.get(key) is not None]
+    if not values:
+        return None
+    v = np.asarray(values)
+    return {"mean": float(v.mean()), "max": float(v.max()), "sum": float(v.sum())}
 
 
 def _pe(out) -> float:
     from orchestrator.sim.results import summarize
 
     return summarize(out)["position_error_km"]["mean"]
-
-
-def _mean(rows, key):
-    return float(np.mean([r[key] for r in rows])) if rows else None
-
-
-def _max(rows, key):
-    return float(np.max([r[key] for r in rows])) if rows else None
 
 
 if __name__ == "__main__":

@@ -187,6 +187,7 @@ class Bus:
             "link_events": self.link_events,  # router link losses and returns
             "cpu_s": usage.ru_utime + usage.ru_stime,
             "max_rss_mb": usage.ru_maxrss / 1024.0,  # Linux reports KiB
+            "pss_mb": pss_mb("self"),
         }
 
     def close(self, linger_s: float = 0.1) -> None:
@@ -294,3 +295,17 @@ class Lifecycle:
             if not self.handle(event[0], event[2]):
                 handle(*event)
             event = next_event(self.bus, 0.0)
+
+
+def pss_mb(pid: int | str) -> float | None:
+    """A process's proportional set size in MiB: its private pages plus its share of the pages
+    it shares (with the fork server it came from, say); summed over processes it is what they
+    really use, unlike RSS. None where /proc has no smaps_rollup (not Linux, or gone)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None

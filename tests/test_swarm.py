@@ -126,6 +126,9 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         assert result["complete"] is True
         router = result["messaging"]["routers"]["router"]  # the router reports no stats itself
         assert router["cpu_s"] > 0 and router["max_rss_mb"] > 10
+        for name, usage in [("router", router), *result["messaging"]["nodes"].items()]:
+            # forked from the server, a node shares its imports: PSS well below RSS
+            assert 1 < usage["pss_mb"] < usage["max_rss_mb"], (name, usage)
 
         got, meta = load_traces(tmp_path / kind / "swarm_traces.npz")
         assert meta["steps_completed"] == scenario.run.steps

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from messages.names import Role
 from messages.signals import child_env
-from messages.transport import ENV_PASSWORD, ENV_USER
+from messages.transport import ENV_PASSWORD, ENV_USER, pss_mb
 from orchestrator.swarm.launcher import ForkedProcess
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
@@ -41,7 +41,7 @@ class Child:
         return self.proc.poll() is None
 
     def sample_usage(self) -> None:
-        """CPU seconds and peak RSS from /proc while it still runs (a node reports its own
+        """CPU seconds, peak RSS and PSS from /proc while it still runs (a node reports its own
         at exit; this is for the router, which reports nothing). Linux only: else None."""
         try:
             stat = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -54,6 +54,7 @@ class Child:
         self.usage = {
             "cpu_s": (int(stat[11]) + int(stat[12])) / ticks,  # utime + stime
             "max_rss_mb": hwm_kb / 1024.0,
+            "pss_mb": pss_mb(self.proc.pid),
         }
 
     def kill(self) -> None:
