@@ -39,6 +39,10 @@ def _config(
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5(endpoints_key, json.dumps(endpoints))
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    # Shared memory is on by default in Zenoh 1.x, and our puts (bytes) never use it; but each
+    # session's SHM segment then lands in the router's memory: 750 MiB PSS for 38 clients on
+    # the paper's scenario, 39 MiB without (and an agent 42 -> 13 MiB; docs/ARCHITECTURE.md).
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     for key, value in (extra or {}).items():
         cfg.insert_json5(key, json.dumps(value))
     return cfg

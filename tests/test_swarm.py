@@ -129,6 +129,8 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         for name, usage in [("router", router), *result["messaging"]["nodes"].items()]:
             # forked from the server, a node shares its imports: PSS well below RSS
             assert 1 < usage["pss_mb"] < usage["max_rss_mb"], (name, usage)
+        # no shared-memory segments mapped for every client (Zenoh's default): ~150 MiB here
+        assert router["pss_mb"] < 80, router
 
         got, meta = load_traces(tmp_path / kind / "swarm_traces.npz")
         assert meta["steps_completed"] == scenario.run.steps
