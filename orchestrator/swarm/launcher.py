@@ -18,6 +18,7 @@ it forked are gone (each node holds the pipe it watches).
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import runpy
 import subprocess
@@ -38,13 +39,33 @@ PRELOAD = [
     # multiprocessing re-imports the parent's main script in each child (as __mp_main__); for
     # the `ringmpc` console script that is the CLI: preloaded, it costs nothing
     "orchestrator.cli.main",
+    "orchestrator.swarm.warm",  # last: first calls made once, then the heap frozen
 ]
 
 
+# One BLAS thread per process unless the user says otherwise. A node's matrices are tiny, and
+# OpenBLAS's idle workers spin after each call: measured in a forked agent, building its
+# controller took 0.20 s of CPU with numpy's default pool and 0.05 s with one thread, and 35
+# agents spinning on 2 cores slow every step. Read when numpy loads: in the server.
+SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
 def warm_context() -> multiprocessing.context.BaseContext:
-    """The multiprocessing context whose processes fork from the warm server."""
+    """The multiprocessing context whose processes fork from the warm server (started here,
+    with ``SERVER_ENV``, unless it runs)."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)  # only read when the server starts: once per process
+    chosen = {k: os.environ.get(k, v) for k, v in SERVER_ENV.items()}
+    saved = {k: os.environ.get(k) for k in SERVER_ENV}
+    os.environ.update(chosen)
+    try:
+        multiprocessing.forkserver.ensure_running()  # a no-op once it runs
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return ctx
 
 
