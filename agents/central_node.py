@@ -12,6 +12,7 @@ from agents.central_protocol import CentralProtocol
 from agents.params import MpcParams
 from agents.protocol import Outgoing
 from messages import keys
+from messages.blas import one_blas_thread
 from messages.config_file import read_config
 from messages.names import Role
 from messages.node_args import node_parser
@@ -70,6 +71,7 @@ def main(argv=None) -> int:
     ap = node_parser("python -m agents --central", __doc__)
     ap.add_argument("--central", action="store_true", required=True)
     args = ap.parse_args(argv)
+    one_blas_thread()
     return run_central(read_config(args.config, CentralNodeConfig), args.run, args.connect)
 
 

@@ -17,6 +17,7 @@ import zenoh
 from agents.controllers import DMPC_IS
 from agents.protocol import AgentConfig, AgentNodeConfig, AgentProtocol, Outgoing
 from messages import keys
+from messages.blas import one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
@@ -91,6 +92,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    one_blas_thread()
     config = read_config(args.config, AgentNodeConfig)
     return run_agent(config, args.run, args.connect, args.sat, args.from_step)
 

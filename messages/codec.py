@@ -90,7 +90,7 @@ def _array(body, name, shape):
     if not isinstance(raw, bytes) or len(raw) % 8:
         raise DecodeError(f"{name}: expected float64 bytes")
     arr = np.frombuffer(raw, dtype="<f8")
-    tail = int(np.prod(shape[1:])) if len(shape) > 1 else 1
+    tail = math.prod(shape[1:])  # of a tuple: 1 us, np.prod 20-30 us
     rows = shape[0]
     if rows is None:
         if arr.size % tail or arr.size // tail > MAX_ROWS:
@@ -98,7 +98,7 @@ def _array(body, name, shape):
         rows = arr.size // tail
     if arr.size != rows * tail:
         raise DecodeError(f"{name}: expected shape {(rows, *shape[1:])}, got {arr.size} values")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise DecodeError(f"{name}: non-finite values")
     return (arr.reshape((rows, *shape[1:])) if len(shape) > 1 else arr).copy()  # writable
 

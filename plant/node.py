@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import zenoh
 
 from messages import keys
+from messages.blas import one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
@@ -133,6 +134,7 @@ class PlantNodeConfig:
 
 def main(argv=None) -> int:
     args = node_parser("python -m plant", __doc__).parse_args(argv)
+    one_blas_thread()
     return run_plant(read_config(args.config, PlantNodeConfig), args.run, args.connect)
 
 

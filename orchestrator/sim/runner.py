@@ -20,6 +20,7 @@ from agents.central_protocol import CentralProtocol
 from agents.controllers import CENTMPC, DMPC_IS
 from agents.protocol import AgentProtocol
 from agents.qp import ScaledModel
+from messages.blas import one_blas_thread
 from messages.links import fault_counters
 from messages.names import PATH_NAMES, Role
 from orchestrator.sim.scenario import Scenario
@@ -205,7 +206,13 @@ def run_in_process(scenario: Scenario, progress=None, view=None) -> RunOutput:
     """Run the whole scenario in this process; ``progress`` is called with each finished step.
 
     ``view`` (an :class:`orchestrator.viewer.ring_view.RingLogger`, optional) is shown every step.
+    BLAS runs on one thread meanwhile, as in every node of a swarm (messages/blas.py).
     """
+    with one_blas_thread():
+        return _run_in_process(scenario, progress, view)
+
+
+def _run_in_process(scenario: Scenario, progress, view) -> RunOutput:
     t_start = time.perf_counter()
     spec = WorldSpec(**world_spec(scenario))
     plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)

@@ -43,10 +43,9 @@ PRELOAD = [
 ]
 
 
-# One BLAS thread per process unless the user says otherwise. A node's matrices are tiny, and
-# OpenBLAS's idle workers spin after each call: measured in a forked agent, building its
-# controller took 0.20 s of CPU with numpy's default pool and 0.05 s with one thread, and 35
-# agents spinning on 2 cores slow every step. Read when numpy loads: in the server.
+# One BLAS thread (messages/blas.py), from the server's start: no pool of idle OpenBLAS workers
+# that spin after each call (measured in a forked agent: building its controller took 0.20 s of
+# CPU with numpy's default pool of two, 0.05 s with one). Read when numpy loads.
 SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
@@ -55,9 +54,8 @@ def warm_context() -> multiprocessing.context.BaseContext:
     with ``SERVER_ENV``, unless it runs)."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)  # only read when the server starts: once per process
-    chosen = {k: os.environ.get(k, v) for k, v in SERVER_ENV.items()}
     saved = {k: os.environ.get(k) for k in SERVER_ENV}
-    os.environ.update(chosen)
+    os.environ.update(SERVER_ENV)
     try:
         multiprocessing.forkserver.ensure_running()  # a no-op once it runs
     finally:

@@ -1,0 +1,18 @@
+"""One BLAS thread in every ringmpc computation, in one process or many.
+
+Results depend on the BLAS thread count in their last bits (measured: positions 8e-7 m apart
+after 20 steps of the same run with one and with two OpenBLAS threads), so the in-process run
+and the swarm's nodes must agree on it to stay bit-identical; one is also the fastest for our
+6x6 to 120x120 matrices (and OpenBLAS's idle workers spin: orchestrator/swarm/launcher.py).
+"""
+
+from __future__ import annotations
+
+import numpy  # noqa: F401  (threadpoolctl limits only the BLAS libraries loaded when called:
+import scipy.linalg  # noqa: F401  numpy's and scipy's, each bundling its own OpenBLAS)
+from threadpoolctl import threadpool_limits
+
+
+def one_blas_thread() -> threadpool_limits:
+    """Limit BLAS to one thread from now on (or, used as a context manager, until its end)."""
+    return threadpool_limits(limits=1, user_api="blas")
