@@ -33,7 +33,6 @@ PRELOAD = [
     "agents.node",
     "agents.central_node",
     "plant.node",
-    "orchestrator.swarm.router_node",
     "orchestrator.viewer.observer",
     "orchestrator.experiments.sweep",  # a sweep's workers (in-process runs)
     # multiprocessing re-imports the parent's main script in each child (as __mp_main__); for
