@@ -20,10 +20,10 @@ import time
 
 import zenoh
 
-from messages import codec
+from messages import codec, keys
 from messages.liveness import Liveness
 from messages.names import Role
-from messages.schemas import MAX_AHEAD
+from messages.schemas import MAX_AHEAD, RunControl
 
 
 def free_loopback_port() -> int:
@@ -256,15 +256,11 @@ class Lifecycle:
         self.deorbited_at: int | None = None  # the step the plant said this satellite left
 
     def declare(self) -> None:
-        from messages import keys
-
         self.bus.subscribe(keys.control(self.run), "control")
         self.bus.watch_liveliness(keys.alive_all(self.run, Role.PLANT), Role.PLANT)
 
     def handle(self, tag: str, data) -> bool:
         """Consume a lifecycle event; False for anything else."""
-        from messages.schemas import RunControl
-
         if tag == Role.PLANT:
             self.plant_seen |= data
             self.stopping |= self.plant_seen and not data  # the plant is gone: so is the run
