@@ -8,7 +8,11 @@ a server process, started by exec (so it inherits no Zenoh session, no thread of
 opens its own Zenoh session after the fork, which is what makes the fork safe.
 
 Nothing that starts threads at import is preloaded: Rerun does (four of them), so the viewer
-imports it after its fork. numpy's OpenBLAS pool is fork-safe (it re-initialises in the child).
+imports it after its fork; the server runs BLAS on one thread from its start (``SERVER_ENV``),
+so there is no OpenBLAS pool to fork either.
+
+As with any multiprocessing program, a script that starts nodes must guard its entry with
+``if __name__ == "__main__":`` (multiprocessing imports the parent's main module in each child).
 
 A node's parent is then the server, not the orchestrator, so a node watches the orchestrator
 itself (by pidfd, messages/signals.py). The server exits once the orchestrator and every node
@@ -44,7 +48,8 @@ PRELOAD = [
 
 # One BLAS thread (messages/blas.py), from the server's start: no pool of idle OpenBLAS workers
 # that spin after each call (measured in a forked agent: building its controller took 0.20 s of
-# CPU with numpy's default pool of two, 0.05 s with one). Read when numpy loads.
+# CPU with numpy's default pool of two, 0.05 s with one). Read when numpy loads, so it must be
+# in the server's environment; each node limits itself again (one_blas_thread) in its main.
 SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 
 
