@@ -49,7 +49,7 @@ def main() -> None:
         result = run_swarm(scenario, Path(tmp) / "swarm", SwarmOptions(viewer=args.viewer))
         helpers = [pss_mb(pid) for pid in _children_of(os.getpid())]  # the fork server, ...
     msg = result["messaging"]
-    usage = {name: u for name, u in msg["nodes"].items()} | msg["routers"]
+    usage = msg["nodes"] | msg["routers"]
     kinds = {}
     for kind in ("agent", "central", "plant", "viewer", "router"):
         rows = [u for name, u in usage.items() if name.split("-")[0] == kind]
