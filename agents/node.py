@@ -1,9 +1,9 @@
 """Agent node: one spacecraft as its own process, the local controller behind Zenoh.
 
 Per step k: receive the plant's sensing for k; (DMPC-IS) wait for the plans the chosen
-neighbors made at k-1, up to a deadline, then do without; decide; send the plan to each
-chosen neighbor's inbox and the command to the plant. The node knows its own id and its
-controller's parameters, never the number of satellites.
+neighbors made at k-1, up to a deadline, then do without; decide; publish the plan once on a
+key naming the chosen neighbors (the router copies it to each) and the command to the plant.
+The node knows its own id and its controller's parameters, never the number of satellites.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class AgentNode:
         run, sat = self.run, self.cfg.sat
         self.bus.subscribe(keys.sense(run, sat), "sense")
         if self.cfg.kind == DMPC_IS:
-            self.bus.subscribe(keys.inbox_all(run, sat), "plan")
+            self.bus.subscribe(keys.plans_to(run, sat), "plan")
         self.life.declare()
         self.bus.watch_liveliness(keys.alive_all(run, Role.AGENT), "peer")
         self.bus.declare_token(keys.alive(run, Role.AGENT, sat))  # last: the readiness barrier
@@ -56,7 +56,7 @@ class AgentNode:
         elif tag == "plan":
             msg = self.bus.decode(data, NeighborPlan, "plan")
             if msg is not None:
-                self.protocol.on_plan(msg, keys.last_int(key))
+                self.protocol.on_plan(msg, keys.sat_of(key))
 
     def decide(self) -> None:
         self.send(self.protocol.poll(time.monotonic()))
@@ -66,7 +66,7 @@ class AgentNode:
             if o.kind == "cmd":
                 self.bus.put(keys.command(self.run, o.to), o.message)
             else:
-                self.bus.put(keys.inbox(self.run, o.to, self.cfg.sat), o.message)
+                self.bus.put(keys.plan(self.run, self.cfg.sat, o.to), o.message)
 
     def serve(self, stop: StopFlag) -> None:
         self.life.serve(stop, self.handle, self.decide)

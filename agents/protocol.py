@@ -1,8 +1,9 @@
 """One spacecraft's lockstep protocol, sans I/O: messages and the time in, messages out.
 
 Per step k the plant's sensing arrives; (DMPC-IS) the agent waits for the plans its chosen
-neighbors made at k-1, up to ``plan_wait_s``, then does without; it decides, and sends its
-plan to each chosen neighbor (unless the link model drops it) and its command to the plant.
+neighbors made at k-1, up to ``plan_wait_s``, then does without; it decides, and publishes its
+plan once, naming the chosen neighbors the link model lets it reach, and its command to the
+plant.
 
 The protocol knows its own id and its controller's parameters, never the number of
 satellites. It never touches a transport or a clock: the caller decodes what arrived, passes
@@ -61,11 +62,11 @@ class AgentNodeConfig:
 
 @dataclass(frozen=True)
 class Outgoing:
-    """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``) or "plan" (to
-    neighbor ``to``'s inbox)."""
+    """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``, an id) or "plan"
+    (one publication for the neighbors in ``to``, a sorted tuple of ids, never empty)."""
 
     kind: str
-    to: int
+    to: int | tuple[int, ...]
     message: Command | NeighborPlan
 
 
@@ -143,7 +144,7 @@ class AgentProtocol:
         return []
 
     def on_plan(self, msg: NeighborPlan, key_sender: int) -> None:
-        """A neighbor's plan, as put on the inbox key of sender ``key_sender``."""
+        """A neighbor's plan, as published on the plan key of sender ``key_sender``."""
         horizon = self.cfg.params.horizon
         if key_sender != msg.sender or msg.sender == self.cfg.sat:
             self.reject("plan")
@@ -237,17 +238,21 @@ class AgentProtocol:
         return out
 
     def plan_messages(self, k: int, decision) -> list[Outgoing]:
-        """To each chosen neighbor, unless the link model drops it."""
+        """One publication for the chosen neighbors whose link the model does not drop (none
+        when it drops them all). The link model decides per directed link, as before one put
+        went to each: the same seed drops the same plans."""
         sat = self.cfg.sat
-        plan = NeighborPlan(step=k, sender=sat, states=decision.plan)
-        out = []
-        for to in decision.neighbors.ids:
-            if self.cfg.faults.dropped(sat, to, k):
+        to = []
+        for j in decision.neighbors.ids:
+            if self.cfg.faults.dropped(sat, j, k):
                 self.faults["dropped"] += 1
                 continue
             self.faults["delayed"] += self.cfg.faults.delay_steps > 0
-            out.append(Outgoing("plan", to, plan))
-        return out
+            to.append(j)
+        if not to:
+            return []
+        plan = NeighborPlan(step=k, sender=sat, states=decision.plan)
+        return [Outgoing("plan", tuple(sorted(set(to))), plan)]
 
     def keep_for_resend(self, k: int, out: list[Outgoing]) -> None:
         """Keep what a neighbor may still wait for (plans made at k - 1 - delay or later)

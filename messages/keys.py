@@ -1,7 +1,8 @@
 """Key expressions of the swarm; the only place they are spelled.
 
 ringmpc/<run>/sat/<id>/sense            plant -> agent (own state, sensed neighbors)
-ringmpc/<run>/sat/<to>/inbox/<from>     agent -> neighbor (one link: its plan)
+ringmpc/<run>/sat/<from>/plan/<to>/...  agent -> the neighbors it chose (one put, the router
+                                        copies it to each recipient named in the key)
 ringmpc/<run>/sat/<id>/cmd              agent or central -> plant
 ringmpc/<run>/truth                     plant -> viewer, recorder, central
 ringmpc/<run>/control                   plant, orchestrator -> everyone
@@ -33,16 +34,27 @@ def sense_all(run: str) -> str:
     return f"{PREFIX}/{run}/sat/*/sense"
 
 
-def inbox(run: str, to: int, sender: int) -> str:
-    return f"{PREFIX}/{run}/sat/{to}/inbox/{sender}"
+def plan(run: str, sender: int, recipients) -> str:
+    """One plan publication: ``sender``'s plan for each of ``recipients`` (ids, at least one;
+    sorted, so a neighbor set keeps one key and the router one route)."""
+    to = sorted({int(r) for r in recipients})
+    if not to:
+        raise ValueError("a plan needs at least one recipient")
+    return f"{PREFIX}/{run}/sat/{sender}/plan/" + "/".join(map(str, to))
 
 
-def inbox_all(run: str, to: int) -> str:
-    return f"{PREFIX}/{run}/sat/{to}/inbox/*"
+def plans_to(run: str, to: int) -> str:
+    """Every plan that names ``to`` among its recipients."""
+    return f"{PREFIX}/{run}/sat/*/plan/**/{to}/**"
 
 
-def inbox_every(run: str) -> str:
-    return f"{PREFIX}/{run}/sat/*/inbox/*"
+def plans_from(run: str, sender: int) -> str:
+    """Every plan ``sender`` may publish, whoever it names."""
+    return f"{PREFIX}/{run}/sat/{sender}/plan/**"
+
+
+def plans_every(run: str) -> str:
+    return f"{PREFIX}/{run}/sat/*/plan/**"
 
 
 def command(run: str, sat: int) -> str:
@@ -95,7 +107,7 @@ def sat_of(key: str) -> int | None:
 
 
 def last_int(key: str) -> int | None:
-    """The trailing integer of a key (the sender of an inbox key, the node of a token)."""
+    """The trailing integer of a key (the node of a token)."""
     try:
         return int(str(key).rsplit("/", 1)[-1])
     except ValueError:

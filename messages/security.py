@@ -174,9 +174,9 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
     if AGENT in roles:
         for sat in sorted({int(s) for s in satellite_ids}):
             p = _Policy(agent_user(sat))
-            plans = keys.inbox(run, "*", sat)  # its plans, in every neighbor's inbox
+            plans = keys.plans_from(run, sat)  # its plans, whichever neighbors they name
             p.puts(keys.command(run, sat), plans, keys.stats(run, AGENT, sat))
-            p.subscribes(keys.sense(run, sat), keys.inbox_all(run, sat))
+            p.subscribes(keys.sense(run, sat), keys.plans_to(run, sat))
             _lifecycle(p, run).watches(keys.alive_all(run, AGENT))
             p.token(keys.alive(run, AGENT, sat))
             out.append(p)
@@ -189,7 +189,7 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
     if VIEWER in roles:
         p = _Policy(VIEWER)
         p.puts(keys.stats(run, VIEWER, 0))
-        p.subscribes(keys.truth(run), keys.command_all(run), keys.inbox_every(run))
+        p.subscribes(keys.truth(run), keys.command_all(run), keys.plans_every(run))
         _lifecycle(p, run).token(keys.alive(run, VIEWER, 0))
         out.append(p)
     if ORCHESTRATOR in roles:

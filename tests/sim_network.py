@@ -104,9 +104,12 @@ class SimulatedSwarm:
 
     def node_outputs(self, sender, out) -> None:
         for o in out:
-            if o.kind == "plan" and (sender, o.to, o.message.step) in self.lost:
-                continue  # lost on the way: no link model knows of it
-            self.send(PLANT if o.kind == "cmd" else o.to, (o.kind, o.message))
+            if o.kind == "cmd":
+                self.send(PLANT, (o.kind, o.message))
+                continue
+            for to in o.to:  # one publication, a copy per recipient (the router's job)
+                if (sender, to, o.message.step) not in self.lost:  # lost: no link model knows
+                    self.send(to, (o.kind, o.message))
 
     def frozen(self, to, item) -> bool:
         """A process stopped (SIGSTOP, a long pause): what reaches it waits until it thaws."""

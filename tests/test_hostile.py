@@ -32,7 +32,7 @@ class Flood(threading.Thread):
         super().__init__(daemon=True)
         self.swarm, self.sats, self.total = swarm, sats, total
         self.sent = {kind: 0 for kind in KINDS}
-        self.to_agent = dict.fromkeys(sats, 0)  # sense + inbox + control each agent gets
+        self.to_agent = dict.fromkeys(sats, 0)  # sense + plans + control each agent gets
         self.started_at = self.finished_at = -1  # steps
         self.error: BaseException | None = None
 
@@ -66,7 +66,7 @@ class Flood(threading.Thread):
                 data = payload(kind, mutation, rng, step, sat, other, self.sats)
                 key = {
                     "sense": keys.sense(run, sat),
-                    "plan": keys.inbox(run, sat, other),
+                    "plan": keys.plan(run, other, [sat]),
                     "cmd": keys.command(run, sat),
                     "truth": keys.truth(run),
                     "control": keys.control(run),

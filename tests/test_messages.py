@@ -696,9 +696,10 @@ def test_random_byte_mutations_of_a_valid_payload_never_escape_as_another_except
 KEY_CASES = [
     ("sense", ("r1", 7), "ringmpc/r1/sat/7/sense"),
     ("sense_all", ("r1",), "ringmpc/r1/sat/*/sense"),
-    ("inbox", ("r1", 7, 8), "ringmpc/r1/sat/7/inbox/8"),
-    ("inbox_all", ("r1", 7), "ringmpc/r1/sat/7/inbox/*"),
-    ("inbox_every", ("r1",), "ringmpc/r1/sat/*/inbox/*"),
+    ("plan", ("r1", 7, [9, 8, 9]), "ringmpc/r1/sat/7/plan/8/9"),
+    ("plans_to", ("r1", 8), "ringmpc/r1/sat/*/plan/**/8/**"),
+    ("plans_from", ("r1", 7), "ringmpc/r1/sat/7/plan/**"),
+    ("plans_every", ("r1",), "ringmpc/r1/sat/*/plan/**"),
     ("command", ("r1", 7), "ringmpc/r1/sat/7/cmd"),
     ("command_all", ("r1",), "ringmpc/r1/sat/*/cmd"),
     ("truth", ("r1",), "ringmpc/r1/truth"),
@@ -711,20 +712,21 @@ KEY_CASES = [
     ("claim", ("r1",), "ringmpc/r1/claim"),
 ]
 KEY_HELPERS = {"check_run", "sat_of", "last_int", "node_role"}
-CONCRETE_BUILDERS = ("sense", "inbox", "command", "truth", "control", "stats", "alive", "claim")
+CONCRETE_BUILDERS = ("sense", "plan", "command", "truth", "control", "stats", "alive", "claim")
 
 
 def documented_key_patterns() -> list[re.Pattern]:
-    """The docstring's key lines, with every <placeholder> standing for one chunk."""
+    """The docstring's key lines, with every <placeholder> standing for one chunk and a
+    trailing ``/...`` for any more of the one before."""
     lines = [ln.split()[0] for ln in keys.__doc__.splitlines() if ln.strip().startswith("ringmpc/")]
+
+    def chunk(part: str) -> str:
+        if part == "/...":
+            return "(/[^/*]+)*"
+        return "[^/*]+" if part.startswith("<") else re.escape(part)
+
     return [
-        re.compile(
-            "".join(
-                "[^/*]+" if part.startswith("<") else re.escape(part)
-                for part in re.split(r"(<[a-z]+>)", line)
-            )
-            + "$"
-        )
+        re.compile("".join(chunk(part) for part in re.split(r"(<[a-z]+>|/\.\.\.)", line)) + "$")
         for line in lines
     ]
 
@@ -773,10 +775,15 @@ def test_wildcard_keys_include_exactly_the_keys_they_subscribe_to():
     assert ke(keys.sense_all(r)).includes(ke(keys.sense(r, 10**6)))
     assert not ke(keys.sense_all(r)).includes(ke(keys.sense("r2", 0)))
     assert not ke(keys.sense_all(r)).includes(ke(keys.command(r, 0)))
-    assert ke(keys.inbox_all(r, 3)).includes(ke(keys.inbox(r, 3, 4)))
-    assert not ke(keys.inbox_all(r, 3)).includes(ke(keys.inbox(r, 4, 3)))
-    assert ke(keys.inbox_every(r)).includes(ke(keys.inbox(r, 4, 3)))
-    assert not ke(keys.inbox_every(r)).includes(ke(keys.sense(r, 4)))
+    for to in ([3], [1, 3], [3, 9], [1, 3, 9], [2, 3, 4, 5, 6]):  # 3 first, last, inside
+        assert ke(keys.plans_to(r, 3)).includes(ke(keys.plan(r, 4, to)))
+        assert ke(keys.plans_from(r, 4)).includes(ke(keys.plan(r, 4, to)))
+        assert ke(keys.plans_every(r)).includes(ke(keys.plan(r, 4, to)))
+    for to in ([4], [13], [1, 33], [30, 31]):  # 3 is the sender, or a digit of a recipient
+        assert not ke(keys.plans_to(r, 3)).includes(ke(keys.plan(r, 3, to)))
+    assert not ke(keys.plans_from(r, 4)).includes(ke(keys.plan(r, 3, [4])))
+    assert not ke(keys.plans_to(r, 3)).includes(ke(keys.plan("r2", 4, [3])))
+    assert not ke(keys.plans_every(r)).includes(ke(keys.sense(r, 4)))
     assert ke(keys.command_all(r)).includes(ke(keys.command(r, 5)))
     assert not ke(keys.command_all(r)).includes(ke(keys.sense(r, 5)))
     for role, node in [("agent", 3), ("plant", -1), ("central", -1)]:
@@ -806,8 +813,10 @@ def test_sat_of_and_last_int_invert_the_key_builders(run, sat, other, node, role
     assert keys.check_run(run) == run
     assert keys.sat_of(keys.sense(run, sat)) == sat
     assert keys.sat_of(keys.command(run, sat)) == sat
-    assert keys.sat_of(keys.inbox(run, sat, other)) == sat
-    assert keys.last_int(keys.inbox(run, sat, other)) == other
+    assert keys.sat_of(keys.plan(run, sat, [other])) == sat
+    assert keys.plan(run, sat, [other, sat + 1]).endswith(
+        "/plan/" + "/".join(map(str, sorted({other, sat + 1})))
+    )
     assert keys.last_int(keys.stats(run, role, node)) == node
     assert keys.last_int(keys.alive(run, role, node)) == node
     for key in (keys.sense(run, sat), keys.command(run, sat), keys.truth(run), keys.control(run)):
@@ -819,7 +828,7 @@ def test_sat_of_and_last_int_invert_the_key_builders(run, sat, other, node, role
 def test_sat_of_finds_the_satellite_when_the_run_id_is_sat():
     run = keys.check_run("sat")  # a legal run id
     assert keys.sat_of(keys.sense(run, 5)) == 5
-    assert keys.sat_of(keys.inbox(run, 3, 4)) == 3
+    assert keys.sat_of(keys.plan(run, 3, [4])) == 3
 
 
 @pytest.mark.parametrize(
@@ -832,10 +841,15 @@ def test_sat_of_returns_none_for_keys_without_a_satellite_id(key):
 
 
 @pytest.mark.parametrize(
-    "key", ["", "ringmpc/r1/truth", "ringmpc/r1/inbox/", "ringmpc/r1/x"], ids=repr
+    "key", ["", "ringmpc/r1/truth", "ringmpc/r1/plan/", "ringmpc/r1/x"], ids=repr
 )
 def test_last_int_returns_none_for_keys_without_a_trailing_integer(key):
     assert keys.last_int(key) is None
+
+
+def test_a_plan_key_needs_a_recipient():
+    with pytest.raises(ValueError, match="recipient"):
+        keys.plan("r1", 3, [])
 
 
 @pytest.mark.parametrize(

@@ -49,7 +49,7 @@ def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
     plant = make_plant(s)
     agents = agents_for(s, plant.ids)
     accel = np.zeros((s.run.steps, len(plant.ids), 3))
-    in_flight: list = []  # plans on their way
+    in_flight: list = []  # (recipient, plan) on their way: each copy arrives on its own
     per_side = s.controller.neighbors // 2
     for k in range(s.run.steps):
         cyl = plant.cylindrical()
@@ -67,7 +67,8 @@ def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
                 if tag == "sense":
                     assert agents[item.sat].on_sense(item, item.sat, now) == []
                 else:
-                    agents[item.to].on_plan(item.message, item.message.sender)
+                    to, o = item
+                    agents[to].on_plan(o.message, o.message.sender)
             else:
                 assert events or undecided, "nothing left to deliver"
                 sat = rng.choice(sorted(undecided))
@@ -78,7 +79,7 @@ def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
                         accel[k, col[sat]] = o.message.accel_rtn_m_s2
                         undecided.discard(sat)
                     else:
-                        in_flight.append(o)
+                        in_flight += [(to, o) for to in o.to]
         plant.advance(accel[k])
     return accel
 

@@ -40,7 +40,9 @@ def on_sat(sample):
         theta = floats(m["own"])[1]
         assert 0.0 <= theta < 6.283185307179587
     elif m["t"] == "plan":
-        assert len(m["states"]) % 48 == 0 and str(sample.key_expr).endswith("/%d" % m["sender"])
+        key = str(sample.key_expr)
+        assert len(m["states"]) % 48 == 0 and "/sat/%d/plan/" % m["sender"] in key
+        assert all(to.isdigit() for to in key.split("/plan/")[1].split("/"))
     elif m["t"] == "cmd":
         assert len(floats(m["accel_rtn_m_s2"])) == 3
         assert m["qp_path"] in ("unconstrained", "clarabel", "fallback")

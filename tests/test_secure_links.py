@@ -274,20 +274,21 @@ def test_an_agent_cannot_put_sensing_truth_or_others_plans(net):
     a5, central, viewer = net.connect(agent_user(5)), net.connect("central"), net.connect("viewer")
     listeners = [
         at_a5 := net.subscribe(a5, keys.sense(RUN, 5)),
-        inbox5 := net.subscribe(a5, keys.inbox_all(RUN, 5)),
+        inbox5 := net.subscribe(a5, keys.plans_to(RUN, 5)),
         at_central := net.subscribe(central, keys.sense_all(RUN)),
         truth_central := net.subscribe(central, keys.truth(RUN)),
         truth_viewer := net.subscribe(viewer, keys.truth(RUN)),
-        plans_viewer := net.subscribe(viewer, keys.inbox_every(RUN)),
+        plans_viewer := net.subscribe(viewer, keys.plans_every(RUN)),
     ]
     forged = [
         keys.sense(RUN, 5),
         keys.sense(RUN, 3),  # not even its own sensing
         keys.truth(RUN),
-        keys.inbox(RUN, 5, 4),  # a plan in agent-4's name
+        keys.plan(RUN, 4, [5]),  # a plan in agent-4's name
+        keys.plan(RUN, 4, [3, 5]),
     ]
     sense5, truth = (keys.sense(RUN, 5), b"plant"), (keys.truth(RUN), b"plant")
-    plan = (keys.inbox(RUN, 5, 3), b"agent-3")  # its own plan to a neighbor: allowed
+    plan = (keys.plan(RUN, 3, [2, 5]), b"agent-3")  # its own plan to neighbors: allowed
 
     def puts():
         for key in forged:

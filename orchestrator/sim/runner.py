@@ -150,9 +150,10 @@ class LocalSwarm:
                 self.decided[sat] = agent.decision
             commands += [o.message for o in out if o.kind == "cmd"]
             plans += [o for o in out if o.kind == "plan"]
-        for o in plans:  # the in-memory bus
-            if o.to in self.agents:
-                self.agents[o.to].on_plan(o.message, o.message.sender)
+        for o in plans:  # the in-memory bus: one copy per recipient, as the router makes
+            for to in o.to:
+                if to in self.agents:
+                    self.agents[to].on_plan(o.message, o.message.sender)
         return commands
 
     def plans(self) -> dict | None:

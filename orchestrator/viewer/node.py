@@ -38,7 +38,7 @@ class ViewerNode:
         self.bus.subscribe(keys.truth(self.run), "truth")
         self.bus.subscribe(keys.command_all(self.run), "cmd")
         if plans:
-            self.bus.subscribe(keys.inbox_every(self.run), "plan")
+            self.bus.subscribe(keys.plans_every(self.run), "plan")
         self.life.declare()
         self.bus.declare_token(keys.alive(self.run, Role.VIEWER, 0))
 
@@ -118,11 +118,11 @@ class ViewerNode:
             msg = self.bus.decode(data, NeighborPlan, "plan")
             if msg is None:
                 return
-            known = msg.sender == keys.last_int(key) and msg.sender in self.view.ids
+            known = msg.sender == keys.sat_of(key) and msg.sender in self.view.ids
             if not known or msg.step > self.current_step():  # nobody plans ahead of the truth
                 self.bus.rejected["plan"] = self.bus.rejected.get("plan", 0) + 1
                 return
-            # Every plan comes twice (one copy per neighbor's inbox): keep the first.
+            # A resent plan comes again: keep the first.
             fresh = msg.step > self.plans_logged
             if fresh and msg.sender not in self.plans.get(msg.step, {}):
                 self.plans.setdefault(msg.step, {})[msg.sender] = msg.states
