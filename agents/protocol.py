@@ -13,8 +13,11 @@ in-process run (orchestrator.sim.runner) drive this same object, so they cannot 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+
+import numpy as np
 
 from agents.controllers import DMPC_IS, FD_MPC, LocalController
 from agents.model import THETA
@@ -110,6 +113,7 @@ class AgentProtocol:
         self.sent: dict[int, list[Outgoing]] = {}  # step -> what was sent (resends)
         self.resent_at = -1.0
         self.decision = None  # the latest Decision, for an in-process observer (the viewer)
+        self.waits_s: list[float] = []  # per decided step: sensing in -> decision (monotonic s)
 
     # Inputs ----------------------------------------------------------------------------
     def on_peer(self, peer: int, appeared: bool, alive: bool) -> None:
@@ -220,6 +224,8 @@ class AgentProtocol:
         if not complete and now_s - self.pending_since < self.cfg.plan_wait_s:
             return []
         self.counts["plan_timeouts"] += not complete
+        if math.isfinite(now_s):  # a clock, not the in-process run's "everything is here"
+            self.waits_s.append(now_s - self.pending_since)
         t0 = self.timer()
         decision = self.controller.decide(sense.own, sense.sensed(), plans)
         solve_s = self.timer() - t0
@@ -271,4 +277,17 @@ class AgentProtocol:
         return [message for step in sorted(self.sent) for message in self.sent[step]]
 
     def counters(self) -> dict:
-        return self.counts | self.faults
+        """The counts, and (with a clock) how long a step waited for its plans, in ms."""
+        waits = {}
+        if self.waits_s:
+            ms = np.asarray(self.waits_s) * 1e3
+            waits = {"plan_wait_ms": _quantiles(ms)}
+        return self.counts | self.faults | waits
+
+
+def _quantiles(values: np.ndarray) -> dict[str, float]:
+    return {
+        "median": float(np.median(values)),
+        "p95": float(np.percentile(values, 95)),
+        "max": float(np.max(values)),
+    }

@@ -1,9 +1,11 @@
 """The paper's 35-agent 400-step swarm against the same run in one process (one script).
 
 Reports, side by side: both wall times and their ratio, the swarm's start-up (launch to step
-0) and stepping time, per-step wall time against the in-process step, messages and bytes per
-step, and per process kind (agent, plant, viewer, router, and the orchestrator's own helpers:
-the fork server and its resource tracker) CPU seconds, peak RSS and PSS, with the tree's PSS.
+0) and stepping time, per-step wall time against the in-process step and its phases (the
+plant's preparing, publishing, waiting on commands and integrating; the agents' decisions and
+their waits for plans), messages and bytes per step, and per process kind (agent, plant,
+viewer, router, and the orchestrator's own helpers: the fork server and its resource tracker)
+CPU seconds, peak RSS and PSS, with the tree's PSS.
 The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
 """
 
@@ -82,6 +84,7 @@ def main() -> None:
             "swarm_stepping_s": msg["stepping_s"],
             "in_process_step_ms": in_step_ms,
             "swarm_step_wall_ms": msg["step_wall_ms"],
+            "swarm_step_phases_ms": msg["step_phases_ms"],
             "messages_per_step": msg["messages_per_step"],
             "bytes_per_step": msg["bytes_sent"] / args.steps,
             "deadline_misses": msg["deadline_misses"],

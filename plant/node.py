@@ -40,6 +40,7 @@ class PlantNode:
         self.claims: dict[int, float] = {}  # satellite -> when it was handed out (monotonic s)
         self.claim_lock = threading.Lock()  # claims are answered on the network thread
         self.claim_count = 0
+        self.publish_s: dict[int, float] = {}  # step -> seconds spent putting its messages
 
     def declare(self) -> None:
         self.bus.subscribe(keys.command_all(self.run), "cmd")
@@ -103,8 +104,13 @@ class PlantNode:
         while True:
             if stop.stopped:
                 protocol.stop("orchestrator gone" if stop.parent_gone else "interrupted")
-            for put in protocol.poll(time.monotonic()):
-                self.put(put)
+            puts = protocol.poll(time.monotonic())
+            if puts:
+                t0 = time.perf_counter()
+                for put in puts:
+                    self.put(put)
+                step = protocol.step
+                self.publish_s[step] = self.publish_s.get(step, 0.0) + time.perf_counter() - t0
             if protocol.phase == "done":
                 return protocol.status
             wait = POLL_S if protocol.until is None else protocol.until - time.monotonic()
@@ -116,7 +122,8 @@ class PlantNode:
 
     def finish(self, traces_path: str) -> None:
         protocol = self.protocol
-        meta = protocol.meta() | {"counters": self.counters()}
+        publish = [self.publish_s.get(k, 0.0) for k in range(protocol.steps_done)]
+        meta = protocol.meta() | {"counters": self.counters(), "publish_s": publish}
         save_traces(protocol.final_traces(), traces_path, meta)
         done, status = protocol.steps_done, protocol.status
         self.bus.put(keys.control(self.run), RunControl(done, "stop", status))

@@ -149,9 +149,20 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         assert msg["deadline_misses"] == 0 and msg["rejected"] == 0
         assert msg["router_processes"] == 1
         assert msg["nodes_reported"] == msg["processes"] - 1, "every node but the router"
+        agents = [v for k, v in msg["nodes"].items() if k.startswith("agent")]
         if kind == "fd-mpc":  # no inter-satellite links: only sensing, commands, truth
-            agents = [v for k, v in msg["nodes"].items() if k.startswith("agent")]
             assert all(a["messages_sent"] == scenario.run.steps for a in agents)
+        if kind == "dmpc-is":  # one command and one plan publication a step, whatever p is
+            assert all(a["messages_sent"] == 2 * scenario.run.steps for a in agents)
+            assert all(a["plan_wait_ms"]["max"] >= a["plan_wait_ms"]["median"] >= 0 for a in agents)
+        # the plant's phases make up each step's wall; its puts are part of the wait
+        phases, publish = np.asarray(meta["phase_s"]), np.asarray(meta["publish_s"])
+        assert phases.shape == (scenario.run.steps, 3) and (phases >= 0).all()
+        np.testing.assert_allclose(phases.sum(axis=1), meta["step_wall_s"], rtol=1e-12)
+        assert (0 < publish).all() and (publish <= phases[:, 1]).all()
+        split = msg["step_phases_ms"]
+        assert split["plant_integrate"]["median"] > 0 and split["agents_decide"]["median"] > 0
+        assert split["agents_decide_total"]["median"] >= split["agents_decide"]["median"]
     finally:
         kill_all(processes_with(result["messaging"]["run_id"]))
     assert not processes_with(result["messaging"]["run_id"])

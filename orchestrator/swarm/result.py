@@ -31,8 +31,8 @@ def swarm_faults(swarm, meta: dict) -> dict[int, dict]:
     return out
 
 
-def messaging_section(swarm, meta: dict, wall_s: float) -> dict:
-    """Counts from every node, and the plant's per-step wall time."""
+def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = None) -> dict:
+    """Counts from every node, and the plant's per-step wall time and its phases."""
     per_node = {name: s.counters for name, s in sorted(swarm.stats.items())}
     total = {"messages_sent": 0, "bytes_sent": 0, "rejected": 0, "plan_timeouts": 0}
     for counters in per_node.values():
@@ -59,11 +59,8 @@ def messaging_section(swarm, meta: dict, wall_s: float) -> dict:
             zip(map(str, meta["ids"]), meta["deadline_misses"], strict=True)
         ),
         "fallbacks": int(meta.get("fallbacks", 0)),
-        "step_wall_ms": {
-            "median": float(np.median(walls)),
-            "p95": float(np.percentile(walls, 95)),
-            "max": float(np.max(walls)),
-        },
+        "step_wall_ms": _quantiles(walls),
+        "step_phases_ms": step_phases(meta, per_node, traces),
         "swarm_wall_time_s": wall_s,
         "startup_s": (first_truth - started) if first_truth else None,
         "stepping_s": float(np.sum(meta["step_wall_s"])),
@@ -71,6 +68,53 @@ def messaging_section(swarm, meta: dict, wall_s: float) -> dict:
         "routers": {c.name: c.usage for c in swarm.children if c.router and c.usage},
         "orchestrator": swarm.own_counters,
     }
+
+
+def _quantiles(ms) -> dict:
+    ms = np.asarray(ms, dtype=float)
+    if ms.size == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {
+        "median": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(np.max(ms)),
+    }
+
+
+def step_phases(meta: dict, per_node: dict, traces: Traces | None) -> dict:
+    """Where a step's wall time goes (ms, median / p95 / max over the steps):
+
+    - ``plant_prepare``: the plant builds the truth and the sensing;
+    - ``plant_publish``: it puts them (the node's puts, not their delivery);
+    - ``waiting_on_commands``: from its last put to the step's last command in: the agents'
+      work and the hops, seen from the plant;
+    - ``plant_integrate``: it applies the commands and integrates one step;
+    - ``agents_decide``: the slowest agent's decision of the step (the controller's call), and
+      ``agents_decide_total`` all of the step's decisions, from the commands;
+    - ``agents_plan_wait``: per agent, sensing in to decision start (waiting for neighbors'
+      plans), the median and the worst p95 and max over the agents.
+    """
+    phases = np.asarray(meta.get("phase_s") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
+    n = phases.shape[0]
+    publish = np.asarray(meta.get("publish_s") or np.zeros(n), dtype=float)[:n]
+    out = {
+        "plant_prepare": _quantiles(phases[:, 0] * 1e3),
+        "plant_publish": _quantiles(publish * 1e3),
+        "waiting_on_commands": _quantiles(np.maximum(phases[:, 1] - publish, 0.0) * 1e3),
+        "plant_integrate": _quantiles(phases[:, 2] * 1e3),
+    }
+    if traces is not None and n:
+        solve = traces.solve_s[:n]
+        out["agents_decide"] = _quantiles(solve.max(axis=1) * 1e3)
+        out["agents_decide_total"] = _quantiles(solve.sum(axis=1) * 1e3)
+    waits = [c["plan_wait_ms"] for c in per_node.values() if "plan_wait_ms" in c]
+    if waits:
+        out["agents_plan_wait"] = {
+            "median": float(np.median([w["median"] for w in waits])),
+            "p95": float(max(w["p95"] for w in waits)),
+            "max": float(max(w["max"] for w in waits)),
+        }
+    return out
 
 
 def swarm_output(swarm, traces, meta: dict, wall_s: float) -> RunOutput:

@@ -209,7 +209,7 @@ def run_swarm(
     traces, meta = from_truths or load_traces(traces_path)
     output = swarm_output(swarm, traces, meta, wall_s)
     extra = {
-        "messaging": messaging_section(swarm, meta, wall_s),
+        "messaging": messaging_section(swarm, meta, wall_s, traces),
         "complete": status == "complete",
         "viewer": viewer_section(swarm, meta, status),
     }
