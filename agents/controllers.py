@@ -17,8 +17,10 @@ from agents.neighbors import Neighbors, select_neighbors, setpoint_offset
 from agents.params import MpcParams
 from agents.qp import LocalQP, QpSolution, ScaledModel
 
-FD_MPC, DMPC_IS, CENTMPC = "fd-mpc", "dmpc-is", "centmpc"
-CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS)
+FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = "fd-mpc", "dmpc-is", "centmpc", "dmpc-coop"
+CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS, DMPC_COOP)
+PAPER_CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS)  # the paper's experiments (a sweep's default)
+LOCAL_CONTROLLERS = (FD_MPC, DMPC_IS, DMPC_COOP)  # one agent process per satellite
 
 
 @dataclass(frozen=True)

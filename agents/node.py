@@ -14,15 +14,16 @@ import time
 
 import zenoh
 
-from agents.controllers import DMPC_IS
-from agents.protocol import AgentConfig, AgentNodeConfig, AgentProtocol, Outgoing
+from agents.controllers import DMPC_COOP, DMPC_IS
+from agents.coop_protocol import agent_protocol
+from agents.protocol import AgentConfig, AgentNodeConfig, Outgoing
 from messages import keys
 from messages.blas import one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
 from messages.node_args import node_parser
-from messages.schemas import NeighborPlan, NodeStats, Sensing
+from messages.schemas import CoopRound, NeighborPlan, NodeStats, Sensing
 from messages.signals import StopFlag
 from messages.transport import Bus, Lifecycle, client_config
 
@@ -32,7 +33,7 @@ class AgentNode:
 
     def __init__(self, bus: Bus, run: str, cfg: AgentConfig):
         self.bus, self.run, self.cfg = bus, run, cfg
-        self.protocol = AgentProtocol(cfg, time.perf_counter)
+        self.protocol = agent_protocol(cfg, time.perf_counter)
         self.life = Lifecycle(bus, run, cfg.sat, self.protocol.newest)
         self.presence = Presence()  # peers' tokens, one per process
 
@@ -41,6 +42,8 @@ class AgentNode:
         self.bus.subscribe(keys.sense(run, sat), "sense")
         if self.cfg.kind == DMPC_IS:
             self.bus.subscribe(keys.plans_to(run, sat), "plan")
+        if self.cfg.kind == DMPC_COOP:
+            self.bus.subscribe(keys.coop_rounds_to(run, sat), "round")
         self.life.declare()
         self.bus.watch_liveliness(keys.alive_all(run, Role.AGENT), "peer")
         self.bus.declare_token(keys.alive(run, Role.AGENT, sat))  # last: the readiness barrier
@@ -57,6 +60,10 @@ class AgentNode:
             msg = self.bus.decode(data, NeighborPlan, "plan")
             if msg is not None:
                 self.protocol.on_plan(msg, keys.sat_of(key))
+        elif tag == "round":
+            msg = self.bus.decode(data, CoopRound, "round")
+            if msg is not None:
+                self.protocol.on_round(msg, keys.sat_of(key))
 
     def decide(self) -> None:
         self.send(self.protocol.poll(time.monotonic()))
@@ -65,6 +72,8 @@ class AgentNode:
         for o in out:
             if o.kind == "cmd":
                 self.bus.put(keys.command(self.run, o.to), o.message)
+            elif o.kind == "round":
+                self.bus.put(keys.coop_round(self.run, self.cfg.sat, o.to), o.message)
             else:
                 self.bus.put(keys.plan(self.run, self.cfg.sat, o.to), o.message)
 

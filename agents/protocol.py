@@ -20,13 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.controllers import DMPC_IS, FD_MPC, LocalController
+from agents.cooperative import CoopSettings
 from agents.model import THETA
 from agents.neighbors import select_neighbors
 from agents.params import MpcParams
 from agents.plans import PlanMemory
 from agents.qp import ScaledModel
 from messages.links import NO_FAULTS, LinkFaults, count_plan_fallbacks, fault_counters
-from messages.schemas import MAX_AHEAD, Command, NeighborPlan, Sensing
+from messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
 
 RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
 
@@ -41,6 +42,7 @@ class AgentConfig:
     from_step: int = 0  # the first step this process may be asked about (a restart: later)
     faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
     max_plan_age: int = 3  # see agents.plans.PlanMemory
+    coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
 
 
 @dataclass(frozen=True)
@@ -54,23 +56,25 @@ class AgentNodeConfig:
     plan_wait_s: float = 10.0
     faults: LinkFaults = NO_FAULTS
     max_plan_age: int = 3
+    coop: CoopSettings = CoopSettings()
 
     def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
         return AgentConfig(
             sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
             plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
-            max_plan_age=self.max_plan_age,
+            max_plan_age=self.max_plan_age, coop=self.coop,
         )  # fmt: skip
 
 
 @dataclass(frozen=True)
 class Outgoing:
-    """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``, an id) or "plan"
-    (one publication for the neighbors in ``to``, a sorted tuple of ids, never empty)."""
+    """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``, an id), "plan"
+    or "round" (one publication for the neighbors in ``to``, a sorted tuple of ids, never
+    empty)."""
 
     kind: str
     to: int | tuple[int, ...]
-    message: Command | NeighborPlan
+    message: Command | NeighborPlan | CoopRound
 
 
 def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
@@ -98,7 +102,7 @@ class AgentProtocol:
         self, cfg: AgentConfig, timer: Callable[[], float], model: ScaledModel | None = None
     ):
         self.cfg, self.timer = cfg, timer
-        self.controller = LocalController(cfg.params, cfg.kind, cfg.neighbors, model)
+        self.controller = self.make_controller(model)
         self.memory = PlanMemory(cfg.max_plan_age, cfg.faults.delay_steps)
         self.faults = fault_counters()
         self.rejected: dict[str, int] = {}
@@ -114,6 +118,10 @@ class AgentProtocol:
         self.resent_at = -1.0
         self.decision = None  # the latest Decision, for an in-process observer (the viewer)
         self.waits_s: list[float] = []  # per decided step: sensing in -> decision (monotonic s)
+
+    def make_controller(self, model: ScaledModel | None):
+        cfg = self.cfg
+        return LocalController(cfg.params, cfg.kind, cfg.neighbors, model)
 
     # Inputs ----------------------------------------------------------------------------
     def on_peer(self, peer: int, appeared: bool, alive: bool) -> None:

@@ -19,6 +19,7 @@ from messages.schemas import (
     SCHEMA_VERSION,
     TYPE_TAGS,
     Command,
+    CoopRound,
     NeighborPlan,
     NodeStats,
     RunControl,
@@ -69,6 +70,13 @@ def _str(body, name, allowed=None):
     value = body.get(name)
     if not isinstance(value, str) or (allowed is not None and value not in allowed):
         raise DecodeError(f"{name}: expected one of {allowed}, got {value!r:.40}")
+    return value
+
+
+def _bool(body, name):
+    value = body.get(name)
+    if not isinstance(value, bool):
+        raise DecodeError(f"{name}: expected true or false, got {value!r:.40}")
     return value
 
 
@@ -123,6 +131,20 @@ def _plan(b):
     )
 
 
+def _round(b):
+    ids = _ids(b, "copy_ids")
+    return CoopRound(
+        step=_int(b, "step"),
+        sender=_int(b, "sender"),
+        round=_int(b, "round", lower=1),
+        terminal_rad=_float(b, "terminal_rad"),
+        copy_ids=ids,
+        copies_rad=_array(b, "copies_rad", (len(ids),)),
+        settled=_bool(b, "settled"),
+        final=_bool(b, "final"),
+    )
+
+
 def _cmd(b):
     return Command(
         step=_int(b, "step"),
@@ -174,6 +196,7 @@ def _stats(b):
 _DECODERS = {
     "sense": _sense,
     "plan": _plan,
+    "round": _round,
     "cmd": _cmd,
     "truth": _truth,
     "control": _control,
@@ -203,6 +226,7 @@ def decode(payload: bytes, expect: type | None = None):
 
 __all__ = [
     "Command",
+    "CoopRound",
     "DecodeError",
     "NeighborPlan",
     "NodeStats",

@@ -3,6 +3,8 @@
 ringmpc/<run>/sat/<id>/sense            plant -> agent (own state, sensed neighbors)
 ringmpc/<run>/sat/<from>/plan/<to>/...  agent -> the neighbors it chose (one put, the router
                                         copies it to each recipient named in the key)
+ringmpc/<run>/sat/<from>/round/<to>/... agent -> the neighbors named (dmpc-coop: one round of
+                                        a step's distributed solve; copied as a plan is)
 ringmpc/<run>/sat/<id>/cmd              agent or central -> plant
 ringmpc/<run>/truth                     plant -> viewer, recorder, central
 ringmpc/<run>/control                   plant, orchestrator -> everyone
@@ -55,6 +57,19 @@ def plans_from(run: str, sender: int) -> str:
 
 def plans_every(run: str) -> str:
     return f"{PREFIX}/{run}/sat/*/plan/**"
+
+
+def coop_round(run: str, sender: int, recipients) -> str:
+    """One dmpc-coop round message for each of ``recipients`` (as :func:`plan`)."""
+    return plan(run, sender, recipients).replace("/plan/", "/round/", 1)
+
+
+def coop_rounds_to(run: str, to: int) -> str:
+    return f"{PREFIX}/{run}/sat/*/round/**/{to}/**"
+
+
+def coop_rounds_from(run: str, sender: int) -> str:
+    return f"{PREFIX}/{run}/sat/{sender}/round/**"
 
 
 def command(run: str, sat: int) -> str:

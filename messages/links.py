@@ -25,8 +25,10 @@ class LinkFaults:
     def active(self) -> bool:
         return bool(self.drop or self.delay_steps or self.cuts or self.partitions)
 
-    def dropped(self, sender: int, receiver: int, step: int) -> bool:
-        """Is the message ``sender`` sends ``receiver`` at ``step`` lost?"""
+    def dropped(self, sender: int, receiver: int, step: int, rnd: int = 0) -> bool:
+        """Is the message ``sender`` sends ``receiver`` at ``step`` lost? ``rnd``: the round
+        of a step with several exchanges (dmpc-coop), each drawn on its own; cuts and
+        partitions hold for whole steps."""
         for s, r, first, last in self.cuts:
             if s == sender and r == receiver and first <= step <= last:
                 return True
@@ -35,7 +37,8 @@ class LinkFaults:
                 return True
         if self.drop <= 0.0:
             return False
-        draw = np.random.default_rng([self.seed, sender, receiver, step]).random()
+        entropy = [self.seed, sender, receiver, step] + ([rnd] if rnd else [])
+        draw = np.random.default_rng(entropy).random()
         return bool(draw < self.drop)
 
     def to_json(self) -> dict:

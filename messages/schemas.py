@@ -43,6 +43,23 @@ class NeighborPlan:
 
 
 @dataclass(frozen=True)
+class CoopRound:
+    """Agent -> neighbors (dmpc-coop): its values after one local update of a step's
+    distributed solve (agents.cooperative). Terminal angles, each from its owner's current
+    angle: ``terminal_rad`` the sender's, ``copies_rad[k]`` its copy of neighbor
+    ``copy_ids[k]``'s."""
+
+    step: int
+    sender: int
+    round: int  # 1, 2, ...: the sender's update of the step this follows
+    terminal_rad: float
+    copy_ids: tuple[int, ...]
+    copies_rad: np.ndarray  # (len(copy_ids),)
+    settled: bool  # its residuals were within tolerance before this update
+    final: bool  # its last update of the step
+
+
+@dataclass(frozen=True)
 class Command:
     """Agent (or the central node) -> plant: the acceleration to hold over the next Ts."""
 
@@ -89,6 +106,7 @@ class NodeStats:
 MESSAGE_TYPES = {
     "sense": Sensing,
     "plan": NeighborPlan,
+    "round": CoopRound,
     "cmd": Command,
     "truth": Truth,
     "control": RunControl,

@@ -175,8 +175,11 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
         for sat in sorted({int(s) for s in satellite_ids}):
             p = _Policy(agent_user(sat))
             plans = keys.plans_from(run, sat)  # its plans, whichever neighbors they name
-            p.puts(keys.command(run, sat), plans, keys.stats(run, AGENT, sat))
-            p.subscribes(keys.sense(run, sat), keys.plans_to(run, sat))
+            rounds = keys.coop_rounds_from(run, sat)  # dmpc-coop's rounds, likewise
+            p.puts(keys.command(run, sat), plans, rounds, keys.stats(run, AGENT, sat))
+            p.subscribes(
+                keys.sense(run, sat), keys.plans_to(run, sat), keys.coop_rounds_to(run, sat)
+            )
             _lifecycle(p, run).watches(keys.alive_all(run, AGENT))
             p.token(keys.alive(run, AGENT, sat))
             out.append(p)

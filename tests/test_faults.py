@@ -82,6 +82,25 @@ def test_run_and_swarm_agree_under_link_faults(tmp_path):
     assert total["dropped"] > 0 and total["delayed"] > 0 and total["plan_shifted"] > 0
 
 
+def test_dmpc_coop_rounds_under_link_faults_are_the_same_in_run_and_swarm(tmp_path):
+    scenario = faulty(
+        kind="dmpc-coop", link_drop=0.3, link_cuts=[[0, 1, 3, 9]], partitions=[[5, 8, 6, 7]]
+    ).replace("controller", iterations=4)
+    expected = run_in_process(scenario)
+    result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
+    kill_all(processes_with(result["messaging"]["run_id"]))
+    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+    assert result["faults"]["total"]["dropped"] > 0
+    msg = result["messaging"]
+    assert msg["deadline_misses"] == 0
+    agents = [c for name, c in msg["nodes"].items() if name.startswith("agent")]
+    assert all(a["round_messages_missing"] == 0 for a in agents), "drops are not waited for"
+    clean = run_in_process(scenario.replace("faults", link_drop=0.0, link_cuts=[], partitions=[]))
+    assert not np.array_equal(clean.traces.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+
+
 def test_dmpc_is_with_30_percent_link_drop_completes_and_converges(tmp_path):
     scenario = faulty(steps=48, sats=16, ids=(5,), link_drop=0.3)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))

@@ -29,6 +29,7 @@ from messages.schemas import (
     SCHEMA_VERSION,
     TYPE_TAGS,
     Command,
+    CoopRound,
     NeighborPlan,
     NodeStats,
     RunControl,
@@ -88,6 +89,21 @@ def plans(draw) -> NeighborPlan:
 
 
 @st.composite
+def coop_rounds(draw) -> CoopRound:
+    ids = draw(id_lists)
+    return CoopRound(
+        step=draw(steps),
+        sender=draw(sat_ids),
+        round=draw(st.integers(1, UINT64_MAX)),
+        terminal_rad=draw(finite_floats),
+        copy_ids=ids,
+        copies_rad=draw(float_arrays((len(ids),))),
+        settled=draw(st.booleans()),
+        final=draw(st.booleans()),
+    )
+
+
+@st.composite
 def commands(draw) -> Command:
     return Command(
         step=draw(steps),
@@ -140,6 +156,7 @@ def node_stats(draw) -> NodeStats:
 ROUND_TRIP_STRATEGIES = {
     Sensing: sensings(),
     NeighborPlan: plans(),
+    CoopRound: coop_rounds(),
     Command: commands(),
     Truth: truths(),
     RunControl: run_controls(),
@@ -156,6 +173,16 @@ VALID = {
         neighbor_states=np.arange(12.0).reshape(2, 6) + 0.5,
     ),
     NeighborPlan: NeighborPlan(step=12, sender=3, states=np.linspace(-1, 1, 30).reshape(5, 6)),
+    CoopRound: CoopRound(
+        step=12,
+        sender=3,
+        round=2,
+        terminal_rad=-0.01,
+        copy_ids=(2, 4),
+        copies_rad=np.array([0.02, -0.03]),
+        settled=False,
+        final=True,
+    ),
     Command: Command(
         step=12,
         sat=3,
@@ -700,6 +727,9 @@ KEY_CASES = [
     ("plans_to", ("r1", 8), "ringmpc/r1/sat/*/plan/**/8/**"),
     ("plans_from", ("r1", 7), "ringmpc/r1/sat/7/plan/**"),
     ("plans_every", ("r1",), "ringmpc/r1/sat/*/plan/**"),
+    ("coop_round", ("r1", 7, [9, 8]), "ringmpc/r1/sat/7/round/8/9"),
+    ("coop_rounds_to", ("r1", 8), "ringmpc/r1/sat/*/round/**/8/**"),
+    ("coop_rounds_from", ("r1", 7), "ringmpc/r1/sat/7/round/**"),
     ("command", ("r1", 7), "ringmpc/r1/sat/7/cmd"),
     ("command_all", ("r1",), "ringmpc/r1/sat/*/cmd"),
     ("truth", ("r1",), "ringmpc/r1/truth"),
@@ -712,7 +742,17 @@ KEY_CASES = [
     ("claim", ("r1",), "ringmpc/r1/claim"),
 ]
 KEY_HELPERS = {"check_run", "sat_of", "last_int", "node_role"}
-CONCRETE_BUILDERS = ("sense", "plan", "command", "truth", "control", "stats", "alive", "claim")
+CONCRETE_BUILDERS = (
+    "sense",
+    "plan",
+    "coop_round",
+    "command",
+    "truth",
+    "control",
+    "stats",
+    "alive",
+    "claim",
+)
 
 
 def documented_key_patterns() -> list[re.Pattern]:
@@ -752,7 +792,7 @@ def test_key_builders_spell_the_documented_keys(name, args, expected):
 
 def test_the_concrete_builders_cover_exactly_the_documented_key_space():
     patterns = documented_key_patterns()
-    assert len(patterns) == len(CONCRETE_BUILDERS) == 8
+    assert len(patterns) == len(CONCRETE_BUILDERS) == 9
     args = {name: a for name, a, _ in KEY_CASES}
     covered = set()
     for name in CONCRETE_BUILDERS:
@@ -784,6 +824,10 @@ def test_wildcard_keys_include_exactly_the_keys_they_subscribe_to():
     assert not ke(keys.plans_from(r, 4)).includes(ke(keys.plan(r, 3, [4])))
     assert not ke(keys.plans_to(r, 3)).includes(ke(keys.plan("r2", 4, [3])))
     assert not ke(keys.plans_every(r)).includes(ke(keys.sense(r, 4)))
+    assert ke(keys.coop_rounds_to(r, 3)).includes(ke(keys.coop_round(r, 4, [2, 3])))
+    assert ke(keys.coop_rounds_from(r, 4)).includes(ke(keys.coop_round(r, 4, [3])))
+    assert not ke(keys.coop_rounds_to(r, 3)).includes(ke(keys.plan(r, 4, [3])))
+    assert not ke(keys.plans_to(r, 3)).includes(ke(keys.coop_round(r, 4, [3])))
     assert ke(keys.command_all(r)).includes(ke(keys.command(r, 5)))
     assert not ke(keys.command_all(r)).includes(ke(keys.sense(r, 5)))
     for role, node in [("agent", 3), ("plant", -1), ("central", -1)]:

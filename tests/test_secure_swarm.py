@@ -82,7 +82,7 @@ def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
     assert not port_open(int(swarm.endpoint.rsplit(":", 1)[1]))
 
 
-@pytest.mark.parametrize("kind", ["centmpc", "fd-mpc"])
+@pytest.mark.parametrize("kind", ["centmpc", "fd-mpc", "dmpc-coop"])
 def test_the_secured_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind, steps=12)
     result = run_swarm(scenario, tmp_path, SwarmOptions(viewer="save", secure=True))

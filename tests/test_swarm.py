@@ -115,7 +115,7 @@ def port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-@pytest.mark.parametrize("kind", ["dmpc-is", "fd-mpc", "centmpc"])
+@pytest.mark.parametrize("kind", ["dmpc-is", "fd-mpc", "centmpc", "dmpc-coop"])
 def test_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind)
     expected = run_in_process(scenario)
@@ -152,6 +152,11 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         agents = [v for k, v in msg["nodes"].items() if k.startswith("agent")]
         if kind == "fd-mpc":  # no inter-satellite links: only sensing, commands, truth
             assert all(a["messages_sent"] == scenario.run.steps for a in agents)
+        if kind == "dmpc-coop":  # a command and K round publications a step
+            k = scenario.controller.iterations
+            assert all(a["messages_sent"] == (1 + k) * scenario.run.steps for a in agents)
+            assert all(a["rounds_per_step"] == {"median": k, "max": k} for a in agents)
+            assert all(a["round_messages_missing"] == 0 for a in agents)
         if kind == "dmpc-is":  # one command and one plan publication a step, whatever p is
             assert all(a["messages_sent"] == 2 * scenario.run.steps for a in agents)
             assert all(a["plan_wait_ms"]["max"] >= a["plan_wait_ms"]["median"] >= 0 for a in agents)
@@ -276,7 +281,15 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         assert flags == {"--sat", "--run", "--connect", "--config"}, name
         assert "11" not in args  # ids run 0..10: the ring size appears nowhere
         config = json.loads(Path(args[args.index("--config") + 1]).read_text())
-    assert set(config) == {"kind", "neighbors", "params", "plan_wait_s", "faults", "max_plan_age"}
+    assert set(config) == {
+        "kind",
+        "neighbors",
+        "params",
+        "plan_wait_s",
+        "faults",
+        "max_plan_age",
+        "coop",
+    }
     assert set(config["params"]) == set(MpcParams.__dataclass_fields__)
     values = json.dumps(config)
     assert "11" not in json.loads(values).values() and "satellites" not in values

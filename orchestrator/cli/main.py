@@ -32,6 +32,18 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     """The options shared by `run` and `swarm` (defaults: the paper's Table 1)."""
     p.add_argument("--controller", choices=CONTROLLERS, help="default: dmpc-is")
     p.add_argument("--neighbors", type=integer, metavar="P", help="even, default 2")
+    p.add_argument(
+        "--iterations", type=at_least(1), metavar="K",
+        help="dmpc-coop: neighbor exchanges per step at most, default 10",
+    )  # fmt: skip
+    p.add_argument(
+        "--tolerance", type=number, metavar="RAD",
+        help="dmpc-coop: residual that ends a step's exchanges early, default 0 (off)",
+    )  # fmt: skip
+    p.add_argument(
+        "--coop-rho", type=number, metavar="RHO",
+        help="dmpc-coop: the ADMM penalty, default 0 (sqrt(w_theta / gamma))",
+    )  # fmt: skip
     p.add_argument("--sats", type=at_least(2), metavar="N", help="default 40")
     group = p.add_mutually_exclusive_group()
     group.add_argument(
@@ -88,6 +100,13 @@ def scenario_from_args(args) -> Scenario:
         controller["kind"] = args.controller
     if args.neighbors is not None:
         controller["neighbors"] = args.neighbors
+    for flag, name in (
+        ("iterations", "iterations"),
+        ("tolerance", "tolerance"),
+        ("coop_rho", "rho"),
+    ):
+        if getattr(args, flag) is not None:
+            controller[name] = getattr(args, flag)
     try:
         if ring:
             scenario = scenario.replace("ring", **ring)
@@ -123,6 +142,9 @@ _FLAG_FOR_FIELD = {
     "ring.deorbit": "--deorbit",
     "controller.neighbors": "--neighbors",
     "controller.kind": "--controller",
+    "controller.iterations": "--iterations",
+    "controller.tolerance": "--tolerance",
+    "controller.rho": "--coop-rho",
     "run.steps": "--steps",
     "ring.seed": "--seed",
     "faults.crashes": "--crash",

@@ -37,7 +37,10 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     p.description = f"Run a resumable sweep in parallel ({DEFAULTS})."
     p.add_argument("--scenarios", type=integer, default=10, metavar="J", help="default 10")
     p.add_argument("--neighbors", type=_int_list, default=(2, 4, 6, 8, 10), metavar="P,P,...")
-    p.add_argument("--controllers", type=_name_list, metavar="C,C,...", help="default: all three")
+    p.add_argument(
+        "--controllers", type=_name_list, metavar="C,C,...",
+        help="default: the paper's three (dmpc-coop on request)",
+    )  # fmt: skip
     p.add_argument("--sats", type=integer, default=40, metavar="N", help="default 40")
     p.add_argument("--deorbit", type=integer, default=5, metavar="K", help="default 5")
     p.add_argument("--steps", type=integer, default=400, metavar="STEPS", help="default 400")
@@ -57,13 +60,13 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def sweep_params_from_args(args):
-    from agents.controllers import CONTROLLERS
+    from agents.controllers import PAPER_CONTROLLERS
     from orchestrator.experiments.sweep import SweepParams
 
     return SweepParams(
         scenarios=args.scenarios,
         neighbors=tuple(args.neighbors),
-        controllers=tuple(args.controllers or CONTROLLERS),
+        controllers=tuple(args.controllers or PAPER_CONTROLLERS),
         satellites=args.sats,
         deorbit=args.deorbit,
         steps=args.steps,

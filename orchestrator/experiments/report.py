@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents.controllers import CONTROLLERS
+from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
 from agents.neighbors import wrap_angle
 from orchestrator.experiments.sweep import (
     RUNS_CSV,
@@ -27,8 +27,25 @@ from orchestrator.experiments.sweep import (
 from orchestrator.sim.results import read_traces
 
 REPORT_DIR = "report"
-LABELS = {"centmpc": "CentMPC", "fd-mpc": "FD-MPC", "dmpc-is": "DMPC-IS"}
-COLORS = {"centmpc": "tab:blue", "fd-mpc": "tab:orange", "dmpc-is": "tab:green"}
+LABELS = {"centmpc": "CentMPC", "fd-mpc": "FD-MPC", "dmpc-is": "DMPC-IS", "dmpc-coop": "DMPC-coop"}
+COLORS = {
+    "centmpc": "tab:blue",
+    "fd-mpc": "tab:orange",
+    "dmpc-is": "tab:green",
+    "dmpc-coop": "tab:red",
+}
+
+
+def shown(controllers) -> list[str]:
+    """The paper's three always (a missing one says so), and any other that ran."""
+    ran = set(controllers)
+    return [c for c in CONTROLLERS if c in PAPER_CONTROLLERS or c in ran]
+
+
+def _ran(rows: list[dict]) -> set[str]:
+    return {r["controller"] for r in rows}
+
+
 STEPS_PER_ORBIT = 16  # T_orbit / Ts = 5677 s / 355 s
 FIG1_SATELLITES = 6
 DPI = 90
@@ -118,11 +135,11 @@ def neighbor_rows(rows: list[dict], params: SweepParams | None) -> list[int]:
 
 
 def metric_table(rows: list[dict], metric: str, ps: list[int], full: int) -> list[str]:
-    stats = cell_stats(rows, metric)
-    lines = ["| \\|N\\| | " + " | ".join(LABELS[c] for c in CONTROLLERS) + " |"]
-    lines.append("|---|" + "---|" * len(CONTROLLERS))
+    stats, columns = cell_stats(rows, metric), shown(_ran(rows))
+    lines = ["| \\|N\\| | " + " | ".join(LABELS[c] for c in columns) + " |"]
+    lines.append("|---|" + "---|" * len(columns))
     for p in ps:
-        cells = [format_cell(stats.get((p, c)), full) for c in CONTROLLERS]
+        cells = [format_cell(stats.get((p, c)), full) for c in columns]
         lines.append(f"| {p} | " + " | ".join(cells) + " |")
     return lines
 
@@ -130,7 +147,7 @@ def metric_table(rows: list[dict], metric: str, ps: list[int], full: int) -> lis
 def time_table(rows: list[dict]) -> list[str]:
     lines = ["| Controller | optimization time per run [s] | wall time per run [s] | runs |"]
     lines.append("|---|---|---|---|")
-    for c in CONTROLLERS:
+    for c in shown(_ran(rows)):
         mine = [r for r in rows if r["controller"] == c]
         if not mine:
             lines.append(f"| {LABELS[c]} | - | - | 0 |")
@@ -167,7 +184,7 @@ def _count_scenarios(rows: list[dict]) -> int:
 def showcase_runs(rows: list[dict]) -> dict[str, dict]:
     """Per controller, the run of the first scenario with the smallest p (Figures 1-2)."""
     picks = {}
-    for c in CONTROLLERS:
+    for c in shown(_ran(rows)):
         mine = [r for r in rows if r["controller"] == c]
         if mine:
             picks[c] = min(mine, key=lambda r: (r["scenario"], r["neighbors"]))
@@ -200,8 +217,9 @@ def six_satellites(ids: list[int]) -> list[int]:
 
 def fig1_angular_difference(traces: dict[str, dict], picks: dict[str, dict]) -> Figure:
     fig = Figure(figsize=(8, 8), layout="constrained")
-    axes = fig.subplots(len(CONTROLLERS), 1, sharex=True, sharey=True)
-    for ax, c in zip(axes, CONTROLLERS, strict=True):
+    controllers = shown(picks)
+    axes = fig.subplots(len(controllers), 1, sharex=True, sharey=True)
+    for ax, c in zip(axes, controllers, strict=True):
         ax.set_title(_run_label(c, picks.get(c)), fontsize=10)
         ax.set_ylabel("θ − θ̄ [deg]")
         ax.grid(alpha=0.3)

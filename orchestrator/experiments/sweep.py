@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.controllers import CONTROLLERS
+from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
 from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
 from orchestrator.swarm.launcher import warm_context
 
@@ -45,7 +45,7 @@ class SweepParams:
 
     scenarios: int = 10
     neighbors: tuple[int, ...] = (2, 4, 6, 8, 10)
-    controllers: tuple[str, ...] = CONTROLLERS
+    controllers: tuple[str, ...] = PAPER_CONTROLLERS
     satellites: int = 40
     deorbit: int = 5
     steps: int = 400

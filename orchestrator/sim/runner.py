@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from agents.central_protocol import CentralProtocol
 from agents.controllers import CENTMPC, DMPC_IS
+from agents.coop_protocol import agent_protocol
 from agents.protocol import AgentProtocol
 from agents.qp import ScaledModel
 from messages.blas import one_blas_thread
@@ -93,7 +94,7 @@ class LocalSwarm:
 
     def _agent(self, sat: int, from_step: int) -> AgentProtocol:
         cfg = self.config.for_sat(sat, from_step)
-        return AgentProtocol(cfg, time.perf_counter, self.model)
+        return agent_protocol(cfg, time.perf_counter, self.model)
 
     @property
     def counts(self) -> dict[int, dict]:
@@ -141,20 +142,27 @@ class LocalSwarm:
                 self.agents[put.to].on_sense(put.message, put.to, now_s=0.0)
 
     def poll(self) -> list:
-        """Every agent with a pending step decides; then the plans are delivered."""
-        commands, plans, self.decided = [], [], {}
-        for sat, agent in self.agents.items():
-            # in one process every plan that can come has come: nothing to wait for
-            out = agent.poll(now_s=math.inf)
-            if out:
-                self.decided[sat] = agent.decision
-            commands += [o.message for o in out if o.kind == "cmd"]
-            plans += [o for o in out if o.kind == "plan"]
-        for o in plans:  # the in-memory bus: one copy per recipient, as the router makes
-            for to in o.to:
-                if to in self.agents:
-                    self.agents[to].on_plan(o.message, o.message.sender)
-        return commands
+        """Every agent with a pending step decides; then the plans are delivered. dmpc-coop:
+        its rounds go on, each delivered once every agent has published it, until all have
+        decided."""
+        commands, self.decided = [], {}
+        while True:
+            published = []
+            for sat, agent in self.agents.items():
+                # in one process every message that can come has come: nothing to wait for
+                out = agent.poll(now_s=math.inf)
+                if any(o.kind == "cmd" for o in out):
+                    self.decided[sat] = agent.decision
+                commands += [o.message for o in out if o.kind == "cmd"]
+                published += [o for o in out if o.kind != "cmd"]
+            for o in published:  # the in-memory bus: one copy per recipient, as the router's
+                for to in o.to:
+                    if to in self.agents:
+                        agent = self.agents[to]
+                        deliver = agent.on_plan if o.kind == "plan" else agent.on_round
+                        deliver(o.message, o.message.sender)
+            if not any(o.kind == "round" for o in published):
+                return commands
 
     def plans(self) -> dict | None:
         if self.scenario.controller.kind != DMPC_IS:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.controllers import CONTROLLERS
+from agents.cooperative import CoopSettings
 from agents.params import MpcParams
 from agents.protocol import AgentNodeConfig
 from messages.links import LinkFaults
@@ -58,6 +59,11 @@ class ControllerConfig:
     alpha_theta: float = 1.0
     alpha_rho: float = 1e-5
     alpha_end: float = 1e5
+    # dmpc-coop (agents/cooperative.py): exchanges per step at most, the residual (rad) that
+    # ends them early (0: off), the ADMM penalty (0: sqrt(w_theta / gamma))
+    iterations: int = 10
+    tolerance: float = 0.0  # 0: always ``iterations`` exchanges
+    rho: float = 0.0
     rho_scale_m: float = 1000.0
 
 
@@ -134,6 +140,7 @@ class Scenario:
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
             max_plan_age=self.faults.max_plan_age,
+            coop=CoopSettings(c.iterations, c.tolerance, c.rho),
         )  # fmt: skip
 
     def link_faults(self) -> LinkFaults:
@@ -268,6 +275,9 @@ LIMITS = {
     "controller.alpha_rho": (1e-12, 1e12),
     "controller.alpha_end": (1e-12, 1e12),
     "controller.rho_scale_m": (1e-3, 1e9),
+    "controller.iterations": (1, 100_000),
+    "controller.tolerance": (0.0, 1.0),
+    "controller.rho": (0.0, 1e15),
     "run.steps": (1, 100_000),
     "plant.rtol": (1e-14, 1e-1),
     "plant.atol": (1e-14, 1e3),

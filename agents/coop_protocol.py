@@ -1,0 +1,156 @@
+"""dmpc-coop's lockstep protocol, sans I/O: the rounds of a step's distributed solve.
+
+Per step k the plant's sensing arrives. The agent first takes in its neighbors' messages of
+the last exchange of step k-1 (their edges carry over; at most ``plan_wait_s``), then makes
+its first local update and publishes it (round 1). Each further round waits for the chosen
+neighbors' messages of the round before (a neighbor whose link the model drops, that is
+dead, or that said its last update was final is not waited for; a message that does not come
+in ``plan_wait_s`` leaves that edge as it was, counted), takes them in and updates again. The
+update that ends the step (``coop.iterations`` reached, or every residual around within
+``coop.tolerance``) goes out with the command.
+
+The in-process run and the swarm's agents drive this same object (agents/protocol.py says
+how): nothing here knows a transport, a clock or the number of satellites.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.controllers import DMPC_COOP
+from agents.cooperative import CoopAgent, RoundValues
+from agents.protocol import AgentProtocol, Outgoing, command_for
+from agents.qp import ScaledModel
+from messages.schemas import MAX_AHEAD, CoopRound
+
+
+class CoopProtocol(AgentProtocol):
+    def make_controller(self, model: ScaledModel | None) -> CoopAgent:
+        cfg = self.cfg
+        self.rounds: dict[tuple[int, int], dict[int, CoopRound]] = {}  # (step, round) -> sender
+        self.round = 0  # the round of the pending step whose messages we wait for; 0: none
+        self.round_step = -1  # the step those rounds belong to
+        self.round_since = 0.0
+        self.carry: tuple[int, int, tuple[int, ...]] | None = None  # last step, round, ids
+        self.finished: set[int] = set()  # neighbors whose update of this step was final
+        self.counts_coop = {"rounds": 0, "round_messages_missing": 0, "steps_settled": 0}
+        self.step_rounds: list[int] = []
+        return CoopAgent(cfg.sat, cfg.params, cfg.neighbors, cfg.coop, model)
+
+    # Inputs ----------------------------------------------------------------------------
+    def on_round(self, msg: CoopRound, key_sender: int | None) -> None:
+        """A neighbor's round message, as published on the round key of ``key_sender``."""
+        if key_sender != msg.sender or msg.sender == self.cfg.sat:
+            self.reject("round")
+        elif msg.step < self.last_step - 1 or msg.step > self.newest() + MAX_AHEAD:
+            self.reject("round")
+        elif msg.round > self.cfg.coop.iterations:
+            self.reject("round")
+        else:
+            self.rounds.setdefault((msg.step, msg.round), {}).setdefault(msg.sender, msg)
+
+    def expects_round(self, j: int, step: int, rnd: int) -> bool:
+        """Will neighbor j's message of (step, round) come?"""
+        if j not in self.alive_peers or j in self.finished:
+            return False
+        return not self.cfg.faults.dropped(j, self.cfg.sat, step, rnd)
+
+    # Deciding --------------------------------------------------------------------------
+    def poll(self, now_s: float) -> list[Outgoing]:
+        sense = self.pending
+        if sense is None:
+            return []
+        if self.round and self.round_step != sense.step:  # the plant went on without us
+            self.round = 0
+        if self.round == 0:
+            return self._begin(sense, now_s)
+        return self._next_round(sense, now_s)
+
+    def _gather(self, step: int, rnd: int, ids, since: float, now_s: float):
+        """The neighbors' messages of (step, round), or None to wait on."""
+        got = self.rounds.get((step, rnd), {})
+        expected = [j for j in ids if self.expects_round(j, step, rnd)]
+        if not all(j in got for j in expected) and now_s - since < self.cfg.plan_wait_s:
+            return None
+        self.counts_coop["round_messages_missing"] += sum(j not in got for j in expected)
+        return {j: _values(got[j]) for j in ids if j in got}
+
+    def _begin(self, sense, now_s: float) -> list[Outgoing]:
+        k = sense.step
+        if self.last_step < 0:  # the first step: a restarted agent starts afresh mid-run
+            self.first_step, self.carry = k, None
+        if self.carry is not None and self.carry[0] == k - 1:
+            step, rnd, ids = self.carry
+            got = self._gather(step, rnd, ids, self.pending_since, now_s)
+            if got is None:
+                return []
+            self.controller.absorb(got)
+        self.finished = set()
+        t0 = self.timer()
+        values = self.controller.begin(sense.own, sense.sensed())
+        self.solve_s = self.timer() - t0
+        self.round, self.round_since, self.round_step = 1, now_s, k
+        return self._publish(k, values)
+
+    def _next_round(self, sense, now_s: float) -> list[Outgoing]:
+        k, st = sense.step, self.controller.step
+        got = self._gather(k, self.round, st.ids, self.round_since, now_s)
+        if got is None:
+            return []
+        self.finished |= {j for j, v in got.items() if v.final}
+        t0 = self.timer()
+        self.controller.absorb(got, settled=self.finished)
+        values = self.controller.update()
+        self.solve_s += self.timer() - t0
+        self.round, self.round_since = self.round + 1, now_s
+        return self._publish(k, values)
+
+    def _publish(self, k: int, values: RoundValues) -> list[Outgoing]:
+        """The update's message to the chosen neighbors the links let through; with the
+        command when it was the step's last."""
+        st, sat, rnd = self.controller.step, self.cfg.sat, self.round
+        self.counts_coop["rounds"] += 1
+        to = []
+        for j in st.ids:
+            if self.cfg.faults.dropped(sat, j, k, rnd):
+                self.faults["dropped"] += 1
+            else:
+                to.append(j)
+        ids = tuple(values.copies)
+        msg = CoopRound(
+            step=k, sender=sat, round=rnd, terminal_rad=values.t, copy_ids=ids,
+            copies_rad=np.array([values.copies[j] for j in ids]), settled=values.settled,
+            final=values.final,
+        )  # fmt: skip
+        out = [Outgoing("round", tuple(sorted(set(to))), msg)] if to else []
+        if values.final:
+            decision = self.controller.decision()
+            out.append(command_for(k, sat, decision, self.solve_s))
+            self.counts_coop["steps_settled"] += st.finish
+            self.step_rounds.append(rnd)
+            self.carry = (k, rnd, st.ids)
+            self.counts["steps"] += 1
+            self.last_step, self.pending, self.round = k, None, 0
+            self.decision = decision
+            for key in [key for key in self.rounds if key[0] < k]:
+                del self.rounds[key]
+        self.keep_for_resend(k, out)
+        return out
+
+    def counters(self) -> dict:
+        rounds = {}
+        if self.step_rounds:
+            r = np.asarray(self.step_rounds)
+            rounds = {"rounds_per_step": {"median": float(np.median(r)), "max": int(r.max())}}
+        return super().counters() | self.counts_coop | rounds
+
+
+def _values(msg: CoopRound) -> RoundValues:
+    copies = dict(zip(msg.copy_ids, msg.copies_rad.tolist(), strict=True))
+    return RoundValues(msg.terminal_rad, copies, msg.settled, msg.final)
+
+
+def agent_protocol(cfg, timer, model: ScaledModel | None = None) -> AgentProtocol:
+    """The protocol of one agent of ``cfg.kind`` (FD-MPC, DMPC-IS or dmpc-coop)."""
+    cls = CoopProtocol if cfg.kind == DMPC_COOP else AgentProtocol
+    return cls(cfg, timer, model)

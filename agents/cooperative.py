@@ -1,0 +1,267 @@
+"""DMPC-coop: CentMPC's joint problem solved by the spacecraft themselves, over neighbor links.
+
+CentMPC (agents/central.py) minimises sum_i f_i(v_i) + w sum_i (t_i - mean_{j in N_i} t_j -
+c_i)^2, where f_i is satellite i's own cost, t_i = g.v_i + phi.s0_i its terminal angle
+measured from its own current angle and c_i the mean offset of its neighbors now. Only the
+terminal angles couple the satellites, and each coupling term h_i belongs to one satellite.
+
+Each satellite i keeps a copy y_ij of each neighbor's terminal angle and owns its term
+h_i(t_i, y_i). Consensus y_ij = t_j is enforced by ADMM on the edges (Boyd et al. 2011,
+sec. 7.2, general form consensus; with the edge variable z_ij = (y_ij + t_j) / 2 and the
+owner's dual the negative of the holder's, both ends of an edge compute the same z). One
+iteration is one exchange: every satellite publishes its t_i and its copies y_ij to its
+neighbors, then each updates the z and the duals of its edges from what it got. Its local
+update minimises
+
+    f_i(v) + h_i(t, y) + rho/2 sum_j (y_j - z_ij + u_ij)^2 + rho/2 sum_k (t - z_ki + u'_ki)^2
+
+over v in the thrust box and y free. y is eliminated in closed form, which leaves one more
+quadratic in the scalar t: the same QP as DMPC-IS's with another terminal weight, solved by the
+exact box-free shortcut when it stays in the box, by Clarabel otherwise.
+
+The penalty defaults to rho = sqrt(w / gamma), the geometric mean of the coupling's curvature
+and that of the local cost in t (gamma = g' H0^-1 g); measured fastest on the paper's scenario
+(docs/COOPERATIVE.md). z and the duals carry over from step to step (the z shifted by the
+sensed change of each angle), so a step starts where the last one ended.
+
+A satellite stops iterating after ``iterations`` exchanges, or, with a ``tolerance`` set,
+earlier once its residuals (the disagreement of its copies with the owners' values and the
+change of its z, in rad) and those its neighbors reported are all within it. That test is
+local: a quiet neighborhood far from a disturbance can stop before the disturbance reaches it
+(a cold start after a deorbit does exactly that), so it is off by default. A neighbor that
+has stopped keeps its last values; a missing message leaves that edge as it was. The
+satellite never learns how many satellites there are.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as la
+
+from agents.controllers import Decision, PlanPredictor
+from agents.model import THETA
+from agents.neighbors import neighbor_offsets, select_neighbors, wrap_angle
+from agents.params import MpcParams
+from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP
+from messages.names import QpPath
+
+
+@dataclass(frozen=True)
+class CoopSettings:
+    """The distributed solver's settings (validated in the scenario)."""
+
+    iterations: int = 10  # exchanges per step at most
+    tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
+    rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
+
+
+@dataclass(frozen=True)
+class RoundValues:
+    """What a satellite tells its neighbors after one local update."""
+
+    t: float  # its terminal angle, rad, from its own current angle
+    copies: Mapping[int, float]  # its copy of each neighbor's terminal angle (rad, theirs)
+    settled: bool  # its residuals were within tolerance before this update
+    final: bool  # its last update of the step: use these values from now on
+
+
+@dataclass
+class _Edge:
+    """One neighbor j, seen from satellite i: the consensus value and dual of i's copy of
+    t_j (``z_copy``, ``u_copy``) and of j's copy of t_i (``z_own``, ``u_own``)."""
+
+    z_copy: float = 0.0
+    u_copy: float = 0.0
+    z_own: float = 0.0
+    u_own: float = 0.0
+    theta: float = math.nan  # the neighbor's sensed angle when z_copy was last set (rad)
+
+
+@dataclass
+class _Step:
+    """What one step's iterations need."""
+
+    own_state: np.ndarray
+    s0: np.ndarray
+    v0: np.ndarray  # box-free minimiser of f_i alone
+    t0: float  # its terminal angle
+    c: float  # mean neighbor offset now (rad)
+    ids: tuple[int, ...]
+    neighbors: object
+    rounds: int = 0  # local updates so far
+    settled: bool = False  # residuals within tolerance after the last exchange
+    finish: bool = False  # the next update is the last (everyone around has settled)
+    done: bool = False  # the last update is made: decide
+    v: np.ndarray | None = None
+    t: float = 0.0
+    copies: dict = field(default_factory=dict)
+    path: str = QpPath.UNCONSTRAINED
+    status: str = "box-free"
+    iterations: int = 0  # Clarabel's, summed over the step
+
+
+class CoopAgent:
+    """One satellite's side of the distributed solve: begin a step, then alternate
+    ``absorb`` (the neighbors' values of the last exchange) and ``update``."""
+
+    def __init__(
+        self,
+        sat: int,
+        params: MpcParams,
+        neighbors: int,
+        settings: CoopSettings = CoopSettings(),
+        model: ScaledModel | None = None,
+    ):
+        self.sat, self.neighbors, self.settings = sat, neighbors, settings
+        self.model = m = model or ScaledModel(params)
+        self.predictor = PlanPredictor(params)
+        chol = la.cho_factor(m.h0)
+        self.k0 = -la.cho_solve(chol, m.q0_x)  # v0 = k0 @ s0
+        self.kappa = la.cho_solve(chol, m.g_theta)  # H0^-1 g
+        self.gamma = float(m.g_theta @ self.kappa)
+        self.w = m.w_theta
+        self.rho = settings.rho or math.sqrt(self.w / self.gamma)
+        self.edges: dict[int, _Edge] = {}
+        self.own_theta = math.nan  # own angle at the last step (rad)
+        self.step: _Step | None = None
+        self._sparse: dict[float, SparseQP] = {}
+
+    # A step ------------------------------------------------------------------------------
+    def begin(self, own_state: np.ndarray, sensed: Mapping[int, np.ndarray]) -> RoundValues:
+        """A new step from the own and sensed states (SI, 6 each); returns the first
+        update's values for the neighbors."""
+        theta = float(own_state[THETA])
+        sensed_theta = {i: float(x[THETA]) for i, x in sensed.items()}
+        chosen = select_neighbors(theta, sensed_theta, self.neighbors)
+        offsets = neighbor_offsets(theta, sensed_theta, chosen)
+        c = float(np.mean(offsets)) if chosen.ids else 0.0
+        s0 = self.model.to_scaled(own_state)
+        v0 = self.k0 @ s0
+        t0 = float(v0 @ self.model.g_theta + s0 @ self.model.phi_theta_end)
+        self._carry_over(theta, sensed_theta, chosen.ids)
+        self.step = _Step(own_state, s0, v0, t0, c, chosen.ids, chosen)
+        return self.update()
+
+    def _carry_over(self, theta: float, sensed_theta: dict, ids: tuple) -> None:
+        """Keep the edges of neighbors still chosen, their z moved to this step's frames
+        (a terminal angle is measured from its owner's current angle, which moved)."""
+        own_moved = float(wrap_angle(theta - self.own_theta)) if self.edges else 0.0
+        kept = {}
+        for j in ids:
+            edge = self.edges.get(j)
+            if edge is None:
+                edge = _Edge()
+            else:
+                edge.z_copy -= float(wrap_angle(sensed_theta[j] - edge.theta))
+                edge.z_own -= own_moved
+            edge.theta = sensed_theta[j]
+            kept[j] = edge
+        self.edges, self.own_theta = kept, theta
+
+    def update(self) -> RoundValues:
+        """The local minimisation with the edges as they are: the step's last when the
+        iterations are used up or everyone around has settled."""
+        st = self.step
+        p = len(st.ids)
+        w, rho = self.w, self.rho
+        r = np.array([self.edges[j].z_copy - self.edges[j].u_copy for j in st.ids])
+        q = np.array([self.edges[j].z_own - self.edges[j].u_own for j in st.ids])
+        if p:
+            shrink = 1.0 + 2.0 * w / (rho * p)
+            w_eff, target = w / shrink, st.c + float(r.mean())
+            alpha = 2.0 * w_eff + rho * p  # (alpha/2) t^2 - beta t is all the edges add
+            beta = 2.0 * w_eff * target + rho * float(q.sum())
+        else:  # alone: CentMPC's term is w t^2 (no neighbors, no offset)
+            alpha, beta, target, shrink = 2.0 * w, 0.0, 0.0, 1.0
+        v, t = self._minimise(alpha, beta)
+        st.v, st.t, st.rounds = v, t, st.rounds + 1
+        if p:
+            s = (t - target) / shrink
+            st.copies = {j: float(r[k] + 2.0 * w * s / (rho * p)) for k, j in enumerate(st.ids)}
+        st.done = st.finish or st.rounds >= self.settings.iterations
+        return RoundValues(t, dict(st.copies), st.settled, st.done)
+
+    def _minimise(self, alpha: float, beta: float) -> tuple[np.ndarray, float]:
+        """min f_i(v) + alpha/2 t^2 - beta t over the box, t = g.v + phi.s0."""
+        st, m = self.step, self.model
+        t = (st.t0 + beta * self.gamma) / (1.0 + alpha * self.gamma)
+        v = st.v0 - (alpha * t - beta) * self.kappa
+        if np.max(np.abs(v)) <= 1.0 + BOX_TOL:
+            st.path, st.status = QpPath.UNCONSTRAINED, "box-free"
+            return v, t
+        sparse = self._sparse_for(alpha)
+        z, status, iters = sparse.solve(st.s0, {sparse.theta_end_offset: -beta})
+        st.iterations += iters
+        if z is None:
+            st.path, st.status = QpPath.FALLBACK, status
+            v = np.clip(v, -1.0, 1.0)
+        else:
+            st.path, st.status, v = QpPath.CLARABEL, status, z
+        return v, float(v @ m.g_theta + st.s0 @ m.phi_theta_end)
+
+    def _sparse_for(self, alpha: float) -> SparseQP:
+        if alpha not in self._sparse:  # one per neighbor count: built once
+            self._sparse[alpha] = SparseQP(self.model, coupling=np.array([[alpha]]))
+        return self._sparse[alpha]
+
+    def absorb(self, values: Mapping[int, RoundValues], settled=frozenset()) -> None:
+        """The neighbors' values of the exchange after our last update (a neighbor missing
+        from ``values`` leaves its edge as it was); ``settled``: neighbors done with the step
+        whose residuals were within tolerance (they count as settled)."""
+        st = self.step
+        primal = change = 0.0
+        everyone = all(j in values or j in settled for j in st.ids)
+        for j in st.ids:
+            got = values.get(j)
+            if got is None:
+                continue
+            edge = self.edges[j]
+            mine_there = got.copies.get(self.sat, st.t)  # its copy of our t
+            z_copy = 0.5 * (st.copies[j] + got.t)
+            z_own = 0.5 * (mine_there + st.t)
+            change = max(change, abs(z_copy - edge.z_copy), abs(z_own - edge.z_own))
+            primal = max(primal, abs(st.copies[j] - got.t), abs(st.t - mine_there))
+            edge.z_copy, edge.z_own = z_copy, z_own
+            edge.u_copy += st.copies[j] - z_copy
+            edge.u_own += st.t - z_own
+            everyone &= got.settled
+        tol = self.settings.tolerance
+        st.settled = tol > 0.0 and primal <= tol and change <= tol
+        st.finish = st.settled and everyone
+
+    def decision(self) -> Decision:
+        st = self.step
+        vi = st.v.reshape(-1, NV)
+        return Decision(
+            accel_rtn_m_s2=self.predictor.accel(vi),
+            plan=self.predictor.plan(st.own_state, vi),
+            setpoint_theta_rad=float(st.own_state[THETA] + st.c),
+            neighbors=st.neighbors,
+            qp=QpSolution(vi, st.path, st.status, st.iterations),
+        )
+
+
+def solve_together(agents: Mapping[int, CoopAgent], states: Mapping[int, np.ndarray]):
+    """One step of every agent over perfect links, in one process, with the protocol's
+    rounds (agents/coop_protocol.py): a round's values reach the neighbors once, an agent
+    that has made its last update sends nothing more. Returns {sat: Decision}. (Tests and
+    benchmarks; the runs go through the protocol itself.)"""
+    values, finished = {}, set()
+    for sat, agent in agents.items():
+        others = {j: x for j, x in states.items() if j != sat}
+        values[sat] = agent.begin(states[sat], others)
+    while not all(a.step.done for a in agents.values()):
+        finished |= {sat for sat, v in values.items() if v.final}
+        inbox = {
+            sat: {j: values[j] for j in a.step.ids if j in values} for sat, a in agents.items()
+        }
+        values = {}
+        for sat, agent in agents.items():
+            if not agent.step.done:
+                agent.absorb(inbox[sat], settled=finished)
+                values[sat] = agent.update()
+    return {sat: a.decision() for sat, a in agents.items()}

@@ -1,0 +1,110 @@
+"""dmpc-coop's distributed solve against CentMPC's joint QP (agents/central.py) and against the
+independent dense statement solved by DAQP (tests/qp_oracle.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from agents.central import CentralController
+from agents.cooperative import CoopAgent, CoopSettings, solve_together
+from messages.names import PATH_CODES, QpPath
+from orchestrator.sim.runner import run_in_process
+from orchestrator.sim.scenario import Scenario
+from tests.qp_oracle import central_problem, kkt_violation, objective, solve_box_qp
+
+TIGHT = CoopSettings(iterations=20_000, tolerance=1e-13)
+
+
+@pytest.fixture
+def short(params):
+    """The paper's model with a 16-step horizon: Clarabel's per-exchange solves stay cheap
+    enough to iterate to the optimum in a test (the algorithm does not depend on Np)."""
+    return dataclasses.replace(params, horizon=16)
+
+
+def ring_states(thetas, rho_m=0.0, rho_dot=0.0):
+    x = np.zeros((len(thetas), 6))
+    x[:, 0], x[:, 1], x[:, 3] = rho_m, thetas, rho_dot
+    return x
+
+
+def together(params, p, x0s, settings=TIGHT):
+    agents = {i: CoopAgent(i, params, p, settings) for i in range(len(x0s))}
+    return solve_together(agents, {i: x for i, x in enumerate(x0s)}), agents
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("p", [2, 4])
+def test_box_free_inputs_equal_centmpcs_on_random_rings(short, seed, p):
+    params = short
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(p + 2, 10))
+    even = np.linspace(0.0, 2 * np.pi, m, endpoint=False)
+    thetas = np.remainder(even + rng.normal(0.0, 4e-4, m) + rng.uniform(0, 2 * np.pi), 2 * np.pi)
+    x0s = ring_states(thetas, rho_m=rng.normal(0.0, 2.0, m), rho_dot=rng.normal(0.0, 1e-4, m))
+    expected = CentralController(params, p).decide_all({i: x for i, x in enumerate(x0s)})
+    got, agents = together(params, p, x0s)
+    assert {d.qp.path for d in expected.values()} == {QpPath.UNCONSTRAINED}
+    for i in range(m):
+        np.testing.assert_allclose(got[i].qp.v, expected[i].qp.v, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(got[i].accel_rtn_m_s2, expected[i].accel_rtn_m_s2, atol=1e-9)
+        assert got[i].setpoint_theta_rad == pytest.approx(expected[i].setpoint_theta_rad)
+        assert got[i].neighbors == expected[i].neighbors
+    assert all(a.step.finish for a in agents.values()), "stopped by the tolerance, not K"
+
+
+@pytest.mark.parametrize(
+    ("thetas", "p"),
+    [([0.3, 0.9, 1.5, 2.1, 2.7, 3.3], 2), ([0.3, 0.9, 1.5, 2.1, 2.7, 3.3, 3.9], 4)],
+)
+def test_with_saturated_inputs_it_reaches_the_joint_optimum_daqp_finds(short, thetas, p):
+    params = short
+    x0s = ring_states(np.array(thetas), rho_m=np.linspace(-300, 300, len(thetas)))
+    got, _ = together(params, p, x0s, CoopSettings(iterations=20_000, tolerance=1e-10))
+    assert QpPath.CLARABEL in {d.qp.path for d in got.values()}
+    v = np.concatenate([got[i].qp.v.ravel() for i in range(len(thetas))])
+    h, f = central_problem(params, x0s, p)
+    expected = solve_box_qp(h, f)
+    j_ours, j_ref = objective(h, f, v), objective(h, f, expected)
+    assert j_ours - j_ref <= 1e-9 * max(1.0, abs(j_ref))
+    assert kkt_violation(h, f, v) < 1e-8
+    np.testing.assert_allclose(v, expected, rtol=0, atol=1e-6)
+    central = CentralController(params, p).decide_all({i: x for i, x in enumerate(x0s)})
+    v_central = np.concatenate([central[i].qp.v.ravel() for i in range(len(thetas))])
+    assert j_ours <= objective(h, f, v_central) + 1e-9 * abs(j_ref)
+
+
+def test_a_few_iterations_are_not_the_optimum_and_more_get_closer(short):
+    params = short
+    thetas = np.array([0.3, 1.2, 2.0, 3.3, 4.1, 5.3])
+    x0s = ring_states(thetas)
+    h, f = central_problem(params, x0s, 2)
+    best = objective(h, f, solve_box_qp(h, f))
+    gaps = []
+    for k in (2, 20, 200):
+        got, agents = together(params, 2, x0s, CoopSettings(iterations=k, tolerance=1e-13))
+        assert all(a.step.rounds == k for a in agents.values())
+        v = np.concatenate([got[i].qp.v.ravel() for i in range(len(thetas))])
+        gaps.append(objective(h, f, v) - best)
+    assert gaps[0] > gaps[1] > gaps[2] >= -1e-9 * abs(best)
+
+
+def box_free(kind, **controller):
+    """Five satellites with thrust to spare: CentMPC's box never binds, so its answer is one
+    linear solve and the comparison is not muddied by nearly free inputs on a bound."""
+    s = Scenario().replace("ring", satellites=6, deorbit=1, seed=3).replace("run", steps=2)
+    return s.replace("controller", kind=kind, thrust_n=500.0, **controller)
+
+
+def test_the_closed_loop_approaches_centmpcs_with_the_iterations():
+    central = run_in_process(box_free("centmpc")).traces
+    assert set(central.qp_path.ravel()) == {PATH_CODES[QpPath.UNCONSTRAINED]}
+    u_max = box_free("centmpc").mpc_params().u_max_m_s2
+    errors = []
+    for k in (30, 1000):
+        coop = run_in_process(box_free("dmpc-coop", iterations=k)).traces
+        errors.append(np.abs(coop.accel_rtn_m_s2 - central.accel_rtn_m_s2).max() / u_max)
+    assert errors[1] < 1e-6 < errors[0]  # scaled inputs: fractions of u_max
