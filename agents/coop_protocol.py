@@ -25,16 +25,20 @@ from messages.schemas import MAX_AHEAD, CoopRound
 
 
 class CoopProtocol(AgentProtocol):
-    def make_controller(self, model: ScaledModel | None) -> CoopAgent:
-        cfg = self.cfg
+    def __init__(self, cfg, timer, model: ScaledModel | None = None):
+        super().__init__(cfg, timer, model)
         self.rounds: dict[tuple[int, int], dict[int, CoopRound]] = {}  # (step, round) -> sender
         self.round = 0  # the round of the pending step whose messages we wait for; 0: none
         self.round_step = -1  # the step those rounds belong to
         self.round_since = 0.0
+        self.solve_s = 0.0  # the pending step's controller time, over its rounds
         self.carry: tuple[int, int, tuple[int, ...]] | None = None  # last step, round, ids
         self.finished: set[int] = set()  # neighbors whose update of this step was final
         self.counts_coop = {"rounds": 0, "round_messages_missing": 0, "steps_settled": 0}
         self.step_rounds: list[int] = []
+
+    def make_controller(self, model: ScaledModel | None) -> CoopAgent:
+        cfg = self.cfg
         return CoopAgent(cfg.sat, cfg.params, cfg.neighbors, cfg.coop, model)
 
     # Inputs ----------------------------------------------------------------------------

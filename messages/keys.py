@@ -39,15 +39,12 @@ def sense_all(run: str) -> str:
 def plan(run: str, sender: int, recipients) -> str:
     """One plan publication: ``sender``'s plan for each of ``recipients`` (ids, at least one;
     sorted, so a neighbor set keeps one key and the router one route)."""
-    to = sorted({int(r) for r in recipients})
-    if not to:
-        raise ValueError("a plan needs at least one recipient")
-    return f"{PREFIX}/{run}/sat/{sender}/plan/" + "/".join(map(str, to))
+    return _addressed(run, "plan", sender, recipients)
 
 
 def plans_to(run: str, to: int) -> str:
     """Every plan that names ``to`` among its recipients."""
-    return f"{PREFIX}/{run}/sat/*/plan/**/{to}/**"
+    return _naming(run, "plan", to)
 
 
 def plans_from(run: str, sender: int) -> str:
@@ -61,15 +58,26 @@ def plans_every(run: str) -> str:
 
 def coop_round(run: str, sender: int, recipients) -> str:
     """One dmpc-coop round message for each of ``recipients`` (as :func:`plan`)."""
-    return plan(run, sender, recipients).replace("/plan/", "/round/", 1)
+    return _addressed(run, "round", sender, recipients)
 
 
 def coop_rounds_to(run: str, to: int) -> str:
-    return f"{PREFIX}/{run}/sat/*/round/**/{to}/**"
+    return _naming(run, "round", to)
 
 
 def coop_rounds_from(run: str, sender: int) -> str:
     return f"{PREFIX}/{run}/sat/{sender}/round/**"
+
+
+def _addressed(run: str, kind: str, sender: int, recipients) -> str:
+    to = sorted({int(r) for r in recipients})
+    if not to:
+        raise ValueError(f"a {kind} needs at least one recipient")
+    return f"{PREFIX}/{run}/sat/{sender}/{kind}/" + "/".join(map(str, to))
+
+
+def _naming(run: str, kind: str, to: int) -> str:
+    return f"{PREFIX}/{run}/sat/*/{kind}/**/{to}/**"
 
 
 def command(run: str, sat: int) -> str:
