@@ -168,3 +168,21 @@ def test_report_on_a_folder_that_is_no_sweep_exits_2_with_one_line(tmp_path, cap
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "DIR" in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sweep_with_dmpc_coop_gets_a_fourth_column_and_panel(tmp_path):
+    params = SweepParams(
+        scenarios=1, neighbors=(2,), controllers=("dmpc-coop", "dmpc-is"),
+        satellites=8, deorbit=2, steps=4, seed=4,
+    )  # fmt: skip
+    run_sweep(params, tmp_path, jobs=1)
+    write_report(tmp_path)
+    tables = markdown_tables((tmp_path / "report" / "tables.md").read_text())
+    # the paper's three always have their column (a missing one says so), then dmpc-coop
+    assert tables["Table 2"][0] == ["\\|N\\|", *LABELS, "DMPC-coop"]
+    coop_cell = tables["Table 2"][1][-1]
+    rows = [r for r in runs_csv(tmp_path) if r["controller"] == "dmpc-coop"]
+    assert len(rows) == 1 and coop_cell.startswith(
+        f"μ = {float(rows[0]['position_error_mean_km']):.3f}"
+    )
+    assert tables["Table 2"][1][1] == "-", "CentMPC did not run"
