@@ -57,6 +57,7 @@ class CoopSettings:
     iterations: int = 10  # exchanges per step at most
     tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
     rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
+    relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
 
 
 @dataclass(frozen=True)
@@ -212,7 +213,7 @@ class CoopAgent:
         """The neighbors' values of the exchange after our last update (a neighbor missing
         from ``values`` leaves its edge as it was); ``settled``: neighbors done with the step
         whose residuals were within tolerance (they count as settled)."""
-        st = self.step
+        st, relax = self.step, self.settings.relax
         primal = change = 0.0
         everyone = all(j in values or j in settled for j in st.ids)
         for j in st.ids:
@@ -221,13 +222,16 @@ class CoopAgent:
                 continue
             edge = self.edges[j]
             mine_there = got.copies.get(self.sat, st.t)  # its copy of our t
-            z_copy = 0.5 * (st.copies[j] + got.t)
-            z_own = 0.5 * (mine_there + st.t)
-            change = max(change, abs(z_copy - edge.z_copy), abs(z_own - edge.z_own))
             primal = max(primal, abs(st.copies[j] - got.t), abs(st.t - mine_there))
+            # over-relaxed (Boyd et al. 2011, sec. 3.4.3): both ends relax toward the same z
+            a, b = relax, 1.0 - relax
+            copy, theirs = a * st.copies[j] + b * edge.z_copy, a * got.t + b * edge.z_copy
+            ours, mine = a * st.t + b * edge.z_own, a * mine_there + b * edge.z_own
+            z_copy, z_own = 0.5 * (copy + theirs), 0.5 * (ours + mine)
+            change = max(change, abs(z_copy - edge.z_copy), abs(z_own - edge.z_own))
             edge.z_copy, edge.z_own = z_copy, z_own
-            edge.u_copy += st.copies[j] - z_copy
-            edge.u_own += st.t - z_own
+            edge.u_copy += copy - z_copy
+            edge.u_own += ours - z_own
             everyone &= got.settled
         tol = self.settings.tolerance
         st.settled = tol > 0.0 and primal <= tol and change <= tol

@@ -1,7 +1,7 @@
 """dmpc-coop against CentMPC and DMPC-IS on one scenario (the paper's by default), in process.
 
-For each K (exchanges per step) and penalty rho: the closed-loop mean position error, total
-input and delta-v, their gaps to CentMPC's, the wall time and the exchanges a step took.
+For each K (exchanges per step) and penalty rho, at one over-relaxation: the closed-loop mean
+position error, total input and delta-v, their gaps to CentMPC's, and the wall time.
 One JSON document; docs/COOPERATIVE.md quotes it.
 """
 
@@ -35,6 +35,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--iterations", type=int, nargs="+", default=[1, 3, 10, 30])
     ap.add_argument("--rho", type=float, nargs="+", default=[0.0], help="0: sqrt(w / gamma)")
+    ap.add_argument("--relax", type=float, default=1.8, help="over-relaxation, in (0, 2)")
     ap.add_argument("--neighbors", type=int, default=2)
     ap.add_argument("--steps", type=int, default=400)
     args = ap.parse_args()
@@ -46,7 +47,8 @@ def main() -> None:
     for rho in args.rho:
         for k in args.iterations:
             s = base.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
-            row = run(s) | {"iterations": k, "rho": rho}
+            s = s.replace("controller", relax=args.relax)
+            row = run(s) | {"iterations": k, "rho": rho, "relax": args.relax}
             for name in ("position_error_km", "total_input", "delta_v_m_s"):
                 row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
             coop.append(row)

@@ -108,3 +108,17 @@ def test_the_closed_loop_approaches_centmpcs_with_the_iterations():
         coop = run_in_process(box_free("dmpc-coop", iterations=k)).traces
         errors.append(np.abs(coop.accel_rtn_m_s2 - central.accel_rtn_m_s2).max() / u_max)
     assert errors[1] < 1e-6 < errors[0]  # scaled inputs: fractions of u_max
+
+
+def test_over_relaxation_reaches_the_same_optimum_in_fewer_exchanges(short):
+    thetas = [0.3, 0.9, 1.5, 2.1, 2.7, 3.3]
+    x0s = ring_states(np.array(thetas), rho_m=np.linspace(-300, 300, len(thetas)))
+    expected = solve_box_qp(*central_problem(short, x0s, 2))
+    rounds = {}
+    for relax in (1.0, 1.6):
+        settings = CoopSettings(iterations=20_000, tolerance=1e-10, relax=relax)
+        got, agents = together(short, 2, x0s, settings)
+        v = np.concatenate([got[i].qp.v.ravel() for i in range(len(thetas))])
+        np.testing.assert_allclose(v, expected, rtol=0, atol=1e-6)
+        rounds[relax] = max(a.step.rounds for a in agents.values())
+    assert rounds[1.6] < 0.8 * rounds[1.0], rounds

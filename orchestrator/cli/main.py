@@ -44,6 +44,10 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
         "--coop-rho", type=number, metavar="RHO",
         help="dmpc-coop: the ADMM penalty, default 0 (sqrt(w_theta / gamma))",
     )  # fmt: skip
+    p.add_argument(
+        "--coop-relax", type=number, metavar="A",
+        help="dmpc-coop: over-relaxation of the ADMM edge updates, in (0, 2), default 1.8",
+    )  # fmt: skip
     p.add_argument("--sats", type=at_least(2), metavar="N", help="default 40")
     group = p.add_mutually_exclusive_group()
     group.add_argument(
@@ -104,6 +108,7 @@ def scenario_from_args(args) -> Scenario:
         ("iterations", "iterations"),
         ("tolerance", "tolerance"),
         ("coop_rho", "rho"),
+        ("coop_relax", "relax"),
     ):
         if getattr(args, flag) is not None:
             controller[name] = getattr(args, flag)
@@ -145,6 +150,7 @@ _FLAG_FOR_FIELD = {
     "controller.iterations": "--iterations",
     "controller.tolerance": "--tolerance",
     "controller.rho": "--coop-rho",
+    "controller.relax": "--coop-relax",
     "run.steps": "--steps",
     "ring.seed": "--seed",
     "faults.crashes": "--crash",

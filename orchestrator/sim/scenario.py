@@ -60,10 +60,11 @@ class ControllerConfig:
     alpha_rho: float = 1e-5
     alpha_end: float = 1e5
     # dmpc-coop (agents/cooperative.py): exchanges per step at most, the residual (rad) that
-    # ends them early (0: off), the ADMM penalty (0: sqrt(w_theta / gamma))
+    # ends them early (0: off), the ADMM penalty (0: sqrt(w_theta / gamma)), over-relaxation
     iterations: int = 10
     tolerance: float = 0.0  # 0: always ``iterations`` exchanges
     rho: float = 0.0
+    relax: float = 1.8  # 1: plain ADMM
     rho_scale_m: float = 1000.0
 
 
@@ -140,7 +141,7 @@ class Scenario:
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
             max_plan_age=self.faults.max_plan_age,
-            coop=CoopSettings(c.iterations, c.tolerance, c.rho),
+            coop=CoopSettings(c.iterations, c.tolerance, c.rho, c.relax),
         )  # fmt: skip
 
     def link_faults(self) -> LinkFaults:
@@ -278,6 +279,7 @@ LIMITS = {
     "controller.iterations": (1, 100_000),
     "controller.tolerance": (0.0, 1.0),
     "controller.rho": (0.0, 1e15),
+    "controller.relax": (0.01, 1.99),  # ADMM converges for any value in (0, 2)
     "run.steps": (1, 100_000),
     "plant.rtol": (1e-14, 1e-1),
     "plant.atol": (1e-14, 1e3),
