@@ -132,13 +132,12 @@ class CoopProtocol(AgentProtocol):
             out.append(command_for(k, sat, decision, self.solve_s))
             self.counts_coop["steps_settled"] += st.finish
             self.step_rounds.append(rnd)
-            self.carry = (k, rnd, st.ids)
-            self.counts["steps"] += 1
-            self.last_step, self.pending, self.round = k, None, 0
-            self.decision = decision
+            self.carry, self.round = (k, rnd, st.ids), 0
             for key in [key for key in self.rounds if key[0] < k]:
                 del self.rounds[key]
-        self.keep_for_resend(k, out)
+            self.step_done(k, decision, out)
+        else:
+            self.keep_for_resend(k, out)
         return out
 
     def counters(self) -> dict:

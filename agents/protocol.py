@@ -243,13 +243,17 @@ class AgentProtocol:
             count_plan_fallbacks(self.faults, k, self.cfg.faults, decision, stale)
             out += self.plan_messages(k, decision)
         out.append(command_for(k, sat, decision, solve_s))
+        self.step_done(k, decision, out)
+        return out
+
+    def step_done(self, k: int, decision, out: list[Outgoing]) -> None:
+        """Step k is decided and ``out`` (its command among it) goes out: the bookkeeping."""
         self.keep_for_resend(k, out)
         self.counts["steps"] += 1
         self.counts["plans_missing"] += decision.plans_missing
         self.last_step, self.pending = k, None
         self.memory.forget_before(k + 1)
         self.decision = decision
-        return out
 
     def plan_messages(self, k: int, decision) -> list[Outgoing]:
         """One publication for the chosen neighbors whose link the model does not drop (none
@@ -289,11 +293,15 @@ class AgentProtocol:
         waits = {}
         if self.waits_s:
             ms = np.asarray(self.waits_s) * 1e3
-            waits = {"plan_wait_ms": _quantiles(ms)}
+            waits = {"plan_wait_ms": quantiles(ms)}
         return self.counts | self.faults | waits
 
 
-def _quantiles(values: np.ndarray) -> dict[str, float]:
+def quantiles(values) -> dict[str, float | None]:
+    """Median, p95 and max of ``values`` (None for each when there are none)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return {"median": None, "p95": None, "max": None}
     return {
         "median": float(np.median(values)),
         "p95": float(np.percentile(values, 95)),

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.protocol import quantiles
 from messages.names import PATH_CODES, QpPath, Role, ViewerMode
 from orchestrator.sim.runner import RunOutput
 from orchestrator.viewer.observer import viewer_report, warn
@@ -59,7 +60,7 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
             zip(map(str, meta["ids"]), meta["deadline_misses"], strict=True)
         ),
         "fallbacks": int(meta.get("fallbacks", 0)),
-        "step_wall_ms": _quantiles(walls),
+        "step_wall_ms": quantiles(walls),
         "step_phases_ms": step_phases(meta, per_node, traces),
         "swarm_wall_time_s": wall_s,
         "startup_s": (first_truth - started) if first_truth else None,
@@ -67,17 +68,6 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         "nodes": per_node,
         "routers": {c.name: c.usage for c in swarm.children if c.router and c.usage},
         "orchestrator": swarm.own_counters,
-    }
-
-
-def _quantiles(ms) -> dict:
-    ms = np.asarray(ms, dtype=float)
-    if ms.size == 0:
-        return {"median": None, "p95": None, "max": None}
-    return {
-        "median": float(np.median(ms)),
-        "p95": float(np.percentile(ms, 95)),
-        "max": float(np.max(ms)),
     }
 
 
@@ -98,15 +88,15 @@ def step_phases(meta: dict, per_node: dict, traces: Traces | None) -> dict:
     n = phases.shape[0]
     publish = np.asarray(meta.get("publish_s") or np.zeros(n), dtype=float)[:n]
     out = {
-        "plant_prepare": _quantiles(phases[:, 0] * 1e3),
-        "plant_publish": _quantiles(publish * 1e3),
-        "waiting_on_commands": _quantiles(np.maximum(phases[:, 1] - publish, 0.0) * 1e3),
-        "plant_integrate": _quantiles(phases[:, 2] * 1e3),
+        "plant_prepare": quantiles(phases[:, 0] * 1e3),
+        "plant_publish": quantiles(publish * 1e3),
+        "waiting_on_commands": quantiles(np.maximum(phases[:, 1] - publish, 0.0) * 1e3),
+        "plant_integrate": quantiles(phases[:, 2] * 1e3),
     }
     if traces is not None and n:
         solve = traces.solve_s[:n]
-        out["agents_decide"] = _quantiles(solve.max(axis=1) * 1e3)
-        out["agents_decide_total"] = _quantiles(solve.sum(axis=1) * 1e3)
+        out["agents_decide"] = quantiles(solve.max(axis=1) * 1e3)
+        out["agents_decide_total"] = quantiles(solve.sum(axis=1) * 1e3)
     waits = [c["plan_wait_ms"] for c in per_node.values() if "plan_wait_ms" in c]
     if waits:
         out["agents_plan_wait"] = {
