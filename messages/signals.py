@@ -80,3 +80,18 @@ class StopFlag:
 def child_env() -> dict[str, str]:
     """The variable that makes a child watch us."""
     return {ENV_PARENT_PID: str(os.getpid())}
+
+
+def exit_with(pid: int, status: int = 1) -> None:
+    """Leave (``os._exit(status)``) as soon as process ``pid`` dies: a pool worker of a sweep
+    whose orchestrator was killed must not live on. Starts a daemon thread; never blocks."""
+
+    def watch() -> None:
+        try:
+            pidfd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            os._exit(status)
+        select.select([pidfd], [], [])
+        os._exit(status)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()

@@ -284,3 +284,37 @@ def test_the_command_line_reports_bad_flags_in_one_line_as_a_real_process(tmp_pa
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "--neighbors" in proc.stderr
     assert proc.stdout == "" and not out.exists()
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(stat[1]) == pid:
+                kids.append(int(entry))
+    return kids
+
+
+def test_the_pool_dies_with_a_sweep_killed_alone(tmp_path):
+    """SIGKILL to the sweep process only (not its group): its fork server and workers leave
+    too, instead of idling on as orphans."""
+    out = tmp_path / "sweep"
+    proc = _start_sweep(out)
+    tree: set[int] = set()
+    try:
+        _wait_for_first_result(out, proc)
+        server = _children(proc.pid)
+        tree = set(server) | {w for s in server for w in _children(s)}
+        assert len(tree) >= 2, "a fork server and its workers"
+        proc.kill()
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 10.0
+        while any(Path(f"/proc/{pid}").exists() for pid in tree):
+            assert time.monotonic() < deadline, "pool processes outlived the sweep"
+            time.sleep(0.05)
+    finally:
+        _kill_group(proc)

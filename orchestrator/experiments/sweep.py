@@ -22,6 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
+from messages.signals import exit_with
 from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
 from orchestrator.swarm.launcher import warm_context
 
@@ -70,6 +71,11 @@ class RunSpec:
     @property
     def name(self) -> str:
         return f"{self.controller}-p{self.neighbors}-s{self.scenario_index}"
+
+    def matches(self, result: dict) -> bool:
+        """Is ``result`` (a result.json) this run's?"""
+        expected = (self.controller, self.neighbors, self.seed)
+        return (result.get("controller"), result.get("neighbors"), result.get("seed")) == expected
 
     def scenario(self) -> Scenario:
         ids = list(self.deorbited)
@@ -138,21 +144,18 @@ def run_dir(out_dir: Path, spec: RunSpec) -> Path:
     return Path(out_dir) / RUNS_DIR / spec.name
 
 
-def read_result(folder: Path, spec: RunSpec) -> dict | None:
-    """The run's result.json if the run is complete, else None."""
+def read_result(folder: Path, spec) -> dict | None:
+    """The run's result.json if the run is complete (and is ``spec``'s), else None."""
     try:
         result = json.loads((folder / "result.json").read_text())
     except (OSError, ValueError):
         return None
-    expected = (spec.controller, spec.neighbors, spec.seed)
-    if not isinstance(result, dict):
-        return None
-    found = (result.get("controller"), result.get("neighbors"), result.get("seed"))
-    return result if found == expected else None
+    return result if isinstance(result, dict) and spec.matches(result) else None
 
 
-def execute_run(spec: RunSpec, out_dir: str) -> str:
-    """Run one spec into its folder, from scratch (pool worker entry point); returns its name."""
+def execute_run(spec, out_dir: str) -> str:
+    """Run one spec (a RunSpec or any spec with name, scenario_index, scenario()) into its
+    folder, from scratch (pool worker entry point); returns its name."""
     from orchestrator.sim.results import write_run
     from orchestrator.sim.runner import run_in_process
 
@@ -208,15 +211,15 @@ def write_runs_csv(out_dir: Path, rows: list[dict]) -> Path:
 # The sweep -----------------------------------------------------------------------------
 
 
-def check_sweep_file(out_dir: Path, params: SweepParams) -> None:
+def check_sweep_file(out_dir: Path, params, name: str = SWEEP_FILE) -> None:
     """Refuse to resume into a folder that holds a different sweep (writes nothing)."""
     out_dir = Path(out_dir)
-    path = out_dir / SWEEP_FILE
+    path = out_dir / name
     if out_dir.exists() and not out_dir.is_dir():
         raise SweepError(f"--out: {out_dir} exists and is not a folder")
     if not path.exists():
         if out_dir.exists() and any(out_dir.iterdir()):
-            raise SweepError(f"--out: {out_dir} is not empty and holds no {SWEEP_FILE}")
+            raise SweepError(f"--out: {out_dir} is not empty and holds no {name}")
         return
     try:
         found = json.loads(path.read_text())
@@ -230,11 +233,11 @@ def check_sweep_file(out_dir: Path, params: SweepParams) -> None:
         )
 
 
-def write_sweep_file(out_dir: Path, params: SweepParams) -> None:
+def write_sweep_file(out_dir: Path, params, name: str = SWEEP_FILE) -> None:
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    tmp = Path(out_dir) / (SWEEP_FILE + ".tmp")
+    tmp = Path(out_dir) / (name + ".tmp")
     tmp.write_text(json.dumps(params.to_dict(), indent=2) + "\n")
-    os.replace(tmp, Path(out_dir) / SWEEP_FILE)
+    os.replace(tmp, Path(out_dir) / name)
 
 
 @dataclass(frozen=True)
@@ -245,22 +248,35 @@ class SweepSummary:
     runs_csv: Path
 
 
-def pending(out_dir: Path, specs: list[RunSpec]) -> list[RunSpec]:
+def pending(out_dir: Path, specs: list) -> list:
     return [s for s in specs if read_result(run_dir(out_dir, s), s) is None]
 
 
-def _progress_bar(total: int, done: int) -> tqdm:
+def _progress_bar(total: int, done: int, desc: str = "sweep") -> tqdm:
     interactive = sys.stderr.isatty()
     return tqdm(
-        total=total, initial=done, desc="sweep", unit="run", file=sys.stderr,
+        total=total, initial=done, desc=desc, unit="run", file=sys.stderr,
         mininterval=0.5 if interactive else 30.0, dynamic_ncols=interactive,
     )  # fmt: skip
 
 
-def run_pool(out_dir: Path, todo: list[RunSpec], jobs: int, bar: tqdm) -> None:
+def run_specs(out_dir: Path, specs: list, jobs: int | None, desc: str) -> int:
+    """Run the specs not complete yet in ``out_dir`` (progress on stderr); how many ran."""
+    todo = pending(out_dir, specs)
+    if todo:
+        workers = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+        with _progress_bar(len(specs), len(specs) - len(todo), desc) as bar:
+            run_pool(out_dir, todo, workers, bar)
+    return len(todo)
+
+
+def run_pool(out_dir: Path, todo: list, jobs: int, bar: tqdm) -> None:
     """Run specs on a process pool forked from the warm server (its workers import nothing
     themselves); re-raises the first failure."""
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=warm_context()) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=jobs, mp_context=warm_context(), initializer=exit_with, initargs=(os.getpid(),)
+    )
+    with pool:
         futures = [pool.submit(execute_run, spec, str(out_dir)) for spec in todo]
         try:
             for future in as_completed(futures):
@@ -276,10 +292,6 @@ def run_sweep(params: SweepParams, out_dir: Path, jobs: int | None = None) -> Sw
     specs = expand_grid(params)
     check_sweep_file(out_dir, params)
     write_sweep_file(out_dir, params)
-    todo = pending(out_dir, specs)
-    if todo:
-        workers = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
-        with _progress_bar(len(specs), len(specs) - len(todo)) as bar:
-            run_pool(out_dir, todo, workers, bar)
+    ran = run_specs(out_dir, specs, jobs, "sweep")
     path = write_runs_csv(out_dir, collect_rows(out_dir, specs))
-    return SweepSummary(len(specs), len(specs) - len(todo), len(todo), path)
+    return SweepSummary(len(specs), len(specs) - ran, ran, path)
