@@ -1,14 +1,31 @@
 """What a satellite remembers of its neighbors' plans, and how it degrades without them.
 
 A plan made at step s by neighbor j is scheduled for use at step s + 1 + delay. At step k the
-freshest plan that is due is used, shifted by its age (its states from step k on, the last one
-held); a plan more than ``max_age`` steps past its due step is too old, and the neighbor's
-sensed state is used instead. Both fallbacks are counted by the caller.
+freshest plan that is due is used, shifted by its age (its states from step k on); a plan more
+than ``max_age`` steps past its due step is too old, and the neighbor's sensed state is used
+instead. Both fallbacks are counted by the caller.
+
+How the shifted plan's missing tail is filled (``stale``, docs/LINKS.md):
+
+- ``"hold"`` (the paper's shift and hold): the last predicted state is held. A plan that is m
+  steps older than the previous step's then lags the neighbor's intent by m steps, and every
+  lag slows the ring's consensus (one step of lag halves its rate on the slow modes).
+- ``"extrapolate"`` (time-aligned): the held angles move on at the neighbor's terminal-angle
+  trend, measured over its last plans received at least two steps apart (two steps, so the
+  period-2 mode of the neighbors' exchange cancels out of the trend). With no fault the plan
+  made at k - 1 is used unshifted, so both give the paper's behaviour.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from agents.model import THETA
+from agents.neighbors import wrap_angle
+
+STALE_PLANS = ("hold", "extrapolate")
+TREND_BASELINE_STEPS = 2  # the terminal trend is measured over at least this many steps
+_TERMINALS_KEPT = 4  # per sender: enough to find a baseline of two steps behind the newest
 
 
 def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
@@ -19,13 +36,44 @@ def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
     return np.vstack([states[by:], np.repeat(states[-1:], by, axis=0)])
 
 
+def extrapolate_plan(states: np.ndarray, by: int, trend_rad_per_step: float) -> np.ndarray:
+    """``shift_plan``, with each held angle moved on by ``trend`` per step past the plan's
+    end (row r of the result stands for the plan's step r + by)."""
+    shifted = shift_plan(states, by)
+    if by <= 0 or trend_rad_per_step == 0.0:
+        return shifted
+    past_end = np.arange(len(states)) + by - (len(states) - 1)
+    shifted = shifted.copy()
+    shifted[:, THETA] += trend_rad_per_step * np.maximum(past_end, 0)
+    return shifted
+
+
 class PlanMemory:
-    def __init__(self, max_age: int, delay_steps: int = 0):
-        self.max_age, self.delay = max_age, delay_steps
+    def __init__(self, max_age: int, delay_steps: int = 0, stale: str = "hold"):
+        if stale not in STALE_PLANS:
+            raise ValueError(f"stale must be one of {', '.join(STALE_PLANS)}; got {stale!r}")
+        self.max_age, self.delay, self.stale = max_age, delay_steps, stale
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # sender -> step made -> states
+        # sender -> {step made: terminal angle (rad)} of its newest plans, for the trend
+        self.terminals: dict[int, dict[int, float]] = {}
 
     def receive(self, sender: int, step: int, states: np.ndarray) -> None:
         self.plans.setdefault(sender, {})[step] = states
+        kept = self.terminals.setdefault(sender, {})
+        kept[step] = float(states[-1, THETA])
+        for s in sorted(kept)[:-_TERMINALS_KEPT]:
+            del kept[s]
+
+    def trend(self, sender: int, step: int) -> float:
+        """The sender's terminal-angle trend (rad per step) up to its plan made at ``step``:
+        over the newest earlier plan at least TREND_BASELINE_STEPS before it, else 0."""
+        kept = self.terminals.get(sender, {})
+        earlier = [s for s in kept if s <= step - TREND_BASELINE_STEPS]
+        if step not in kept or not earlier:
+            return 0.0
+        base = max(earlier)
+        # Wrapped: a neighbor's angle may pass +-pi between its plans (a jump of 2 pi).
+        return float(wrap_angle(kept[step] - kept[base])) / (step - base)
 
     def usable(self, k: int, senders) -> tuple[dict[int, np.ndarray], set[int]]:
         """({sender: plan as of step k}, senders whose plan is stale, i.e. shifted)."""
@@ -38,7 +86,10 @@ class PlanMemory:
             lateness = k - (s + 1 + self.delay)
             if lateness > self.max_age:
                 continue
-            out[j] = shift_plan(self.plans[j][s], k - 1 - s)
+            if self.stale == "extrapolate" and k - 1 - s > 0:
+                out[j] = extrapolate_plan(self.plans[j][s], k - 1 - s, self.trend(j, s))
+            else:
+                out[j] = shift_plan(self.plans[j][s], k - 1 - s)
             if lateness > 0:
                 stale.add(j)
         return out, stale
@@ -52,6 +103,6 @@ class PlanMemory:
 
     def drop_made_before(self, step: int) -> None:
         """Forget every plan made before ``step`` (a restarted agent starts afresh)."""
-        for by_step in self.plans.values():
-            for s in [s for s in by_step if s < step]:
-                del by_step[s]
+        for memo in (*self.plans.values(), *self.terminals.values()):
+            for s in [s for s in memo if s < step]:
+                del memo[s]

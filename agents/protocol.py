@@ -42,6 +42,7 @@ class AgentConfig:
     from_step: int = 0  # the first step this process may be asked about (a restart: later)
     faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
     max_plan_age: int = 3  # see agents.plans.PlanMemory
+    stale_plans: str = "hold"  # how a shifted plan's tail is filled (agents.plans)
     coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
 
 
@@ -56,13 +57,14 @@ class AgentNodeConfig:
     plan_wait_s: float = 10.0
     faults: LinkFaults = NO_FAULTS
     max_plan_age: int = 3
+    stale_plans: str = "hold"
     coop: CoopSettings = CoopSettings()
 
     def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
         return AgentConfig(
             sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
             plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
-            max_plan_age=self.max_plan_age, coop=self.coop,
+            max_plan_age=self.max_plan_age, stale_plans=self.stale_plans, coop=self.coop,
         )  # fmt: skip
 
 
@@ -103,7 +105,7 @@ class AgentProtocol:
     ):
         self.cfg, self.timer = cfg, timer
         self.controller = self.make_controller(model)
-        self.memory = PlanMemory(cfg.max_plan_age, cfg.faults.delay_steps)
+        self.memory = PlanMemory(cfg.max_plan_age, cfg.faults.delay_steps, cfg.stale_plans)
         self.faults = fault_counters()
         self.rejected: dict[str, int] = {}
         self.pending: Sensing | None = None

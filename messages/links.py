@@ -4,13 +4,62 @@ Pure and deterministic: whether the message a satellite sends to another at step
 depends only on (seed, sender, receiver, step), so the in-process run and the swarm (where the
 sender applies it before putting, and the receiver uses it to know what not to wait for) give
 the same result under the same faults.
+
+Two loss processes, both with the mean rate ``drop`` per directed link and step:
+
+- ``"independent"``: every message is lost on its own draw (Bernoulli).
+- ``"gilbert-elliott"``: each directed link is a two-state Markov chain, good (nothing lost)
+  and bad (each message lost with probability ``burst_loss``), staying bad for
+  ``burst_steps`` steps on average; the chance of turning bad is set so that the mean loss
+  is ``drop``. The chain starts in its stationary distribution and is drawn from
+  (seed, sender, receiver) alone, so it is the same in every process.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+
+LOSS_MODELS = ("independent", "gilbert-elliott")
+_CHAIN_BLOCK = 256  # steps of a link's chain drawn at once
+_CHAIN_TAG = 0x6745  # keeps the chain's draws apart from the per-message ones
+
+
+def gilbert_elliott_rates(
+    drop: float, burst_steps: float, burst_loss: float
+) -> tuple[float, float]:
+    """(P(good -> bad), P(bad -> good)) per step for mean loss ``drop``; ValueError when the
+    mean cannot be reached (drop must be <= burst_loss * L / (L + 1), L = burst_steps)."""
+    leave = 1.0 / burst_steps
+    bad_share = drop / burst_loss
+    enter = leave * bad_share / (1.0 - bad_share) if bad_share < 1.0 else np.inf
+    if not enter <= 1.0:
+        limit = burst_loss * burst_steps / (burst_steps + 1.0)
+        raise ValueError(
+            f"a mean loss of {drop:g} needs bursts longer than {burst_steps:g} steps "
+            f"(at most {limit:.4g} with these bursts)"
+        )
+    return float(enter), float(leave)
+
+
+@lru_cache(maxsize=4096)
+def _chain_block(seed: int, sender: int, receiver: int, enter: float, leave: float, block: int):
+    """(the chain's states over one block of steps, True: bad; its state after the block)."""
+    if block == 0:
+        start = np.random.default_rng([seed, sender, receiver, _CHAIN_TAG]).random()
+        bad = bool(start < enter / (enter + leave))  # the stationary share of bad steps
+    else:
+        bad = _chain_block(seed, sender, receiver, enter, leave, block - 1)[1]
+    moves = np.random.default_rng([seed, sender, receiver, _CHAIN_TAG, block + 1]).random(
+        _CHAIN_BLOCK
+    )
+    states = np.empty(_CHAIN_BLOCK, dtype=bool)
+    for i, u in enumerate(moves):
+        states[i] = bad
+        bad = bool(u >= leave) if bad else bool(u < enter)
+    return states, bad
 
 
 @dataclass(frozen=True)
@@ -20,6 +69,9 @@ class LinkFaults:
     delay_steps: int = 0  # a plan made at step k is usable from step k + 1 + delay_steps
     cuts: tuple[tuple[int, int, int, int], ...] = ()  # (sender, receiver, first, last step)
     partitions: tuple[tuple[int, int, frozenset], ...] = ()  # (first, last, ids cut off)
+    loss_model: str = "independent"  # or "gilbert-elliott" (bursts; see the module)
+    burst_steps: float = 5.0  # gilbert-elliott: mean steps a link stays bad
+    burst_loss: float = 1.0  # gilbert-elliott: probability a message is lost while bad
 
     @property
     def active(self) -> bool:
@@ -37,9 +89,22 @@ class LinkFaults:
                 return True
         if self.drop <= 0.0:
             return False
+        rate = self.drop
+        if self.loss_model == "gilbert-elliott":
+            if not self.link_bad(sender, receiver, step):
+                return False
+            if self.burst_loss >= 1.0:
+                return True
+            rate = self.burst_loss
         entropy = [self.seed, sender, receiver, step] + ([rnd] if rnd else [])
         draw = np.random.default_rng(entropy).random()
-        return bool(draw < self.drop)
+        return bool(draw < rate)
+
+    def link_bad(self, sender: int, receiver: int, step: int) -> bool:
+        """Is the directed link in its bad state at ``step`` (gilbert-elliott)?"""
+        enter, leave = gilbert_elliott_rates(self.drop, self.burst_steps, self.burst_loss)
+        block, i = divmod(step, _CHAIN_BLOCK)
+        return bool(_chain_block(self.seed, sender, receiver, enter, leave, block)[0][i])
 
     def to_json(self) -> dict:
         return {
@@ -48,6 +113,9 @@ class LinkFaults:
             "delay_steps": self.delay_steps,
             "cuts": [list(c) for c in self.cuts],
             "partitions": [[first, last, *sorted(group)] for first, last, group in self.partitions],
+            "loss_model": self.loss_model,
+            "burst_steps": self.burst_steps,
+            "burst_loss": self.burst_loss,
         }
 
     @classmethod
@@ -61,6 +129,9 @@ class LinkFaults:
                 (int(p[0]), int(p[1]), frozenset(int(i) for i in p[2:]))
                 for p in data.get("partitions", ())
             ),
+            loss_model=str(data.get("loss_model", "independent")),
+            burst_steps=float(data.get("burst_steps", 5.0)),
+            burst_loss=float(data.get("burst_loss", 1.0)),
         )
 
 

@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from agents.controllers import CONTROLLERS
+from agents.plans import STALE_PLANS
+from messages.links import LOSS_MODELS
 from messages.names import Exit, ViewerMode
 from messages.node_args import run_id
 from orchestrator.cli.argtypes import (
@@ -24,7 +26,7 @@ from orchestrator.cli.credentials import add_credentials_parser
 from orchestrator.cli.nodes import add_node_parsers
 from orchestrator.cli.parsing import OneLineParser
 from orchestrator.cli.preflight import check_out_dir, check_reachable
-from orchestrator.cli.sweep import add_report_parser, add_sweep_parser
+from orchestrator.cli.sweep import add_links_parser, add_report_parser, add_sweep_parser
 from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 
 
@@ -58,8 +60,24 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=at_least(1), metavar="STEPS", help="default 400")
     p.add_argument("--link-drop", type=number, metavar="P", help="faults.link_drop, 0..1")
     p.add_argument(
+        "--link-loss", choices=LOSS_MODELS,
+        help="faults.link_loss: independent drops (default) or gilbert-elliott bursts",
+    )  # fmt: skip
+    p.add_argument(
+        "--link-burst", type=number, metavar="STEPS",
+        help="faults.link_burst_steps: gilbert-elliott mean burst, default 5",
+    )  # fmt: skip
+    p.add_argument(
         "--link-delay", type=at_least(0), metavar="STEPS", help="faults.link_delay_steps"
     )
+    p.add_argument(
+        "--max-plan-age", type=at_least(0), metavar="STEPS",
+        help="faults.max_plan_age: steps a late plan is still used, default 3",
+    )  # fmt: skip
+    p.add_argument(
+        "--stale-plans", choices=STALE_PLANS,
+        help="dmpc-is: a late plan held (the paper, default) or extrapolated (docs/LINKS.md)",
+    )  # fmt: skip
     p.add_argument(
         "--link-cut", type=int_tuple("4", "SENDER,RECEIVER,FIRST,LAST"), action="append",
         metavar="S,R,FIRST,LAST", help="faults.link_cuts: S -> R is cut in those steps",
@@ -109,6 +127,7 @@ def scenario_from_args(args) -> Scenario:
         ("tolerance", "tolerance"),
         ("coop_rho", "rho"),
         ("coop_relax", "relax"),
+        ("stale_plans", "stale_plans"),
     ):
         if getattr(args, flag) is not None:
             controller[name] = getattr(args, flag)
@@ -122,8 +141,14 @@ def scenario_from_args(args) -> Scenario:
         faults = {}
         if args.link_drop is not None:
             faults["link_drop"] = args.link_drop
-        if args.link_delay is not None:
-            faults["link_delay_steps"] = args.link_delay
+        for flag, name in (
+            ("link_loss", "link_loss"),
+            ("link_burst", "link_burst_steps"),
+            ("link_delay", "link_delay_steps"),
+            ("max_plan_age", "max_plan_age"),
+        ):
+            if getattr(args, flag) is not None:
+                faults[name] = getattr(args, flag)
         if args.link_cut:
             faults["link_cuts"] = args.link_cut
         if args.partition:
@@ -160,6 +185,10 @@ _FLAG_FOR_FIELD = {
     "faults.router_restarts": "--router-restart",
     "faults.link_drop": "--link-drop",
     "faults.link_delay_steps": "--link-delay",
+    "faults.link_loss": "--link-loss",
+    "faults.link_burst_steps": "--link-burst",
+    "faults.max_plan_age": "--max-plan-age",
+    "controller.stale_plans": "--stale-plans",
 }
 
 
@@ -361,6 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     swarm.set_defaults(func=cmd_swarm)
     add_sweep_parser(sub)
+    add_links_parser(sub)
     add_report_parser(sub)
     add_node_parsers(sub)
     add_credentials_parser(sub)

@@ -32,6 +32,13 @@ def _name_list(text: str) -> tuple[str, ...]:
     return tuple(part.strip() for part in text.split(","))
 
 
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}") from None
+
+
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("sweep", help="the paper's scenario x p x controller sweep")
     p.description = f"Run a resumable sweep in parallel ({DEFAULTS})."
@@ -51,10 +58,72 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def add_links_parser(subparsers) -> argparse.ArgumentParser:
+    from orchestrator.experiments.links import DEFAULT_VARIANTS, VARIANTS
+
+    p = subparsers.add_parser("links", help="the lossy-link study: error against drop rate")
+    p.description = (
+        "Run the resumable lossy-link study (docs/LINKS.md) in parallel and write its report: "
+        "final error and delta-v against the drop rate, per variant and loss model."
+    )
+    p.add_argument("--scenarios", type=integer, default=10, metavar="J", help="default 10")
+    p.add_argument(
+        "--drops", type=_float_list, default=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
+        metavar="P,P,...", help="drop probabilities, default 0,0.1,...,0.6",
+    )  # fmt: skip
+    p.add_argument(
+        "--models", type=_name_list, default=("independent", "gilbert-elliott"),
+        metavar="M,M", help="loss models, default independent,gilbert-elliott",
+    )  # fmt: skip
+    p.add_argument(
+        "--burst", type=float, default=5.0, metavar="STEPS",
+        help="gilbert-elliott mean burst, default 5",
+    )  # fmt: skip
+    p.add_argument(
+        "--variants", type=_name_list, default=DEFAULT_VARIANTS, metavar="V,V,...",
+        help=f"default {','.join(DEFAULT_VARIANTS)}; any of {', '.join(VARIANTS)}",
+    )  # fmt: skip
+    p.add_argument("--neighbors", type=integer, default=2, metavar="P", help="default 2")
+    p.add_argument("--sats", type=integer, default=40, metavar="N", help="default 40")
+    p.add_argument("--deorbit", type=integer, default=5, metavar="K", help="default 5")
+    p.add_argument("--steps", type=integer, default=400, metavar="STEPS", help="default 400")
+    p.add_argument("--seed", type=integer, default=0, metavar="S", help="scenario j uses S + j")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="study folder")
+    p.add_argument("--jobs", type=at_least(1), metavar="J", help="default: all cores")
+    p.set_defaults(func=cmd_links)
+    return p
+
+
+def cmd_links(args) -> int:
+    from orchestrator.experiments.links import LinkStudyParams, run_study, write_links_report
+    from orchestrator.experiments.sweep import SweepError
+
+    params = LinkStudyParams(
+        scenarios=args.scenarios, drops=tuple(args.drops), models=tuple(args.models),
+        burst_steps=args.burst, variants=tuple(args.variants), neighbors=args.neighbors,
+        satellites=args.sats, deorbit=args.deorbit, steps=args.steps, seed=args.seed,
+    )  # fmt: skip
+    try:
+        total, ran = run_study(params, args.out, args.jobs)
+        written = write_links_report(args.out, params)
+    except SweepError as exc:
+        return fail("links", str(exc))
+    except KeyboardInterrupt:
+        print("ringmpc links: interrupted (rerun the same command to resume)", file=sys.stderr)
+        return Exit.INTERRUPTED
+    print(f"links: {total} runs ({total - ran} already complete, {ran} run)")
+    for path in written:
+        print(f"  wrote {path}")
+    return 0
+
+
 def add_report_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("report", help="the paper's tables and figures from a sweep")
-    p.description = "Write DIR/report/: tables.md (Tables 2-4) and Figures 1-3 as PNG."
-    p.add_argument("dir", type=Path, metavar="DIR", help="a sweep folder (ringmpc sweep --out)")
+    p.description = (
+        "Write DIR/report/: tables.md (Tables 2-4) and Figures 1-3 as PNG for a sweep; "
+        "links.md, links.json and links.png for a lossy-link study."
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="a sweep or link-study folder (its --out)")
     p.set_defaults(func=cmd_report)
     return p
 
@@ -93,11 +162,17 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from orchestrator.experiments import links
     from orchestrator.experiments.report import ReportError, write_report
+    from orchestrator.experiments.sweep import SweepError
 
     try:
-        written = write_report(args.dir)
-    except ReportError as exc:
+        study = links.load_params(args.dir)
+        if study is not None:
+            written = links.write_links_report(args.dir, study)
+        else:
+            written = write_report(args.dir)
+    except (ReportError, SweepError) as exc:
         return fail("report", str(exc))
     for path in written:
         print(f"  wrote {path}")
@@ -109,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="ringmpc")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     add_sweep_parser(sub)
+    add_links_parser(sub)
     add_report_parser(sub)
     return parser
 

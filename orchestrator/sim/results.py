@@ -46,6 +46,7 @@ def summarize(out: RunOutput) -> dict:
         "position_error_km": position_error_km(
             tr.eci_m[-1][ring, :3], tr.cyl[-1][ring, 1], s.reference_orbit().radius_m
         ),
+        "position_error_history_km": error_history(tr, s.reference_orbit().radius_m),
         "total_input": total_input,
         "delta_v_m_s": delta_v,
         "optimization_time_s": float(np.sum(tr.step_solve_s)),
@@ -62,6 +63,20 @@ def summarize(out: RunOutput) -> dict:
         "plant_rhs_evaluations": out.rhs_evaluations,
         "scenario": s.to_dict(),
     }
+
+
+HISTORY_EVERY_STEPS = 25
+
+
+def error_history(tr, radius_m: float, every: int = HISTORY_EVERY_STEPS) -> dict:
+    """The mean position error (km) every ``every`` steps and at the end: how fast the ring
+    converges, not only where it ends (docs/LINKS.md reads rates off it)."""
+    steps = sorted({*range(0, tr.steps + 1, every), tr.steps})
+    mean = []
+    for k in steps:
+        ring = tr.active[k]
+        mean.append(position_error_km(tr.eci_m[k][ring, :3], tr.cyl[k][ring, 1], radius_m)["mean"])
+    return {"steps": steps, "mean": mean}
 
 
 FAULT_KEYS = (

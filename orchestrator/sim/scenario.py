@@ -17,8 +17,9 @@ import numpy as np
 from agents.controllers import CONTROLLERS
 from agents.cooperative import CoopSettings
 from agents.params import MpcParams
+from agents.plans import STALE_PLANS
 from agents.protocol import AgentNodeConfig
-from messages.links import LinkFaults
+from messages.links import LOSS_MODELS, LinkFaults, gilbert_elliott_rates
 from plant.dynamics import IntegratorSettings
 from plant.events import Crash, RunEvents
 from plant.orbit import MU_EARTH_M3_S2, R_EARTH_M, ReferenceOrbit
@@ -66,6 +67,8 @@ class ControllerConfig:
     rho: float = 0.0
     relax: float = 1.8  # 1: plain ADMM
     rho_scale_m: float = 1000.0
+    # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
+    stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,10 @@ class FaultsConfig:
     """Seeded, reproducible faults on the inter-satellite links (see messages/links.py)."""
 
     seed: int = 0
-    link_drop: float = 0.0  # probability per directed link and message
+    link_drop: float = 0.0  # probability per directed link and message (the mean rate)
+    link_loss: str = "independent"  # or "gilbert-elliott": bursts (messages/links.py)
+    link_burst_steps: float = 5.0  # gilbert-elliott: mean steps a link stays bad
+    link_burst_loss: float = 1.0  # gilbert-elliott: loss probability while bad
     link_delay_steps: int = 0
     link_cuts: list[list[int]] = field(default_factory=list)  # [sender, receiver, first, last]
     partitions: list[list[int]] = field(default_factory=list)  # [first, last, id, id, ...]
@@ -140,7 +146,7 @@ class Scenario:
         return AgentNodeConfig(
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
-            max_plan_age=self.faults.max_plan_age,
+            max_plan_age=self.faults.max_plan_age, stale_plans=c.stale_plans,
             coop=CoopSettings(c.iterations, c.tolerance, c.rho, c.relax),
         )  # fmt: skip
 
@@ -152,6 +158,9 @@ class Scenario:
             delay_steps=f.link_delay_steps,
             cuts=tuple(tuple(c) for c in f.link_cuts),
             partitions=tuple((p[0], p[1], frozenset(p[2:])) for p in f.partitions),
+            loss_model=f.link_loss,
+            burst_steps=f.link_burst_steps,
+            burst_loss=f.link_burst_loss,
         )
 
     def events(self) -> RunEvents:
@@ -284,6 +293,8 @@ LIMITS = {
     "plant.rtol": (1e-14, 1e-1),
     "plant.atol": (1e-14, 1e3),
     "faults.seed": (0, 2**63 - 1),
+    "faults.link_burst_steps": (1.0, 1e6),
+    "faults.link_burst_loss": (1e-6, 1.0),
 }
 MAX_SAT_STEPS = 2_000_000  # ring.satellites x run.steps: the traces stay near 300 MB
 
@@ -335,6 +346,10 @@ def validate(s: Scenario) -> None:
         f"run.steps: ring.satellites x run.steps must be <= {MAX_SAT_STEPS:,}, got "
         f"{r.satellites} x {s.run.steps}",
     )
+    _require(
+        c.stale_plans in STALE_PLANS,
+        f"controller.stale_plans: must be one of {', '.join(STALE_PLANS)}, got {c.stale_plans!r}",
+    )
     _validate_faults(s.faults, r.satellites, s.run.steps)
     _validate_events(s)
     p = s.plant
@@ -362,6 +377,15 @@ def _validate_faults(f: FaultsConfig, satellites: int, steps: int) -> None:
         f"faults.link_delay_steps: must lie in 0..{steps - 1} (run.steps - 1), got {delay}",
     )
     _require(0 <= age <= 100_000, f"faults.max_plan_age: must lie in 0..100000, got {age}")
+    _require(
+        f.link_loss in LOSS_MODELS,
+        f"faults.link_loss: must be one of {', '.join(LOSS_MODELS)}, got {f.link_loss!r}",
+    )
+    if f.link_loss == "gilbert-elliott" and link_drop_ok(drop):
+        try:
+            gilbert_elliott_rates(drop, f.link_burst_steps, f.link_burst_loss)
+        except ValueError as exc:
+            raise ScenarioError(f"faults.link_drop: {exc}") from None
     ids = range(satellites)
     for cut in f.link_cuts:
         ok = len(cut) == 4 and cut[0] in ids and cut[1] in ids and cut[0] != cut[1]
