@@ -278,7 +278,7 @@ def test_the_study_runs_resumes_and_reports_what_its_runs_say(tmp_path):
         if (c["variant"], c["model"], c["drop"]) == ("dmpc-is", "gilbert-elliott", 0.3)
     )  # fmt: skip
     errors = [runs[f"dmpc-is-ge-d30-s{j}"] for j in range(2)]
-    ratios = [runs[f"dmpc-is-ge-d30-s{j}"] / runs[f"dmpc-is-none-d00-s{j}"] for j in range(2)]
+    ratios = [runs[f"dmpc-is-ge-d30-s{j}"] / runs[f"dmpc-is-noloss-d00-s{j}"] for j in range(2)]
     assert cell["position_error_km"]["mean"] == pytest.approx(np.mean(errors))
     assert cell["position_error_km"]["std"] == pytest.approx(np.std(errors, ddof=1))
     assert cell["ratio_to_no_drop"]["mean"] == pytest.approx(np.mean(ratios))

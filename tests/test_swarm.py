@@ -288,6 +288,7 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         "plan_wait_s",
         "faults",
         "max_plan_age",
+        "stale_plans",
         "coop",
     }
     assert set(config["params"]) == set(MpcParams.__dataclass_fields__)

@@ -55,7 +55,8 @@ VARIANTS = {
     "dmpc-coop": Variant("dmpc-coop"),
 }
 DEFAULT_VARIANTS = ("fd-mpc", "dmpc-is", "dmpc-is+age30", "dmpc-is+extrapolate+age30")
-MODEL_TAGS = {"independent": "iid", "gilbert-elliott": "ge"}
+NO_LOSS = "no-loss"  # the model of a variant's no-drop run, shared by both loss models
+MODEL_TAGS = {"independent": "iid", "gilbert-elliott": "ge", NO_LOSS: "noloss"}
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class LinkRunSpec:
     scenario_index: int
     seed: int
     variant: str
-    model: str  # a loss model, or "none" for the no-drop run
+    model: str  # a loss model, or NO_LOSS for the no-drop run
     drop: float
     params: LinkStudyParams
     deorbited: tuple[int, ...]
@@ -147,7 +148,7 @@ def expand(p: LinkStudyParams) -> list[LinkRunSpec]:
     for j in range(p.scenarios):
         deorbited = deorbited_for(p, j)
         for name in p.variants:
-            cells = [("none", 0.0)]
+            cells = [(NO_LOSS, 0.0)]
             if VARIANTS[name].uses_links:
                 cells += [(m, d) for m in p.models for d in p.drops if d > 0.0]
             for model, drop in cells:
