@@ -12,6 +12,10 @@ class MpcParams:
     The paper gives its weights without units. Our convention (docs/ARCHITECTURE.md,
     Conventions): the weights apply to rho in units of ``rho_scale_m`` (1 km), theta in rad
     and the input as a fraction of ``u_max_m_s2`` (so each component lies in [-1, 1]).
+    Two readings of the paper's cost can be changed (docs/CALIBRATION.md):
+    ``input_weight_scale`` is u_max in the unit alpha_u weighs the input in (1: a fraction of
+    u_max; u_max_m_s2: m/s^2; the thrust in N: newtons), and ``input_cost_from_step`` 1 leaves
+    u(0) out of the input cost, as the paper's sum from k = 1 (eq. 11) reads literally.
     """
 
     radius_m: float  # reference (virtual chief) orbit radius R
@@ -24,14 +28,22 @@ class MpcParams:
     alpha_rho: float = 1e-5
     alpha_end: float = 1e5
     rho_scale_m: float = 1000.0
+    input_weight_scale: float = 1.0
+    input_cost_from_step: int = 0
 
     def __post_init__(self) -> None:
-        positive = ("radius_m", "mean_motion_rad_s", "dt_s", "u_max_m_s2", "rho_scale_m")
+        positive = (
+            "radius_m", "mean_motion_rad_s", "dt_s", "u_max_m_s2", "rho_scale_m",
+            "input_weight_scale",
+        )  # fmt: skip
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon!r}")
+        if self.input_cost_from_step not in (0, 1):
+            got = self.input_cost_from_step
+            raise ValueError(f"input_cost_from_step must be 0 or 1, got {got!r}")
         for name in ("alpha_u", "alpha_theta", "alpha_rho", "alpha_end"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")

@@ -4,11 +4,12 @@ Decision variables are the in-plane inputs over the horizon as fractions of u_ma
 v = [v_rho(0), v_t(0), ..., v_rho(Np-1), v_t(Np-1)], each in [-1, 1] (the thrust box).
 The cost, in the weight units of :class:`agents.params.MpcParams`, is
 
-    sum_{k=1}^{Np-1} alpha_rho rho_k^2 + sum_{k=0}^{Np-1} alpha_u |v_k|^2
+    sum_{k=1}^{Np-1} alpha_rho rho_k^2 + sum_{k=k0}^{Np-1} alpha_u s^2 |v_k|^2
     + alpha_end (alpha_theta (theta_Np - theta_bar)^2 + alpha_rho rho_Np^2),
 
-with theta measured from the satellite's own current angle (the dynamics do not depend on
-theta, so the shift is exact and keeps the numbers small).
+(k0 = 0 and s = 1 by default; params.input_cost_from_step and input_weight_scale give the
+paper's other readings), with theta measured from the satellite's own current angle (the
+dynamics do not depend on theta, so the shift is exact and keeps the numbers small).
 
 Two exact paths solve it:
 
@@ -73,7 +74,12 @@ class ScaledModel:
         self.w_theta = params.alpha_end * params.alpha_theta
         # Hessian and linear-term map without the terminal theta term (CentMPC couples it).
         wg = self.gamma_rho * w_rho[:, None]
-        self.h0 = 2.0 * (params.alpha_u * np.eye(NV * np_) + self.gamma_rho.T @ wg)
+        # The input weight per decision variable: alpha_u in its unit (input_weight_scale is
+        # u_max in that unit), none on u(0) when the cost is read from k = 1.
+        w_u = np.full(NV * np_, params.alpha_u * params.input_weight_scale**2)
+        w_u[: NV * params.input_cost_from_step] = 0.0
+        self.w_u = w_u
+        self.h0 = 2.0 * (np.diag(w_u) + self.gamma_rho.T @ wg)
         self.q0_x = 2.0 * wg.T @ self.phi_rho  # q = q0_x @ s0 (+ theta terms)
 
     def to_scaled(self, x0: np.ndarray) -> np.ndarray:
@@ -165,7 +171,7 @@ class SparseQP:
         self.block = nv + nr + 1
         self.theta_end_offset = nv + nr  # index of theta(Np) in a block
         p_diag = np.zeros(self.block)
-        p_diag[:nv] = 2.0 * m.params.alpha_u
+        p_diag[:nv] = 2.0 * m.w_u
         p_diag[nv : nv + nr : len(self.R)] = 2.0 * m.w_rho  # rho is r[0]
         if coupling is None:
             p_diag[self.theta_end_offset] = 2.0 * m.w_theta

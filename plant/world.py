@@ -11,9 +11,11 @@ from plant.sensing import sensed_sets
 
 
 def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
-    """(N, 6) ECI states at t = 0: satellite i at argument of latitude 2 pi i / N, circular."""
+    """(N, 6) ECI states at t = 0: satellite i at argument of latitude 2 pi i / N, on the
+    circular (Keplerian) orbit of radius R, whatever rate the chief's frame turns at."""
     cyl = np.zeros((satellites, 6))
     cyl[:, 1] = 2.0 * np.pi * np.arange(satellites) / satellites
+    cyl[:, 4] = ref.keplerian_rate_rad_s - ref.mean_motion_rad_s  # 0 for a Keplerian chief
     return cylindrical_to_eci(cyl, 0.0, ref)
 
 

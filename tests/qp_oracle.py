@@ -37,7 +37,9 @@ def local_problem(params, x0, theta_bar_abs):
     free, forced = response(params, x0)
     np_ = params.horizon
     km = params.rho_scale_m
-    h = 2.0 * params.alpha_u * np.eye(2 * np_)
+    w_u = np.full(2 * np_, params.alpha_u * params.input_weight_scale**2)
+    w_u[: 2 * params.input_cost_from_step] = 0.0  # eq. 11 read literally: u(0) not weighed
+    h = 2.0 * np.diag(w_u)
     f = np.zeros(2 * np_)
     for k in range(np_):
         w = params.alpha_rho * (params.alpha_end if k == np_ - 1 else 1.0)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import re
 import shutil
@@ -115,8 +116,28 @@ def test_table_4_is_the_mean_optimization_time_per_run_of_each_controller(sweep_
         assert line[1] == f"{statistics.mean(mine):.2f}" and line[3] == str(len(mine))
 
 
+def test_report_json_sets_each_cell_beside_the_papers(sweep_dir, written):
+    report = json.loads((sweep_dir / "report" / "report.json").read_text())
+    rows = runs_csv(sweep_dir)
+    assert len(report["cells"]) == 2 * 5 * 3, "every cell of the paper's Tables 2-3"
+    assert report["compared"] == 2 * 2 * 3, "the sweep has p = 2, 4 only"
+    cell = next(
+        c for c in report["cells"]
+        if (c["table"], c["neighbors"], c["controller"]) == (3, 4, "fd-mpc")
+    )  # fmt: skip
+    mu, sigma = expected_cell(rows, "total_input", 4, "fd-mpc")
+    assert cell["ours"]["mu"] == pytest.approx(mu) and cell["ours"]["sigma"] == pytest.approx(sigma)
+    assert cell["paper"] == {"mu": 2.076, "sigma": 0.300}, "Table 3 of the paper, p = 4"
+    assert cell["within_1_sigma"] == (abs(mu - 2.076) <= 0.300)
+    assert cell["normalized_error"] == pytest.approx(abs(mu - 2.076) / 0.300)
+    flags = [c["within_1_sigma"] for c in report["cells"] if c["ours"] is not None]
+    assert report["within_1_sigma"] == sum(flags)
+    missing = [c for c in report["cells"] if c["neighbors"] == 8]
+    assert all(c["ours"] is None and c["within_1_sigma"] is None for c in missing)
+
+
 def test_the_report_draws_three_real_png_figures(sweep_dir, written):
-    assert [p.name for p in written] == ["tables.md", *FIGURES]
+    assert [p.name for p in written] == ["tables.md", "report.json", *FIGURES]
     for name in FIGURES:
         path = sweep_dir / "report" / name
         width, height = png_size(path)

@@ -48,10 +48,15 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         "--controllers", type=_name_list, metavar="C,C,...",
         help="default: the paper's three (dmpc-coop on request)",
     )  # fmt: skip
-    p.add_argument("--sats", type=integer, default=40, metavar="N", help="default 40")
-    p.add_argument("--deorbit", type=integer, default=5, metavar="K", help="default 5")
-    p.add_argument("--steps", type=integer, default=400, metavar="STEPS", help="default 400")
+    p.add_argument("--sats", type=integer, metavar="N", help="default 40 (or --scenario's)")
+    p.add_argument("--deorbit", type=integer, metavar="K", help="default 5 (or --scenario's)")
+    p.add_argument("--steps", type=integer, metavar="STEPS", help="default 400 (or --scenario's)")
     p.add_argument("--seed", type=integer, default=0, metavar="S", help="scenario j uses S + j")
+    p.add_argument(
+        "--scenario", type=Path, metavar="FILE.toml",
+        help="the base of every run (orbit, weights, faults, conventions); the sweep sets the "
+        "controller, p, the deorbited draw and the flags above",
+    )  # fmt: skip
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="sweep folder")
     p.add_argument("--jobs", type=at_least(1), metavar="J", help="default: all cores")
     p.set_defaults(func=cmd_sweep)
@@ -129,26 +134,33 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def sweep_params_from_args(args):
+    """SweepParams from the flags; raises ScenarioError for a bad --scenario file."""
     from agents.controllers import PAPER_CONTROLLERS
     from orchestrator.experiments.sweep import SweepParams
+    from orchestrator.sim.scenario import Scenario, load_scenario
 
+    base = load_scenario(args.scenario) if args.scenario else Scenario()
     return SweepParams(
         scenarios=args.scenarios,
         neighbors=tuple(args.neighbors),
         controllers=tuple(args.controllers or PAPER_CONTROLLERS),
-        satellites=args.sats,
-        deorbit=args.deorbit,
-        steps=args.steps,
+        satellites=base.ring.satellites if args.sats is None else args.sats,
+        deorbit=len(base.deorbited_ids()) if args.deorbit is None else args.deorbit,
+        steps=base.run.steps if args.steps is None else args.steps,
         seed=args.seed,
+        base=base.to_dict() if args.scenario else {},
     )
 
 
 def cmd_sweep(args) -> int:
     from orchestrator.experiments.sweep import SweepError, run_sweep
+    from orchestrator.sim.scenario import ScenarioError
 
-    params = sweep_params_from_args(args)
     try:
+        params = sweep_params_from_args(args)
         summary = run_sweep(params, args.out, args.jobs)
+    except ScenarioError as exc:
+        return fail("sweep", str(exc))
     except SweepError as exc:
         return fail("sweep", str(exc))
     except KeyboardInterrupt:

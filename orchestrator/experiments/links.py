@@ -34,6 +34,13 @@ from orchestrator.experiments.sweep import (
 from orchestrator.sim.scenario import Scenario, link_drop_ok
 
 STUDY_FILE = "links.json"
+IDENTITY = {  # what a run of the study is: these fields of its scenario
+    "ring": ("satellites", "deorbit_ids", "seed"),
+    "controller": ("kind", "neighbors", "stale_plans"),
+    "run": ("steps",),
+    "faults": ("seed", "link_drop", "link_loss", "link_burst_steps", "max_plan_age"),
+}
+_DEFAULTS = Scenario().to_dict()
 
 
 @dataclass(frozen=True)
@@ -106,7 +113,17 @@ class LinkRunSpec:
         return s.replace("faults", **faults)
 
     def matches(self, result: dict) -> bool:
-        return result.get("scenario") == json.loads(json.dumps(self.scenario().to_dict()))
+        """The fields that make this run this run (not the whole scenario: a later version
+        that adds an option with the same default still finds the old runs)."""
+        want = json.loads(json.dumps(self.scenario().to_dict()))
+        got = result.get("scenario")
+        if not isinstance(got, dict):
+            return False
+        for section, names in IDENTITY.items():
+            mine, theirs = want[section], got.get(section, {})
+            if any(theirs.get(name, _DEFAULTS[section][name]) != mine[name] for name in names):
+                return False
+        return True
 
 
 def validate_params(p: LinkStudyParams) -> None:

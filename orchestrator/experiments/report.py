@@ -1,4 +1,5 @@
-"""`ringmpc report DIR`: the paper's Tables 2-4 and Figures 1-3 from a sweep folder.
+"""`ringmpc report DIR`: the paper's Tables 2-4 and Figures 1-3 from a sweep folder, and
+``report.json``: each cell of Tables 2-3 beside the paper's, within its 1 sigma or not.
 
 Reads ``DIR/runs.csv`` (or, for a sweep that was stopped before writing it, the complete run
 folders listed by ``DIR/sweep.json``) and writes ``DIR/report/``. Cells with no runs (a partial
@@ -17,6 +18,7 @@ from matplotlib.figure import Figure
 
 from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
 from agents.neighbors import wrap_angle
+from orchestrator.experiments.paper_tables import PAPER, TABLE_METRICS
 from orchestrator.experiments.sweep import (
     RUNS_CSV,
     SWEEP_FILE,
@@ -292,6 +294,31 @@ def fig3_error_and_input(rows: list[dict], ps: list[int]) -> Figure:
     return fig
 
 
+# Against the paper ---------------------------------------------------------------------
+
+
+def paper_comparison(rows: list[dict]) -> dict:
+    """report.json: per cell of Tables 2-3 ours and the paper's mu and sigma, and whether ours
+    lies within the paper's 1 sigma; the count over the cells the sweep has."""
+    cells = []
+    for (table, p, controller), (mu, sigma) in PAPER.items():
+        stats = cell_stats(rows, TABLE_METRICS[table]).get((p, controller))
+        ours = None if stats is None else {"mu": stats[0], "sigma": stats[1], "n": stats[2]}
+        within = None if stats is None else bool(abs(stats[0] - mu) <= sigma)
+        cells.append({
+            "table": table, "neighbors": p, "controller": controller,
+            "ours": ours, "paper": {"mu": mu, "sigma": sigma}, "within_1_sigma": within,
+            "normalized_error": None if stats is None else abs(stats[0] - mu) / sigma,
+        })  # fmt: skip
+    compared = [c for c in cells if c["ours"] is not None]
+    return {
+        "cells": cells,
+        "compared": len(compared),
+        "within_1_sigma": sum(c["within_1_sigma"] for c in compared),
+        "normalized_error_sum": float(sum(c["normalized_error"] for c in compared)),
+    }
+
+
 # The report ----------------------------------------------------------------------------
 
 
@@ -304,8 +331,9 @@ def write_report(sweep_dir: Path) -> list[Path]:
     params = load_params(sweep_dir)
     out = sweep_dir / REPORT_DIR
     out.mkdir(exist_ok=True)
-    written = [out / "tables.md"]
+    written = [out / "tables.md", out / "report.json"]
     written[0].write_text(tables_md(rows, params))
+    written[1].write_text(json.dumps(paper_comparison(rows), indent=1) + "\n")
     picks = showcase_runs(rows)
     traces = {c: read_traces(sweep_dir / r["run_folder"] / "traces.csv") for c, r in picks.items()}
     satellites = params.satellites if params else 1 + max(max(t["sat"]) for t in traces.values())

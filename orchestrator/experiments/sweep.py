@@ -16,14 +16,14 @@ import os
 import shutil
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
 from messages.signals import exit_with
-from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
+from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok, scenario_from_dict
 from orchestrator.swarm.launcher import warm_context
 
 SWEEP_FILE = "sweep.json"
@@ -51,9 +51,16 @@ class SweepParams:
     deorbit: int = 5
     steps: int = 400
     seed: int = 0
+    base: dict = field(default_factory=dict)  # the base scenario (--scenario), as to_dict()
 
     def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        d = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        if not d["base"]:
+            del d["base"]  # the defaults: a sweep.json as before the option existed
+        return d
+
+    def base_scenario(self) -> Scenario:
+        return scenario_from_dict(self.base) if self.base else Scenario()
 
 
 @dataclass(frozen=True)
@@ -67,6 +74,7 @@ class RunSpec:
     satellites: int
     deorbited: tuple[int, ...]
     steps: int
+    base: dict = field(default_factory=dict, compare=False)  # as SweepParams.base
 
     @property
     def name(self) -> str:
@@ -79,7 +87,7 @@ class RunSpec:
 
     def scenario(self) -> Scenario:
         ids = list(self.deorbited)
-        base = Scenario().replace(
+        base = (scenario_from_dict(self.base) if self.base else Scenario()).replace(
             "ring", satellites=self.satellites, deorbit=len(ids), deorbit_ids=ids, seed=self.seed
         )
         base = base.replace("controller", kind=self.controller, neighbors=self.neighbors)
@@ -113,13 +121,17 @@ _FLAG_FOR_FIELD = {"ring.satellites": "--sats", "ring.deorbit": "--deorbit"}
 
 def deorbited_for(params: SweepParams, j: int) -> tuple[int, ...]:
     """Scenario j's deorbited ids: the scenario's own draw from seed + j."""
+    base = params.base_scenario() if hasattr(params, "base_scenario") else Scenario()
     try:
-        ring = Scenario().replace(
-            "ring", satellites=params.satellites, deorbit=params.deorbit, seed=params.seed + j
-        )
+        ring = base.replace(
+            "ring", satellites=params.satellites, deorbit=params.deorbit, seed=params.seed + j,
+            deorbit_ids=[],
+        )  # fmt: skip
     except ScenarioError as exc:
         field_name, _, rest = str(exc).partition(":")
-        raise SweepError(f"{_FLAG_FOR_FIELD.get(field_name, field_name)}:{rest}") from None
+        if field_name in _FLAG_FOR_FIELD:
+            raise SweepError(f"{_FLAG_FOR_FIELD[field_name]}:{rest}") from None
+        raise SweepError(f"--scenario: scenario {j} (seed {params.seed + j}): {exc}") from None
     return tuple(ring.deorbited_ids())
 
 
@@ -132,7 +144,16 @@ def expand_grid(params: SweepParams) -> list[RunSpec]:
         for p in params.neighbors:
             for kind in params.controllers:
                 specs.append(
-                    RunSpec(j, params.seed + j, kind, p, params.satellites, deorbited, params.steps)
+                    RunSpec(
+                        j,
+                        params.seed + j,
+                        kind,
+                        p,
+                        params.satellites,
+                        deorbited,
+                        params.steps,
+                        params.base,
+                    )  # fmt: skip
                 )
     return specs
 
@@ -291,6 +312,11 @@ def run_sweep(params: SweepParams, out_dir: Path, jobs: int | None = None) -> Sw
     """Expand, skip complete runs, run the rest in parallel, rewrite runs.csv."""
     specs = expand_grid(params)
     check_sweep_file(out_dir, params)
+    for spec in specs:  # the base scenario with each run's settings: refused before any runs
+        try:
+            spec.scenario()
+        except ScenarioError as exc:
+            raise SweepError(f"--scenario: run {spec.name}: {exc}") from None
     write_sweep_file(out_dir, params)
     ran = run_specs(out_dir, specs, jobs, "sweep")
     path = write_runs_csv(out_dir, collect_rows(out_dir, specs))

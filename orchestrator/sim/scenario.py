@@ -101,6 +101,19 @@ class FaultsConfig:
     router_restarts: list[int] = field(default_factory=list)  # steps (swarm only)
 
 
+INPUT_WEIGHT_UNITS = ("fraction", "m_s2", "newton")
+
+
+@dataclass(frozen=True)
+class ConventionsConfig:
+    """Readings of what the paper leaves open (docs/CALIBRATION.md). The defaults are the
+    readings ringmpc always had; each other value is one the paper's text also allows."""
+
+    input_weight_unit: str = "fraction"  # alpha_u weighs u / u_max; or u in m/s^2, or in N
+    input_cost_from_step: int = 0  # 0: u(0)..u(Np-1) weighed; 1: eq. 11's sum from k = 1
+    chief_period_s: float = 0.0  # 0: the Keplerian period of R; else the chief's period
+
+
 @dataclass(frozen=True)
 class Scenario:
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
@@ -109,6 +122,7 @@ class Scenario:
     run: RunConfig = field(default_factory=RunConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
+    conventions: ConventionsConfig = field(default_factory=ConventionsConfig)
 
     # Derived views for the cores -------------------------------------------------------
     def reference_orbit(self) -> ReferenceOrbit:
@@ -119,6 +133,7 @@ class Scenario:
             earth_radius_m=o.earth_radius_m,
             inclination_rad=math.radians(o.inclination_deg),
             raan_rad=math.radians(o.raan_deg),
+            chief_period_s=self.conventions.chief_period_s,
         )
 
     def mpc_params(self) -> MpcParams:
@@ -134,7 +149,15 @@ class Scenario:
             alpha_rho=c.alpha_rho,
             alpha_end=c.alpha_end,
             rho_scale_m=c.rho_scale_m,
+            input_weight_scale=self.input_weight_scale(),
+            input_cost_from_step=self.conventions.input_cost_from_step,
         )
+
+    def input_weight_scale(self) -> float:
+        """u_max in the unit alpha_u weighs the input in (conventions.input_weight_unit)."""
+        c, unit = self.controller, self.conventions.input_weight_unit
+        u_max_m_s2 = c.thrust_n / c.mass_kg
+        return {"fraction": 1.0, "m_s2": u_max_m_s2, "newton": c.thrust_n}[unit]
 
     def integrator(self) -> IntegratorSettings:
         return IntegratorSettings(self.plant.method, self.plant.rtol, self.plant.atol)
@@ -352,6 +375,7 @@ def validate(s: Scenario) -> None:
     )
     _validate_faults(s.faults, r.satellites, s.run.steps)
     _validate_events(s)
+    _validate_conventions(s)
     p = s.plant
     _require(
         p.method in INTEGRATORS,
@@ -401,6 +425,27 @@ def _validate_faults(f: FaultsConfig, satellites: int, steps: int) -> None:
             f"faults.partitions: each must be [first, last, id, ...] with ids in "
             f"0..{satellites - 1}, got {part}",
         )
+
+
+def _validate_conventions(s: Scenario) -> None:
+    v = s.conventions
+    _require(
+        v.input_weight_unit in INPUT_WEIGHT_UNITS,
+        f"conventions.input_weight_unit: must be one of {', '.join(INPUT_WEIGHT_UNITS)}, "
+        f"got {v.input_weight_unit!r}",
+    )
+    _require(
+        v.input_cost_from_step in (0, 1),
+        f"conventions.input_cost_from_step: must be 0 or 1, got {v.input_cost_from_step!r}",
+    )
+    kepler = 2.0 * math.pi / s.reference_orbit().keplerian_rate_rad_s
+    lo, hi = 0.9 * kepler, 1.1 * kepler
+    ok = v.chief_period_s == 0.0 or lo <= v.chief_period_s <= hi
+    _require(
+        ok and math.isfinite(v.chief_period_s),
+        f"conventions.chief_period_s: must be 0 (Keplerian) or within 10 % of the Keplerian "
+        f"period, [{lo:.1f}, {hi:.1f}] s, got {v.chief_period_s!r}",
+    )
 
 
 def _validate_events(s: Scenario) -> None:
