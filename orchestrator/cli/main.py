@@ -105,91 +105,56 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+# Flag -> scenario field, for every flag that sets one field as given: applied by
+# scenario_from_args, and named with the field in any error about it (_flag_name).
+FIELD_OF_FLAG = {
+    "--sats": "ring.satellites",
+    "--seed": "ring.seed",
+    "--controller": "controller.kind",
+    "--neighbors": "controller.neighbors",
+    "--iterations": "controller.iterations",
+    "--tolerance": "controller.tolerance",
+    "--coop-rho": "controller.rho",
+    "--coop-relax": "controller.relax",
+    "--stale-plans": "controller.stale_plans",
+    "--steps": "run.steps",
+    "--link-drop": "faults.link_drop",
+    "--link-loss": "faults.link_loss",
+    "--link-burst": "faults.link_burst_steps",
+    "--link-delay": "faults.link_delay_steps",
+    "--max-plan-age": "faults.max_plan_age",
+    "--link-cut": "faults.link_cuts",
+    "--partition": "faults.partitions",
+    "--crash": "faults.crashes",
+    "--deorbit-at": "faults.deorbits",
+    "--router-restart": "faults.router_restarts",  # swarm only
+}
+_FLAG_FOR_FIELD = {field: flag for flag, field in FIELD_OF_FLAG.items()} | {
+    "ring.deorbit_ids": "--deorbit-ids",
+    "ring.deorbit": "--deorbit",
+}
+
+
 def scenario_from_args(args) -> Scenario:
     """Scenario file (or defaults) with the given flags applied; raises ScenarioError."""
     scenario = load_scenario(args.scenario) if args.scenario else Scenario()
-    ring = {}
-    if args.sats is not None:
-        ring["satellites"] = args.sats
-    if args.deorbit is not None:
-        ring |= {"deorbit": args.deorbit, "deorbit_ids": []}
+    changes: dict[str, dict] = {"ring": {}, "controller": {}, "run": {}, "faults": {}}
+    for flag, dotted in FIELD_OF_FLAG.items():
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if value is not None:
+            section, name = dotted.split(".")
+            changes[section][name] = value
+    if args.deorbit is not None:  # the two ways to say who is deorbited exclude each other
+        changes["ring"] |= {"deorbit": args.deorbit, "deorbit_ids": []}
     if args.deorbit_ids is not None:
-        ring |= {"deorbit_ids": args.deorbit_ids, "deorbit": len(args.deorbit_ids)}
-    if args.seed is not None:
-        ring["seed"] = args.seed
-    controller = {}
-    if args.controller is not None:
-        controller["kind"] = args.controller
-    if args.neighbors is not None:
-        controller["neighbors"] = args.neighbors
-    for flag, name in (
-        ("iterations", "iterations"),
-        ("tolerance", "tolerance"),
-        ("coop_rho", "rho"),
-        ("coop_relax", "relax"),
-        ("stale_plans", "stale_plans"),
-    ):
-        if getattr(args, flag) is not None:
-            controller[name] = getattr(args, flag)
+        changes["ring"] |= {"deorbit_ids": args.deorbit_ids, "deorbit": len(args.deorbit_ids)}
     try:
-        if ring:
-            scenario = scenario.replace("ring", **ring)
-        if controller:
-            scenario = scenario.replace("controller", **controller)
-        if args.steps is not None:
-            scenario = scenario.replace("run", steps=args.steps)
-        faults = {}
-        if args.link_drop is not None:
-            faults["link_drop"] = args.link_drop
-        for flag, name in (
-            ("link_loss", "link_loss"),
-            ("link_burst", "link_burst_steps"),
-            ("link_delay", "link_delay_steps"),
-            ("max_plan_age", "max_plan_age"),
-        ):
-            if getattr(args, flag) is not None:
-                faults[name] = getattr(args, flag)
-        if args.link_cut:
-            faults["link_cuts"] = args.link_cut
-        if args.partition:
-            faults["partitions"] = args.partition
-        if args.crash:
-            faults["crashes"] = args.crash
-        if args.deorbit_at:
-            faults["deorbits"] = args.deorbit_at
-        if getattr(args, "router_restart", None):
-            faults["router_restarts"] = args.router_restart
-        if faults:
-            scenario = scenario.replace("faults", **faults)
+        for section, values in changes.items():
+            if values:
+                scenario = scenario.replace(section, **values)
     except ScenarioError as exc:
         raise ScenarioError(_flag_name(str(exc))) from None
     return scenario
-
-
-_FLAG_FOR_FIELD = {
-    "ring.satellites": "--sats",
-    "ring.deorbit_ids": "--deorbit-ids",
-    "ring.deorbit": "--deorbit",
-    "controller.neighbors": "--neighbors",
-    "controller.kind": "--controller",
-    "controller.iterations": "--iterations",
-    "controller.tolerance": "--tolerance",
-    "controller.rho": "--coop-rho",
-    "controller.relax": "--coop-relax",
-    "run.steps": "--steps",
-    "ring.seed": "--seed",
-    "faults.crashes": "--crash",
-    "faults.link_cuts": "--link-cut",
-    "faults.partitions": "--partition",
-    "faults.deorbits": "--deorbit-at",
-    "faults.router_restarts": "--router-restart",
-    "faults.link_drop": "--link-drop",
-    "faults.link_delay_steps": "--link-delay",
-    "faults.link_loss": "--link-loss",
-    "faults.link_burst_steps": "--link-burst",
-    "faults.max_plan_age": "--max-plan-age",
-    "controller.stale_plans": "--stale-plans",
-}
 
 
 def _flag_name(message: str) -> str:
