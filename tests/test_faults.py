@@ -65,20 +65,26 @@ def faulty(kind="dmpc-is", steps=20, sats=8, ids=(2, 5), **faults) -> Scenario:
     )
 
 
-def test_run_and_swarm_agree_under_link_faults(tmp_path):
-    scenario = faulty(
-        link_drop=0.3, link_delay_steps=1, link_cuts=[[0, 1, 3, 9]], partitions=[[5, 8, 6, 7]]
-    )
+def swarm_equals_run(scenario: Scenario, tmp_path) -> dict:
+    """Fly the scenario as a swarm and in process; assert the same traces and fault counts;
+    return the swarm's fault totals."""
+    from orchestrator.sim.results import summarize
+
     expected = run_in_process(scenario)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
     np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
-    from orchestrator.sim.results import summarize
-
     assert result["faults"]["total"] == summarize(expected)["faults"]["total"]
-    total = result["faults"]["total"]
+    return result["faults"]["total"]
+
+
+def test_run_and_swarm_agree_under_link_faults(tmp_path):
+    scenario = faulty(
+        link_drop=0.3, link_delay_steps=1, link_cuts=[[0, 1, 3, 9]], partitions=[[5, 8, 6, 7]]
+    )
+    total = swarm_equals_run(scenario, tmp_path)
     assert total["dropped"] > 0 and total["delayed"] > 0 and total["plan_shifted"] > 0
 
 

@@ -298,9 +298,7 @@ def test_a_bad_study_is_refused_naming_the_flag_and_writes_nothing(tmp_path):
 
 
 def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path):
-    from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-    from plant.trace_file import load_traces
-    from tests.test_swarm import kill_all, processes_with
+    from tests.test_faults import swarm_equals_run
 
     scenario = (
         Scenario()
@@ -316,12 +314,5 @@ def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path
             seed=4,
         )  # fmt: skip
     )
-    expected = run_in_process(scenario)
-    result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
-    kill_all(processes_with(result["messaging"]["run_id"]))
-    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
-    totals = summarize(expected)["faults"]["total"]
-    assert result["faults"]["total"] == totals
+    totals = swarm_equals_run(scenario, tmp_path)
     assert totals["dropped"] > 0 and totals["plan_shifted"] > 0
