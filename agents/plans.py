@@ -25,7 +25,6 @@ from agents.neighbors import wrap_angle
 
 STALE_PLANS = ("hold", "extrapolate")
 TREND_BASELINE_STEPS = 2  # the terminal trend is measured over at least this many steps
-_TERMINALS_KEPT = 4  # per sender: enough to find a baseline of two steps behind the newest
 
 
 def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
@@ -40,7 +39,7 @@ def extrapolate_plan(states: np.ndarray, by: int, trend_rad_per_step: float) -> 
     """``shift_plan``, with each held angle moved on by ``trend`` per step past the plan's
     end (row r of the result stands for the plan's step r + by)."""
     shifted = shift_plan(states, by)
-    if by <= 0 or trend_rad_per_step == 0.0:
+    if trend_rad_per_step == 0.0:
         return shifted
     past_end = np.arange(len(states)) + by - (len(states) - 1)
     shifted = shifted.copy()
@@ -53,15 +52,20 @@ class PlanMemory:
         if stale not in STALE_PLANS:
             raise ValueError(f"stale must be one of {', '.join(STALE_PLANS)}; got {stale!r}")
         self.max_age, self.delay, self.stale = max_age, delay_steps, stale
+        # Terminal angles kept per sender: the plans made after the one due (at most
+        # ``delay``) and four up to it, so a baseline two steps behind it is always there.
+        self.terminals_kept = delay_steps + 4
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # sender -> step made -> states
         # sender -> {step made: terminal angle (rad)} of its newest plans, for the trend
         self.terminals: dict[int, dict[int, float]] = {}
 
     def receive(self, sender: int, step: int, states: np.ndarray) -> None:
         self.plans.setdefault(sender, {})[step] = states
+        if self.stale != "extrapolate":
+            return
         kept = self.terminals.setdefault(sender, {})
         kept[step] = float(states[-1, THETA])
-        for s in sorted(kept)[:-_TERMINALS_KEPT]:
+        for s in sorted(kept)[: -self.terminals_kept]:
             del kept[s]
 
     def trend(self, sender: int, step: int) -> float:

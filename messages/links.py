@@ -18,7 +18,7 @@ Two loss processes, both with the mean rate ``drop`` per directed link and step:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -38,8 +38,9 @@ def gilbert_elliott_rates(
     if not enter <= 1.0:
         limit = burst_loss * burst_steps / (burst_steps + 1.0)
         raise ValueError(
-            f"a mean loss of {drop:g} needs bursts longer than {burst_steps:g} steps "
-            f"(at most {limit:.4g} with these bursts)"
+            f"must be <= {limit:.4g} with link_burst_steps = {burst_steps:g} and "
+            f"link_burst_loss = {burst_loss:g} (longer or lossier bursts reach more), "
+            f"got {drop:g}"
         )
     return float(enter), float(leave)
 
@@ -73,6 +74,12 @@ class LinkFaults:
     burst_steps: float = 5.0  # gilbert-elliott: mean steps a link stays bad
     burst_loss: float = 1.0  # gilbert-elliott: probability a message is lost while bad
 
+    def __post_init__(self) -> None:
+        if self.loss_model not in LOSS_MODELS:
+            raise ValueError(
+                f"loss_model must be one of {', '.join(LOSS_MODELS)}, got {self.loss_model!r}"
+            )
+
     @property
     def active(self) -> bool:
         return bool(self.drop or self.delay_steps or self.cuts or self.partitions)
@@ -100,9 +107,13 @@ class LinkFaults:
         draw = np.random.default_rng(entropy).random()
         return bool(draw < rate)
 
+    @cached_property
+    def _chain_rates(self) -> tuple[float, float]:
+        return gilbert_elliott_rates(self.drop, self.burst_steps, self.burst_loss)
+
     def link_bad(self, sender: int, receiver: int, step: int) -> bool:
         """Is the directed link in its bad state at ``step`` (gilbert-elliott)?"""
-        enter, leave = gilbert_elliott_rates(self.drop, self.burst_steps, self.burst_loss)
+        enter, leave = self._chain_rates
         block, i = divmod(step, _CHAIN_BLOCK)
         return bool(_chain_block(self.seed, sender, receiver, enter, leave, block)[0][i])
 

@@ -14,7 +14,7 @@ from agents.central import CentralController
 from agents.model import THETA
 from agents.qp import LocalQP, ScaledModel
 from orchestrator.experiments.sweep import SweepError, SweepParams, run_sweep
-from orchestrator.sim.runner import make_plant, run_in_process
+from orchestrator.sim.runner import make_plant
 from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.qp_oracle import central_problem, local_problem, objective, solve_box_qp
@@ -91,14 +91,24 @@ def test_a_chief_off_the_keplerian_rate_sees_the_ring_drift_at_the_rate_differen
     np.testing.assert_allclose(cyl[:, 0], 0.0, atol=1e-2)  # still on the circle (m)
 
 
-def test_the_defaults_fly_the_run_as_before():
-    base = Scenario().replace("ring", satellites=8, deorbit=2).replace("run", steps=5)
-    spelled = base.replace(
-        "conventions", input_weight_unit="fraction", input_cost_from_step=0, chief_period_s=0.0
-    )
-    a, b = run_in_process(base).traces, run_in_process(spelled).traces
-    np.testing.assert_array_equal(a.eci_m, b.eci_m)
-    np.testing.assert_array_equal(a.accel_rtn_m_s2, b.accel_rtn_m_s2)
+def test_the_defaults_are_the_formulas_ringmpc_had():
+    """The default readings give exactly the cost and the start the code had before the
+    options: alpha_u on every input as a fraction of u_max, a ring at rest in a Keplerian
+    chief's frame."""
+    from plant.frames import cylindrical_to_eci
+    from plant.world import ring_initial_state
+
+    s = Scenario()
+    m = ScaledModel(s.mpc_params())
+    np_ = s.controller.horizon
+    wg = m.gamma_rho * m.w_rho[:, None]
+    before = 2.0 * (s.controller.alpha_u * np.eye(2 * np_) + m.gamma_rho.T @ wg)
+    np.testing.assert_array_equal(m.h0, before)
+    ref = s.reference_orbit()
+    assert ref.mean_motion_rad_s == np.sqrt(ref.mu_m3_s2 / ref.radius_m**3)
+    cyl = np.zeros((40, 6))
+    cyl[:, 1] = 2.0 * np.pi * np.arange(40) / 40
+    np.testing.assert_array_equal(ring_initial_state(40, ref), cylindrical_to_eci(cyl, 0.0, ref))
 
 
 @pytest.mark.parametrize(
@@ -155,6 +165,13 @@ def test_a_sweep_runs_every_run_on_the_base_scenario(tmp_path):
         "--controllers", "fd-mpc,dmpc-is", "--out", str(out),
     )  # fmt: skip
     assert proc.returncode == 2 and "base" in proc.stderr
+
+
+def test_without_a_base_file_errors_name_the_sweeps_own_flags(tmp_path):
+    out = tmp_path / "never"
+    proc = ringmpc("sweep", "--sats", "4", "--deorbit", "2", "--out", str(out))
+    assert_refused(proc, "--neighbors", out)
+    assert "--scenario" not in proc.stderr
 
 
 def test_a_bad_base_scenario_is_refused_before_anything_runs(tmp_path):

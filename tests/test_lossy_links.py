@@ -10,7 +10,7 @@ import pytest
 
 from agents.model import THETA
 from agents.plans import PlanMemory, extrapolate_plan, shift_plan
-from messages.links import LinkFaults, gilbert_elliott_rates
+from messages.links import LinkFaults, _chain_block, gilbert_elliott_rates
 from orchestrator.experiments.links import (
     LinkStudyParams,
     collect,
@@ -81,6 +81,22 @@ def test_a_neighbor_on_a_linear_course_is_predicted_exactly_when_its_plans_are_l
         assert plans[1][-1, THETA] == pytest.approx(1.0 + slope * (k - 1), rel=1e-13)
 
 
+def test_with_a_link_delay_the_trend_is_still_found():
+    """Plans come in as they are made but are used ``delay`` steps later: the baseline of
+    the plan due must still be remembered, also when one plan was lost."""
+    for delay in (1, 2, 5):
+        memory = PlanMemory(10, delay_steps=delay, stale="extrapolate")
+        slope = 1e-4
+        for s in range(20):
+            if s != 19 - delay:  # the plan due at step 20 is lost
+                memory.receive(6, s, plan_with_terminal(slope * s, s))
+        plans, stale = memory.usable(20, [6])
+        due = 18 - delay  # its predecessor, one step late
+        assert stale == {6}
+        assert plans[6][-1, THETA] == pytest.approx(slope * 19, rel=1e-9), delay
+        assert memory.trend(6, due) == pytest.approx(slope, rel=1e-9)
+
+
 def test_the_trend_is_taken_across_the_wrap_at_pi():
     """A neighbor whose plans start from its sensed angle, wrapped, crosses +-pi: its
     terminals jump by 2 pi between two plans, its trend must not."""
@@ -133,6 +149,7 @@ def test_bursts_have_the_mean_rate_and_length_asked_for_and_are_deterministic():
     faults = LinkFaults(seed=11, drop=0.3, loss_model="gilbert-elliott", burst_steps=6.0)
     links = [(s, r) for s in range(6) for r in range(6) if s != r]
     lost = np.array([[faults.dropped(s, r, k) for k in range(1500)] for s, r in links])
+    _chain_block.cache_clear()  # drawn again, not served from the cache
     again = np.array([[faults.dropped(s, r, k) for k in range(1500)] for s, r in links])
     np.testing.assert_array_equal(lost, again)
     # Bursty draws are correlated: allow for an effective sample ~ n / burst length.
@@ -174,7 +191,7 @@ def test_a_partial_burst_loss_and_the_json_form():
 def test_an_unreachable_mean_for_the_bursts_is_refused():
     enter, leave = gilbert_elliott_rates(0.3, 5.0, 1.0)
     assert leave == 0.2 and enter / (enter + leave) == pytest.approx(0.3)
-    with pytest.raises(ValueError, match="at most 0.5"):
+    with pytest.raises(ValueError, match="must be <= 0.5 with link_burst_steps = 1"):
         gilbert_elliott_rates(0.6, 1.0, 1.0)
 
 
@@ -293,6 +310,12 @@ def test_a_bad_study_is_refused_naming_the_flag_and_writes_nothing(tmp_path):
     out = tmp_path / "never"
     assert_refused(ringmpc("links", "--out", str(out), "--variants", "dmpc-x"), "--variants", out)
     assert_refused(ringmpc("links", "--out", str(out), "--drops", "0,1.5"), "--drops", out)
+    assert_refused(ringmpc("links", "--out", str(out), "--drops", "0.001,0.004"), "--drops", out)
+    dup = ringmpc("links", "--out", str(out), "--models", "independent,independent")
+    assert_refused(dup, "--models", out)
+    # A run the scenario refuses: named by its flag, before anything runs.
+    assert_refused(ringmpc("links", "--out", str(out), "--neighbors", "40"), "--neighbors", out)
+    assert_refused(ringmpc("links", "--out", str(out), "--steps", "200000"), "--steps", out)
     with pytest.raises(SweepError, match="--drops"):
         expand(LinkStudyParams(drops=(0.0, 0.9), burst_steps=1.0))
 

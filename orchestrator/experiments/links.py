@@ -24,6 +24,7 @@ import numpy as np
 from messages.links import LOSS_MODELS, gilbert_elliott_rates
 from orchestrator.experiments.sweep import (
     SweepError,
+    check_scenarios,
     check_sweep_file,
     deorbited_for,
     read_result,
@@ -31,7 +32,7 @@ from orchestrator.experiments.sweep import (
     run_specs,
     write_sweep_file,
 )
-from orchestrator.sim.scenario import Scenario, link_drop_ok
+from orchestrator.sim.scenario import Scenario, link_drop_ok, neighbors_ok
 
 STUDY_FILE = "links.json"
 IDENTITY = {  # what a run of the study is: these fields of its scenario
@@ -135,9 +136,15 @@ def validate_params(p: LinkStudyParams) -> None:
     need(bool(p.drops), "--drops: give at least one value")
     bad = [d for d in p.drops if not link_drop_ok(d) or d >= 1.0]
     need(not bad, f"--drops: each must lie in [0, 1), got {bad}")
-    need(len(set(p.drops)) == len(p.drops), "--drops: duplicates")
+    percents = [round(100 * d) for d in p.drops]
+    need(
+        len(set(percents)) == len(percents),
+        f"--drops: each must differ from the others by at least 0.01 (they name the run "
+        f"folders in whole percent), got {list(p.drops)}",
+    )
     bad = [m for m in p.models if m not in LOSS_MODELS]
     need(bool(p.models) and not bad, f"--models: choose from {', '.join(LOSS_MODELS)}")
+    need(len(set(p.models)) == len(p.models), "--models: duplicates")
     bad = [v for v in p.variants if v not in VARIANTS]
     need(
         bool(p.variants) and not bad,
@@ -154,7 +161,9 @@ def validate_params(p: LinkStudyParams) -> None:
                 gilbert_elliott_rates(d, p.burst_steps, 1.0)
             except ValueError as exc:
                 raise SweepError(f"--drops: {exc}") from None
-    need(p.neighbors >= 2 and p.neighbors % 2 == 0, f"--neighbors: even >= 2, got {p.neighbors}")
+    need(
+        neighbors_ok(p.neighbors), f"--neighbors: must be a positive even number, got {p.neighbors}"
+    )
     need(p.steps >= 1, f"--steps: must be >= 1, got {p.steps}")
 
 
@@ -177,8 +186,7 @@ def run_study(p: LinkStudyParams, out_dir: Path, jobs: int | None = None) -> tup
     """(runs in the study, runs made now); resumes a stopped study in the same folder."""
     specs = expand(p)
     check_sweep_file(out_dir, p, STUDY_FILE)
-    for spec in specs[:1]:
-        spec.scenario()  # a bad combination fails here, before anything runs
+    check_scenarios(specs, based=False)
     write_sweep_file(out_dir, p, STUDY_FILE)
     return len(specs), run_specs(out_dir, specs, jobs, "links")
 

@@ -116,7 +116,21 @@ def validate_params(params: SweepParams) -> None:
     _require(params.steps >= 1, f"--steps: must be >= 1, got {params.steps}")
 
 
-_FLAG_FOR_FIELD = {"ring.satellites": "--sats", "ring.deorbit": "--deorbit"}
+_FLAG_FOR_FIELD = {
+    "ring.satellites": "--sats",
+    "ring.deorbit": "--deorbit",
+    "controller.neighbors": "--neighbors",
+    "run.steps": "--steps",
+}
+
+
+def sweep_error(exc: ScenarioError, where: str, based: bool) -> SweepError:
+    """A run's ScenarioError as the sweep's: naming the flag that set the field, else
+    ``--scenario`` (the base file's) when there is one, else the field."""
+    field_name, _, rest = str(exc).partition(":")
+    if field_name in _FLAG_FOR_FIELD:
+        return SweepError(f"{_FLAG_FOR_FIELD[field_name]}:{rest}")
+    return SweepError(f"--scenario: {where}: {exc}" if based else f"{where}: {exc}")
 
 
 def deorbited_for(params: SweepParams, j: int) -> tuple[int, ...]:
@@ -128,10 +142,8 @@ def deorbited_for(params: SweepParams, j: int) -> tuple[int, ...]:
             deorbit_ids=[],
         )  # fmt: skip
     except ScenarioError as exc:
-        field_name, _, rest = str(exc).partition(":")
-        if field_name in _FLAG_FOR_FIELD:
-            raise SweepError(f"{_FLAG_FOR_FIELD[field_name]}:{rest}") from None
-        raise SweepError(f"--scenario: scenario {j} (seed {params.seed + j}): {exc}") from None
+        based = bool(getattr(params, "base", None))
+        raise sweep_error(exc, f"scenario {j} (seed {params.seed + j})", based) from None
     return tuple(ring.deorbited_ids())
 
 
@@ -254,6 +266,15 @@ def check_sweep_file(out_dir: Path, params, name: str = SWEEP_FILE) -> None:
         )
 
 
+def check_scenarios(specs: list, based: bool) -> None:
+    """Every run's scenario is valid, or SweepError names the flag: before anything runs."""
+    for spec in specs:
+        try:
+            spec.scenario()
+        except ScenarioError as exc:
+            raise sweep_error(exc, f"run {spec.name}", based) from None
+
+
 def write_sweep_file(out_dir: Path, params, name: str = SWEEP_FILE) -> None:
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     tmp = Path(out_dir) / (name + ".tmp")
@@ -312,11 +333,7 @@ def run_sweep(params: SweepParams, out_dir: Path, jobs: int | None = None) -> Sw
     """Expand, skip complete runs, run the rest in parallel, rewrite runs.csv."""
     specs = expand_grid(params)
     check_sweep_file(out_dir, params)
-    for spec in specs:  # the base scenario with each run's settings: refused before any runs
-        try:
-            spec.scenario()
-        except ScenarioError as exc:
-            raise SweepError(f"--scenario: run {spec.name}: {exc}") from None
+    check_scenarios(specs, bool(params.base))
     write_sweep_file(out_dir, params)
     ran = run_specs(out_dir, specs, jobs, "sweep")
     path = write_runs_csv(out_dir, collect_rows(out_dir, specs))
