@@ -301,8 +301,9 @@ def paper_comparison(rows: list[dict]) -> dict:
     """report.json: per cell of Tables 2-3 ours and the paper's mu and sigma, and whether ours
     lies within the paper's 1 sigma; the count over the cells the sweep has."""
     cells = []
+    by_table = {table: cell_stats(rows, metric) for table, metric in TABLE_METRICS.items()}
     for (table, p, controller), (mu, sigma) in PAPER.items():
-        stats = cell_stats(rows, TABLE_METRICS[table]).get((p, controller))
+        stats = by_table[table].get((p, controller))
         ours = None if stats is None else {"mu": stats[0], "sigma": stats[1], "n": stats[2]}
         within = None if stats is None else bool(abs(stats[0] - mu) <= sigma)
         cells.append({

@@ -40,6 +40,11 @@ class SweepError(ValueError):
     """A bad sweep parameter or output folder; ``str()``: one line naming the flag."""
 
 
+def scenario_of(base: dict) -> Scenario:
+    """A sweep's base scenario from its dict form (empty: the defaults)."""
+    return scenario_from_dict(base) if base else Scenario()
+
+
 @dataclass(frozen=True)
 class SweepParams:
     """What a sweep covers; defaults are the paper's design (10 x 5 x 3 runs, Table 1)."""
@@ -60,7 +65,7 @@ class SweepParams:
         return d
 
     def base_scenario(self) -> Scenario:
-        return scenario_from_dict(self.base) if self.base else Scenario()
+        return scenario_of(self.base)
 
 
 @dataclass(frozen=True)
@@ -87,7 +92,7 @@ class RunSpec:
 
     def scenario(self) -> Scenario:
         ids = list(self.deorbited)
-        base = (scenario_from_dict(self.base) if self.base else Scenario()).replace(
+        base = scenario_of(self.base).replace(
             "ring", satellites=self.satellites, deorbit=len(ids), deorbit_ids=ids, seed=self.seed
         )
         base = base.replace("controller", kind=self.controller, neighbors=self.neighbors)
