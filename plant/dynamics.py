@@ -1,4 +1,5 @@
-"""Two-body motion of all satellites at once (paper eq. 14), thrust held in each RTN frame."""
+"""Two-body motion of all satellites at once (paper eq. 14), thrust held in each RTN frame,
+plus any perturbing accelerations (plant/forces.py) added to the right-hand side."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ class IntegratorSettings:
 DEFAULT_INTEGRATOR = IntegratorSettings()
 
 
-def two_body_rhs(mu_m3_s2: float, accel_rtn_m_s2: np.ndarray | None):
-    """Right-hand side f(t, y) for y = stacked (M, 6) ECI states, thrust fixed in RTN.
+def two_body_rhs(mu_m3_s2: float, accel_rtn_m_s2: np.ndarray | None, perturb=None, t0_s=0.0):
+    """Right-hand side f(t, y) for y = stacked (M, 6) ECI states, thrust fixed in RTN;
+    ``perturb(t0_s + t, r, v)`` -> (M, 3) ECI m/s^2 is added when given.
 
     The RTN directions are written through r and v (along-track = (r^2 v - (r.v) r) / (|h| r))
     so one call costs a few vector operations: the plant's cost is this function (profiled:
@@ -34,7 +36,7 @@ def two_body_rhs(mu_m3_s2: float, accel_rtn_m_s2: np.ndarray | None):
         if not np.any(a_n):
             a_n = None
 
-    def rhs(_t: float, y: np.ndarray) -> np.ndarray:
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
         s = y.reshape(-1, 6)
         r, v = s[:, :3], s[:, 3:]
         r2 = np.einsum("ij,ij->i", r, r)
@@ -44,6 +46,8 @@ def two_body_rhs(mu_m3_s2: float, accel_rtn_m_s2: np.ndarray | None):
         out[:, :3] = v
         if a_r is None:
             out[:, 3:] = r * coef_r[:, None]
+            if perturb is not None:
+                out[:, 3:] += perturb(t0_s + t, r, v)
             return out.ravel()
         rv = np.einsum("ij,ij->i", r, v)
         v2 = np.einsum("ij,ij->i", v, v)
@@ -53,6 +57,8 @@ def two_body_rhs(mu_m3_s2: float, accel_rtn_m_s2: np.ndarray | None):
         out[:, 3:] = r * coef_r[:, None] + v * (along * r2)[:, None]
         if a_n is not None:
             out[:, 3:] += np.cross(r, v) * (a_n / h_norm)[:, None]
+        if perturb is not None:
+            out[:, 3:] += perturb(t0_s + t, r, v)
         return out.ravel()
 
     return rhs
@@ -64,14 +70,17 @@ def propagate(
     mu_m3_s2: float,
     accel_rtn_m_s2: np.ndarray | None = None,
     settings: IntegratorSettings = DEFAULT_INTEGRATOR,
+    perturb=None,
+    t0_s: float = 0.0,
 ) -> tuple[np.ndarray, int]:
-    """Advance (M, 6) ECI states by dt_s. Returns the new states and the RHS evaluation count."""
+    """Advance (M, 6) ECI states by dt_s from time t0_s (s since the epoch; only ``perturb``
+    reads it). Returns the new states and the RHS evaluation count."""
     if state_eci.shape[0] == 0:
         return state_eci.copy(), 0
     if accel_rtn_m_s2 is not None and not np.any(accel_rtn_m_s2):
         accel_rtn_m_s2 = None
     sol = solve_ivp(
-        two_body_rhs(mu_m3_s2, accel_rtn_m_s2),
+        two_body_rhs(mu_m3_s2, accel_rtn_m_s2, perturb, t0_s),
         (0.0, dt_s),
         state_eci.ravel(),
         method=settings.method,

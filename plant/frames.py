@@ -3,7 +3,8 @@
 Cylindrical state per satellite: [rho, theta, z, rho_dot, theta_dot, z_dot] with rho the
 in-plane distance from the Earth's centre minus R, theta the in-plane angle ahead of the
 chief in [0, 2 pi), z the height above the reference plane. Arrays carry satellites on
-axis 0: ECI states are (M, 6) = [r_eci_m, v_eci_m_s].
+axis 0: ECI states are (M, 6) = [r_eci_m, v_eci_m_s]. A plane whose node drifts (J2,
+``ReferenceOrbit.raan_rate_rad_s``) turns about the pole: velocities are taken relative to it.
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ TWO_PI = 2.0 * np.pi
 
 def eci_to_cylindrical(state_eci: np.ndarray, t_s: float, ref: ReferenceOrbit) -> np.ndarray:
     """(M, 6) ECI states at time t_s -> (M, 6) cylindrical relative states."""
-    c = ref.plane_to_eci
+    c = ref.plane_at(t_s)
     r = state_eci[:, :3] @ c  # plane coordinates (x, y, z)
-    v = state_eci[:, 3:] @ c
+    v = (state_eci[:, 3:] - _plane_spin(state_eci[:, :3], ref)) @ c
     x, y = r[:, 0], r[:, 1]
     r_xy = np.hypot(x, y)
     phi = np.arctan2(y, x)
@@ -45,8 +46,21 @@ def cylindrical_to_eci(state_cyl: np.ndarray, t_s: float, ref: ReferenceOrbit) -
     v = np.column_stack(
         [rho_dot * cp - r_xy * phi_dot * sp, rho_dot * sp + r_xy * phi_dot * cp, z_dot]
     )
-    c = ref.plane_to_eci
-    return np.hstack([r @ c.T, v @ c.T])
+    if ref.raan_rate_rad_s == 0.0:
+        c = ref.plane_to_eci
+        return np.hstack([r @ c.T, v @ c.T])
+    c = np.broadcast_to(ref.plane_at(t_s), (len(r), 3, 3))
+    out = np.hstack([np.einsum("mij,mj->mi", c, r), np.einsum("mij,mj->mi", c, v)])
+    out[:, 3:] += _plane_spin(out[:, :3], ref)
+    return out
+
+
+def _plane_spin(r_eci_m: np.ndarray, ref: ReferenceOrbit):
+    """The velocity a point fixed in the drifting plane has: raan_rate z x r (0 if fixed)."""
+    w = ref.raan_rate_rad_s
+    if w == 0.0:
+        return 0.0
+    return w * np.column_stack([-r_eci_m[:, 1], r_eci_m[:, 0], np.zeros(len(r_eci_m))])
 
 
 def rtn_basis(r_eci_m: np.ndarray, v_eci_m_s: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -15,9 +15,12 @@ R_EARTH_M = 6378137.0  # WGS-84 equatorial radius
 class ReferenceOrbit:
     """Circular orbit of radius R; the chief's argument of latitude is n t (0 at t = 0).
 
-    n is the Keplerian rate of R unless ``chief_period_s`` sets the chief's period (a reading
-    of the paper, docs/CALIBRATION.md): then the frame turns at 2 pi / chief_period_s while a
-    satellite on the circle of radius R still moves at the Keplerian rate.
+    n is the natural rate of a satellite on the circle of radius R: the Keplerian rate, or
+    under zonal gravity the rate the field's mean pull allows (``zonal_rate_rad_s``, set by
+    the scenario, docs/FIDELITY.md), the plane then turning about the pole at
+    ``raan_rate_rad_s``. ``chief_period_s`` sets the chief's period apart from that (a reading
+    of the paper, docs/CALIBRATION.md): the frame turns at 2 pi / chief_period_s while a
+    satellite on the circle still moves at the natural rate.
     """
 
     altitude_m: float = 500e3
@@ -25,7 +28,9 @@ class ReferenceOrbit:
     earth_radius_m: float = R_EARTH_M
     inclination_rad: float = 0.0
     raan_rad: float = 0.0
-    chief_period_s: float = 0.0  # 0: Keplerian
+    chief_period_s: float = 0.0  # 0: the natural rate's
+    zonal_rate_rad_s: float = 0.0  # 0: no zonal field; else the circle's rate in its mean pull
+    raan_rate_rad_s: float = 0.0  # the node's drift (J2), 0 for a fixed plane
 
     @property
     def radius_m(self) -> float:
@@ -37,11 +42,16 @@ class ReferenceOrbit:
         return float(np.sqrt(self.mu_m3_s2 / self.radius_m**3))
 
     @property
+    def natural_rate_rad_s(self) -> float:
+        """The rate of a free satellite on the circle of radius R."""
+        return self.zonal_rate_rad_s or self.keplerian_rate_rad_s
+
+    @property
     def mean_motion_rad_s(self) -> float:
         """The chief's (and the frame's) rate n."""
         if self.chief_period_s > 0.0:
             return 2.0 * np.pi / self.chief_period_s
-        return self.keplerian_rate_rad_s
+        return self.natural_rate_rad_s
 
     @property
     def period_s(self) -> float:
@@ -49,7 +59,19 @@ class ReferenceOrbit:
 
     @cached_property
     def plane_to_eci(self) -> np.ndarray:
-        """Columns: ascending-node direction, in-plane normal to it, orbit normal (3, 3)."""
-        ci, si = np.cos(self.inclination_rad), np.sin(self.inclination_rad)
-        co, so = np.cos(self.raan_rad), np.sin(self.raan_rad)
-        return np.array([[co, -so * ci, so * si], [so, co * ci, -co * si], [0.0, si, ci]])
+        """Columns at t = 0: ascending-node direction, in-plane normal to it, orbit normal."""
+        return _plane_matrix(self.inclination_rad, np.asarray(self.raan_rad))
+
+    def plane_at(self, t_s) -> np.ndarray:
+        """plane_to_eci at time t_s: (3, 3), or (M, 3, 3) for an array of times."""
+        if self.raan_rate_rad_s == 0.0:
+            return self.plane_to_eci
+        return _plane_matrix(self.inclination_rad, self.raan_rad + self.raan_rate_rad_s * t_s)
+
+
+def _plane_matrix(inclination_rad: float, raan_rad) -> np.ndarray:
+    ci, si = np.cos(inclination_rad), np.sin(inclination_rad)
+    co, so = np.cos(raan_rad), np.sin(raan_rad)
+    zero, one = np.zeros_like(co), np.ones_like(co)
+    rows = [[co, -so * ci, so * si], [so, co * ci, -co * si], [zero, si * one, ci * one]]
+    return np.moveaxis(np.array(rows, dtype=float), (0, 1), (-2, -1))

@@ -49,15 +49,33 @@ class WorldSpec:
     # never the critical path, so one that failed to start cannot hold the run
     observer_grace_s: float = 10.0
     events: dict = field(default_factory=dict)  # plant.events.RunEvents as JSON
+    forces: dict = field(default_factory=dict)  # {"model": ForceModel, "craft": Spacecraft}
 
     def plant(self) -> Plant:
+        ref = ReferenceOrbit(**self.orbit)
         return ring_plant(
-            ReferenceOrbit(**self.orbit),
+            ref,
             self.dt_s,
             self.satellites,
             self.survivors,
             IntegratorSettings(**self.integrator),
+            self.perturbations(ref.mu_m3_s2),
         )
+
+    def perturbations(self, mu_m3_s2: float):
+        if not self.forces:
+            return None
+        # brahe is imported only here, by a plant that has forces beyond two-body
+        from plant.forces import ForceModel, Perturbations, Spacecraft
+
+        model = self.forces["model"]
+        model = ForceModel(**(model | {"forces": tuple(model["forces"])}))
+        craft = Spacecraft(**{k: tuple(v) for k, v in self.forces["craft"].items()})
+        if model.backend == "brahe":
+            from plant.forces_library import LibraryPerturbations
+
+            return LibraryPerturbations(model, craft, mu_m3_s2)
+        return Perturbations(model, craft, mu_m3_s2)
 
 
 @dataclass(frozen=True)

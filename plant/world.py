@@ -12,17 +12,22 @@ from plant.sensing import sensed_sets
 
 def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
     """(N, 6) ECI states at t = 0: satellite i at argument of latitude 2 pi i / N, on the
-    circular (Keplerian) orbit of radius R, whatever rate the chief's frame turns at."""
+    circular orbit of radius R at its natural rate (Keplerian, or in the zonal field's mean),
+    whatever rate the chief's frame turns at."""
     cyl = np.zeros((satellites, 6))
     cyl[:, 1] = 2.0 * np.pi * np.arange(satellites) / satellites
-    cyl[:, 4] = ref.keplerian_rate_rad_s - ref.mean_motion_rad_s  # 0 for a Keplerian chief
+    cyl[:, 4] = ref.natural_rate_rad_s - ref.mean_motion_rad_s  # 0 unless the chief's
+    # period is set apart from the orbit's (conventions.chief_period_s)
     return cylindrical_to_eci(cyl, 0.0, ref)
 
 
-def ring_plant(ref, dt_s, satellites, survivors, settings=DEFAULT_INTEGRATOR) -> Plant:
-    """The plant of a ring of ``satellites`` of which only ``survivors`` remain at t = 0."""
+def ring_plant(
+    ref, dt_s, satellites, survivors, settings=DEFAULT_INTEGRATOR, perturb=None
+) -> Plant:
+    """The plant of a ring of ``satellites`` of which only ``survivors`` remain at t = 0;
+    ``perturb``: plant.forces.perturbations(...) or None (two-body)."""
     state = ring_initial_state(satellites, ref)[list(survivors)]
-    return Plant(ref, dt_s, survivors, state, settings)
+    return Plant(ref, dt_s, survivors, state, settings, perturb)
 
 
 class Plant:
@@ -35,8 +40,9 @@ class Plant:
         ids,
         state_eci: np.ndarray,
         settings: IntegratorSettings = DEFAULT_INTEGRATOR,
+        perturb=None,
     ):
-        self.ref, self.dt_s, self.settings = ref, dt_s, settings
+        self.ref, self.dt_s, self.settings, self.perturb = ref, dt_s, settings, perturb
         self.ids = list(ids)
         self.state_eci = np.array(state_eci, dtype=float)
         self.step_index = 0
@@ -64,8 +70,10 @@ class Plant:
 
     def advance(self, accel_rtn_m_s2: np.ndarray) -> None:
         """Integrate dt_s with (M, 3) accelerations held in each satellite's RTN frame."""
+        extra = None if self.perturb is None else self.perturb.accel
         self.state_eci, nfev = propagate(
-            self.state_eci, self.dt_s, self.ref.mu_m3_s2, accel_rtn_m_s2, self.settings
-        )
+            self.state_eci, self.dt_s, self.ref.mu_m3_s2, accel_rtn_m_s2, self.settings,
+            extra, self.t_s,
+        )  # fmt: skip
         self.rhs_evaluations += nfev
         self.step_index += 1

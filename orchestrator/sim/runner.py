@@ -45,7 +45,16 @@ def world_spec(scenario: Scenario, observers=()) -> dict:
         "controller": Role.CENTRAL if scenario.controller.kind == CENTMPC else Role.AGENT,
         "observers": list(observers),
         "events": scenario.events().to_json(),
+        "forces": forces_spec(scenario),
     }
+
+
+def forces_spec(scenario: Scenario) -> dict:
+    """The plant's force model and the survivors' properties; {} for two-body alone."""
+    model = scenario.force_model()
+    if not model.perturbed:
+        return {}
+    return {"model": dataclasses.asdict(model), "craft": dataclasses.asdict(scenario.spacecraft())}
 
 
 def make_plant(scenario: Scenario) -> Plant:

@@ -20,8 +20,16 @@ from agents.params import MpcParams
 from agents.plans import STALE_PLANS
 from agents.protocol import AgentNodeConfig
 from messages.links import LOSS_MODELS, LinkFaults, gilbert_elliott_rates
+from orchestrator.sim.forces_config import (
+    ForceSettingError,
+    force_model,
+    spacecraft,
+    uses_zonal_chief,
+    validate_forces,
+)  # fmt: skip
 from plant.dynamics import IntegratorSettings
 from plant.events import Crash, RunEvents
+from plant.forces import ForceModel, Spacecraft, brahe_constants, zonal_chief_rates
 from plant.orbit import MU_EARTH_M3_S2, R_EARTH_M, ReferenceOrbit
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
@@ -81,6 +89,25 @@ class PlantConfig:
     method: str = "DOP853"
     rtol: float = 1e-10
     atol: float = 1e-6
+    # what acts besides the point mass (plant/forces.py, docs/FIDELITY.md): any of
+    # two-body, j2, zonal (J2..J<zonal_degree>), drag, srp, sun, moon
+    forces: list[str] = field(default_factory=lambda: ["two-body"])
+    zonal_degree: int = 6
+    density: str = "harris-priester"  # or "exponential" (the three exp_ fields)
+    exp_density_kg_m3: float = 6.967e-13
+    exp_base_altitude_m: float = 500e3
+    exp_scale_height_m: float = 63.822e3
+    shadow: str = "conical"  # or "cylindrical", "none"
+    epoch_utc: str = "2024-03-20T12:00:00Z"
+    chief: str = "auto"  # the virtual chief: "keplerian", "zonal", or auto (zonal with zonal terms)
+    backend: str = "numpy"  # or "brahe": the library per satellite (slow, the reference)
+    drag_area_m2: float = 1.0  # every satellite's mass is controller.mass_kg
+    drag_coefficient: float = 2.2
+    srp_area_m2: float = 1.0
+    reflectivity: float = 1.3
+    ballistic_spread: float = 0.0  # relative sigma of each drag area, drawn from ring.seed
+    # rows [sat, mass_kg, drag_area_m2, drag_coefficient, srp_area_m2, reflectivity]
+    spacecraft: list[list[float]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -127,13 +154,30 @@ class Scenario:
     # Derived views for the cores -------------------------------------------------------
     def reference_orbit(self) -> ReferenceOrbit:
         o = self.orbit
-        return ReferenceOrbit(
+        ref = ReferenceOrbit(
             altitude_m=o.altitude_m,
             mu_m3_s2=o.mu_m3_s2,
             earth_radius_m=o.earth_radius_m,
             inclination_rad=math.radians(o.inclination_deg),
             raan_rad=math.radians(o.raan_deg),
             chief_period_s=self.conventions.chief_period_s,
+        )
+        if not uses_zonal_chief(self.plant):
+            return ref
+        rate, raan_rate = zonal_chief_rates(
+            ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, self.force_model().degree,
+            brahe_constants(),
+        )  # fmt: skip
+        return dataclasses.replace(ref, zonal_rate_rad_s=rate, raan_rate_rad_s=raan_rate)
+
+    def force_model(self) -> ForceModel:
+        return force_model(self.plant)
+
+    def spacecraft(self) -> Spacecraft:
+        """The survivors' properties, in plant row order."""
+        r = self.ring
+        return spacecraft(
+            self.plant, self.controller.mass_kg, r.satellites, r.seed, self.survivor_ids()
         )
 
     def mpc_params(self) -> MpcParams:
@@ -315,6 +359,7 @@ LIMITS = {
     "run.steps": (1, 100_000),
     "plant.rtol": (1e-14, 1e-1),
     "plant.atol": (1e-14, 1e3),
+    "plant.exp_base_altitude_m": (0.0, 5e6),
     "faults.seed": (0, 2**63 - 1),
     "faults.link_burst_steps": (1.0, 1e6),
     "faults.link_burst_loss": (1e-6, 1.0),
@@ -375,6 +420,15 @@ def validate(s: Scenario) -> None:
     )
     _validate_faults(s.faults, r.satellites, s.run.steps)
     _validate_events(s)
+    try:
+        validate_forces(s.plant, r.satellites)
+    except ForceSettingError as exc:
+        raise ScenarioError(str(exc)) from None
+    _require(
+        not uses_zonal_chief(s.plant) or s.orbit.inclination_deg == 0.0,
+        "plant.chief: the zonal chief is defined for equatorial rings (orbit.inclination_deg "
+        '= 0); an inclined ring under j2/zonal needs chief = "keplerian" (docs/FIDELITY.md)',
+    )
     _validate_conventions(s)
     p = s.plant
     _require(
@@ -438,7 +492,8 @@ def _validate_conventions(s: Scenario) -> None:
         v.input_cost_from_step in (0, 1),
         f"conventions.input_cost_from_step: must be 0 or 1, got {v.input_cost_from_step!r}",
     )
-    kepler = 2.0 * math.pi / s.reference_orbit().keplerian_rate_rad_s
+    o = s.orbit
+    kepler = 2.0 * math.pi * math.sqrt((o.earth_radius_m + o.altitude_m) ** 3 / o.mu_m3_s2)
     lo, hi = 0.9 * kepler, 1.1 * kepler
     ok = v.chief_period_s == 0.0 or lo <= v.chief_period_s <= hi
     _require(
