@@ -25,7 +25,7 @@ import numpy as np
 
 FORCES = ("two-body", "j2", "zonal", "drag", "srp", "sun", "moon")
 DENSITY_MODELS = ("exponential", "harris-priester")
-SHADOW_MODELS = ("none", "cylindrical", "conical")
+SHADOW_MODELS = ("conical", "cylindrical", "off")  # off: SRP always in full sunlight
 BACKENDS = ("numpy", "brahe")
 MAX_ZONAL_DEGREE = 6
 
@@ -133,46 +133,51 @@ def brahe_constants() -> Constants:
 # The force formulas, each for arrays of satellites (r, v: (M, 3) ECI) --------------------
 
 
+def _legendre_tables(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients of P_n(s) and P_n'(s) in powers s^0..s^degree, one column per n = 2..degree
+    (Bonnet's recursion on the coefficient vectors, done once)."""
+    p = [np.eye(degree + 1)[0], np.eye(degree + 1)[1]]  # P_0 = 1, P_1 = s
+    for n in range(1, degree):
+        p.append(((2 * n + 1) * np.roll(p[n], 1) - n * p[n - 1]) / (n + 1))
+    power = np.arange(degree + 1)
+    dp = [np.append(q[1:] * power[1:], 0.0) for q in p]
+    return np.column_stack(p[2:]), np.column_stack(dp[2:])
+
+
+_LEGENDRE = {d: _legendre_tables(d) for d in range(2, MAX_ZONAL_DEGREE + 1)}
+
+
 def zonal_accel(r: np.ndarray, mu_m3_s2: float, degree: int, k: Constants) -> np.ndarray:
-    """The zonal terms J2..J<degree> (not the point mass), from the gradient of
-    -mu J_n R^n P_n(z / r) / r^(n + 1) with Legendre polynomials by recursion."""
+    """The zonal terms J2..J<degree> (not the point mass): the gradient of
+    -mu J_n R^n P_n(z / r) / r^(n + 1), all degrees at once as small matrix products."""
     r_norm = np.sqrt(np.einsum("ij,ij->i", r, r))
     s = r[:, 2] / r_norm
-    p_prev, p = np.ones_like(s), s  # P_0, P_1
-    dp_prev, dp = np.zeros_like(s), np.ones_like(s)  # P_0', P_1'
-    radial = np.zeros_like(s)
-    polar = np.zeros_like(s)
-    scale = mu_m3_s2 / r_norm**2
-    for n in range(1, degree):  # P_n -> P_{n+1}, by Bonnet's and the derivative recursion
-        p_prev, p, dp_prev, dp = (
-            p,
-            ((2 * n + 1) * s * p - n * p_prev) / (n + 1),
-            dp,
-            dp_prev + (2 * n + 1) * p,
-        )
-        m = n + 1
-        coef = scale * k.j[m - 2] * (k.r_earth_m / r_norm) ** m
-        radial += coef * ((m + 1) * p + s * dp)
-        polar -= coef * dp
+    p_table, dp_table = _LEGENDRE[degree]
+    powers = s[:, None] ** np.arange(degree + 1)
+    p, dp = powers @ p_table, powers @ dp_table  # (M, degree - 1): P_n(s), P_n'(s)
+    m = np.arange(2, degree + 1)
+    coef = (
+        (mu_m3_s2 / r_norm**2)[:, None]
+        * np.asarray(k.j[: degree - 1])
+        * ((k.r_earth_m / r_norm)[:, None] ** m)
+    )
+    radial = np.einsum("ij,ij->i", coef, (m + 1) * p + s[:, None] * dp)
     out = r * (radial / r_norm)[:, None]
-    out[:, 2] += polar
+    out[:, 2] -= np.einsum("ij,ij->i", coef, dp)
     return out
 
 
 def geodetic_height_m(r: np.ndarray, k: Constants) -> np.ndarray:
-    """Height above the WGS-84 ellipsoid, by fixed-point iteration (Montenbruck & Gill 5.85;
-    the error shrinks by e^2 ~ 0.007 per pass, so six passes reach round-off)."""
-    e2 = k.wgs84_f * (2.0 - k.wgs84_f)
-    rho2 = r[:, 0] ** 2 + r[:, 1] ** 2
-    z = r[:, 2]
-    dz = e2 * z
-    for _ in range(6):
-        zdz = z + dz
-        nh = np.sqrt(rho2 + zdz * zdz)
-        sin_phi = zdz / nh
-        n = k.wgs84_a_m / np.sqrt(1.0 - e2 * sin_phi * sin_phi)
-        dz = n * e2 * sin_phi
-    return nh - n
+    """Height above the WGS-84 ellipsoid by Bowring's formula (1976), one pass: 3e-9 m from
+    brahe's at 150..950 km (tests/test_forces.py)."""
+    a, f = k.wgs84_a_m, k.wgs84_f
+    b, e2 = a * (1.0 - f), f * (2.0 - f)
+    p, z = np.hypot(r[:, 0], r[:, 1]), r[:, 2]
+    beta = np.arctan2(z * a, p * b)  # the parametric latitude's first guess
+    phi = np.arctan2(z + (a * a - b * b) / b * np.sin(beta) ** 3, p - e2 * a * np.cos(beta) ** 3)
+    sin_phi, cos_phi = np.sin(phi), np.cos(phi)
+    n = a / np.sqrt(1.0 - e2 * sin_phi * sin_phi)
+    return p * cos_phi + z * sin_phi - a * a / n  # well conditioned at every latitude
 
 
 def harris_priester_density(r: np.ndarray, r_sun: np.ndarray, k: Constants) -> np.ndarray:
@@ -208,7 +213,7 @@ def drag_accel(r, v, density, ballistic_m2_kg, k: Constants) -> np.ndarray:
 
 def illumination(r: np.ndarray, r_sun: np.ndarray, shadow: str, k: Constants) -> np.ndarray:
     """Fraction of the Sun's disc seen (1 lit, 0 umbra), Earth the occulter."""
-    if shadow == "none":
+    if shadow == "off":
         return np.ones(len(r))
     if shadow == "cylindrical":
         e_sun = r_sun / np.linalg.norm(r_sun)
@@ -221,13 +226,15 @@ def illumination(r: np.ndarray, r_sun: np.ndarray, shadow: str, k: Constants) ->
     a = np.arcsin(k.r_sun_m / d_sun)  # the Sun's apparent radius
     b = np.arcsin(k.r_earth_m / r_norm)  # the Earth's
     c = np.arccos(np.clip(-np.einsum("ij,ij->i", r, to_sun) / (r_norm * d_sun), -1.0, 1.0))
-    partial = (np.abs(a - b) < c) & (c < a + b)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    lit = np.where(c >= a + b, 1.0, 0.0)
+    partial = np.flatnonzero((np.abs(a - b) < c) & (c < a + b))
+    if partial.size:  # the overlap of the two discs, for the few in the penumbra
+        a, b, c = a[partial], b[partial], c[partial]
         x = (c * c + a * a - b * b) / (2.0 * c)
         y = np.sqrt(a * a - x * x)
         area = a * a * np.arccos(x / a) + b * b * np.arccos((c - x) / b) - c * y
-        fraction = 1.0 - area / (np.pi * a * a)
-    return np.where(partial, fraction, np.where(c >= a + b, 1.0, 0.0))
+        lit[partial] = 1.0 - area / (np.pi * a * a)
+    return lit
 
 
 def srp_accel(r, r_sun, lit, cr_area_m2_kg, k: Constants) -> np.ndarray:

@@ -50,7 +50,7 @@ class LibraryPerturbations:
                 mass, area, cd = c.mass_kg[i], c.drag_area_m2[i], c.drag_coefficient[i]
                 out[i] += brahe.accel_drag(x_i, rho, mass, area, cd, self.eye)
             if "srp" in f:
-                lit = 1.0 if m.shadow == "none" else _SHADOW[m.shadow](r_i, r_sun)
+                lit = 1.0 if m.shadow == "off" else _SHADOW[m.shadow](r_i, r_sun)
                 out[i] += lit * brahe.accel_solar_radiation_pressure(
                     r_i, r_sun, c.mass_kg[i], c.reflectivity[i], c.srp_area_m2[i], self.k.p_sun_n_m2
                 )

@@ -102,6 +102,15 @@ def test_harris_priester_density_is_brahes_at_the_same_inputs(rng):
     assert np.all(harris_priester_density(outside, r_sun, K) == 0.0)
 
 
+def test_the_geodetic_height_is_brahes_to_a_micrometre(rng):
+    from plant.forces import geodetic_height_m
+
+    r, _ = random_leo(rng, 500)
+    r[:3] = [[0.0, 0.0, K.r_earth_m], [0.0, 0.0, -7e6], [7e6, 0.0, 0.0]]  # poles, equator
+    theirs = [brahe.position_ecef_to_geodetic(x, brahe.AngleFormat.RADIANS)[2] for x in r]
+    np.testing.assert_allclose(geodetic_height_m(r, K), theirs, rtol=0.0, atol=1e-6)
+
+
 def shadow_edge_states(r_sun: np.ndarray, count: int) -> np.ndarray:
     """Points behind the Earth whose distance from the Sun line sweeps across the umbra, the
     penumbra and full light (the cone edge lies a few km outside Earth's radius at LEO)."""

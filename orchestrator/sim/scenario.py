@@ -97,7 +97,7 @@ class PlantConfig:
     exp_density_kg_m3: float = 6.967e-13
     exp_base_altitude_m: float = 500e3
     exp_scale_height_m: float = 63.822e3
-    shadow: str = "conical"  # or "cylindrical", "none"
+    shadow: str = "conical"  # or "cylindrical", "off"
     epoch_utc: str = "2024-03-20T12:00:00Z"
     chief: str = "auto"  # the virtual chief: "keplerian", "zonal", or auto (zonal with zonal terms)
     backend: str = "numpy"  # or "brahe": the library per satellite (slow, the reference)
