@@ -31,6 +31,7 @@ class ReferenceOrbit:
     chief_period_s: float = 0.0  # 0: the natural rate's
     zonal_rate_rad_s: float = 0.0  # 0: no zonal field; else the circle's rate in its mean pull
     raan_rate_rad_s: float = 0.0  # the node's drift (J2), 0 for a fixed plane
+    mean_sma_m: float = 0.0  # > 0: the ring starts on this J2 mean orbit (plant/chief.py)
 
     @property
     def radius_m(self) -> float:

@@ -14,6 +14,13 @@ def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
     """(N, 6) ECI states at t = 0: satellite i at argument of latitude 2 pi i / N, on the
     circular orbit of radius R at its natural rate (Keplerian, or in the zonal field's mean),
     whatever rate the chief's frame turns at."""
+    if ref.mean_sma_m > 0.0:  # an inclined ring in the zonal field: its mean orbit
+        from plant.chief import mean_orbit_states
+
+        slots = 2.0 * np.pi * np.arange(satellites) / satellites
+        return mean_orbit_states(
+            ref.mean_sma_m, ref.inclination_rad, ref.raan_rad, slots, ref.mu_m3_s2
+        )
     cyl = np.zeros((satellites, 6))
     cyl[:, 1] = 2.0 * np.pi * np.arange(satellites) / satellites
     cyl[:, 4] = ref.natural_rate_rad_s - ref.mean_motion_rad_s  # 0 unless the chief's

@@ -4,7 +4,6 @@ states no one tuned, the whole plant against brahe's propagator, and the analyti
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import brahe
@@ -236,7 +235,7 @@ def test_the_zonal_chief_rate_is_schweighart_sedwicks_for_j2(inclination_deg):
 
 
 @pytest.mark.parametrize("forces", [["j2"], ["zonal"]])
-def test_a_free_satellite_stays_in_its_slot_with_the_zonal_chief(forces):
+def test_an_equatorial_ring_stays_in_its_slots_with_the_zonal_chief(forces):
     """Equatorial ring, no thrust, three orbits: on its chief's circle to the metre (J3 and J5
     push it off the equator by tens of metres); with a Keplerian chief it drifts by tens of km."""
     for chief, limit_m in (("auto", 1.0), ("keplerian", None)):
@@ -322,12 +321,58 @@ def test_a_bad_force_setting_is_refused_naming_it(plant, named):
     assert "\n" not in str(err.value)
 
 
-def test_the_zonal_chief_is_refused_off_the_equator_and_the_cli_says_so(tmp_path):
-    bad = tmp_path / "inclined.toml"
-    bad.write_text('[orbit]\ninclination_deg = 53.0\n[plant]\nforces = ["j2"]\n')
+def test_the_zonal_chief_with_a_chief_period_is_refused_and_the_cli_says_so(tmp_path):
+    bad = tmp_path / "both.toml"
+    bad.write_text('[plant]\nforces = ["j2"]\n[conventions]\nchief_period_s = 5680.0\n')
     out = tmp_path / "out"
-    assert_refused(ringmpc("run", "--scenario", str(bad), "--out", str(out)), "plant.chief", out)
-    ok = scenario_from_dict(
-        {"orbit": {"inclination_deg": 53.0}, "plant": {"forces": ["j2"], "chief": "keplerian"}}
+    assert_refused(
+        ringmpc("run", "--scenario", str(bad), "--out", str(out)),
+        "conventions.chief_period_s",
+        out,
     )
-    assert dataclasses.asdict(ok.reference_orbit())["raan_rate_rad_s"] == 0.0
+
+
+@pytest.mark.parametrize("inclination_deg", [53.0, 97.4])
+def test_an_inclined_ring_stays_near_its_slots_with_the_mean_orbit_chief(inclination_deg):
+    """Six orbits without thrust: the short-periodic J2 motion (about 1 km in radius, 2 km out
+    of plane at 53 deg) and the first-order map's slow drift stay within a few km; held to a
+    Keplerian circle instead, the same ring is hundreds of km off."""
+    spread = {}
+    for chief in ("auto", "keplerian"):
+        s = scenario_from_dict(
+            {
+                "plant": {"forces": ["j2"], "chief": chief},
+                "orbit": {"inclination_deg": inclination_deg},
+            }
+        ).replace("ring", satellites=8, deorbit=0)
+        plant = make_plant(s)
+        slots = 2 * np.pi * np.arange(8) / 8
+        along, radial = [], []
+        for _ in range(97):
+            c = plant.cylindrical()
+            along.append(np.angle(np.exp(1j * (c[:, 1] - slots))) * plant.ref.radius_m)
+            radial.append(c[:, 0])
+            plant.advance(np.zeros((8, 3)))
+        spread[chief] = np.abs(along).max()
+        if chief == "auto":
+            assert abs(np.mean(radial[:96])) < 20.0  # m: the mean orbit's mean radius is R
+    assert spread["auto"] < 5e3 and spread["keplerian"] > 100e3
+
+
+def test_the_mean_orbit_chief_turns_at_the_first_order_j2_rates():
+    from plant.chief import zonal_mean_chief
+
+    radius, inc = K.r_earth_m + 500e3, math.radians(53.0)
+    _, rate, node = zonal_mean_chief(radius, inc, K.gm_earth, 2)
+    rate_1, node_1 = zonal_chief_rates(radius, inc, K.gm_earth, 2, K)
+    assert rate == pytest.approx(rate_1, rel=1e-5) and node == pytest.approx(node_1, rel=0.01)
+
+
+def test_the_mean_orbit_start_is_symmetric_in_the_mean_anomaly():
+    """brahe 1.8 maps mean anomalies in (pi, 2 pi) to a node 0.3 deg off; ours wraps them."""
+    from plant.chief import mean_orbit_states
+
+    radius, inc = K.r_earth_m + 500e3, math.radians(53.0)
+    x = mean_orbit_states(radius, inc, 0.0, [0.785, 2 * math.pi - 0.785], K.gm_earth)
+    nodes = [math.atan2(h[0], -h[1]) for h in np.cross(x[:, :3], x[:, 3:])]
+    assert nodes[0] == pytest.approx(-nodes[1], abs=1e-9)  # the short-periodic node is odd in u

@@ -27,6 +27,7 @@ from orchestrator.sim.forces_config import (
     uses_zonal_chief,
     validate_forces,
 )  # fmt: skip
+from plant.chief import zonal_mean_chief
 from plant.dynamics import IntegratorSettings
 from plant.events import Crash, RunEvents
 from plant.forces import ForceModel, Spacecraft, brahe_constants, zonal_chief_rates
@@ -164,11 +165,18 @@ class Scenario:
         )
         if not uses_zonal_chief(self.plant):
             return ref
-        rate, raan_rate = zonal_chief_rates(
-            ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, self.force_model().degree,
-            brahe_constants(),
-        )  # fmt: skip
-        return dataclasses.replace(ref, zonal_rate_rad_s=rate, raan_rate_rad_s=raan_rate)
+        degree = self.force_model().degree
+        if ref.inclination_rad == 0.0:  # the equator: the zonal field's exact circular orbit
+            rate, raan_rate = zonal_chief_rates(
+                ref.radius_m, 0.0, ref.mu_m3_s2, degree, brahe_constants()
+            )
+            return dataclasses.replace(ref, zonal_rate_rad_s=rate, raan_rate_rad_s=raan_rate)
+        sma, rate, raan_rate = zonal_mean_chief(
+            ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, degree
+        )
+        return dataclasses.replace(
+            ref, zonal_rate_rad_s=rate, raan_rate_rad_s=raan_rate, mean_sma_m=sma
+        )
 
     def force_model(self) -> ForceModel:
         return force_model(self.plant)
@@ -425,9 +433,9 @@ def validate(s: Scenario) -> None:
     except ForceSettingError as exc:
         raise ScenarioError(str(exc)) from None
     _require(
-        not uses_zonal_chief(s.plant) or s.orbit.inclination_deg == 0.0,
-        "plant.chief: the zonal chief is defined for equatorial rings (orbit.inclination_deg "
-        '= 0); an inclined ring under j2/zonal needs chief = "keplerian" (docs/FIDELITY.md)',
+        not uses_zonal_chief(s.plant) or s.conventions.chief_period_s == 0.0,
+        "conventions.chief_period_s: must be 0 with the zonal chief (plant.chief), which "
+        "sets the chief's rate itself",
     )
     _validate_conventions(s)
     p = s.plant
