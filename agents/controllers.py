@@ -39,7 +39,8 @@ class PlanPredictor:
     """Predicted 6-state trajectory in SI from the QP's scaled inputs."""
 
     def __init__(self, params: MpcParams):
-        a6, b6 = discrete_hcw(params.radius_m, params.mean_motion_rad_s, params.dt_s)
+        p = params
+        a6, b6 = discrete_hcw(p.radius_m, p.mean_motion_rad_s, p.dt_s, p.radial_stiffness_s2)
         phi, gamma = prediction_matrices(a6, b6, params.horizon)
         in_plane_cols = np.arange(gamma.shape[1]).reshape(-1, INPUT_DIM)[:, :2].ravel()
         self.phi = phi

@@ -18,12 +18,18 @@ IN_PLANE = (RHO, THETA, RHO_DOT, THETA_DOT)  # the part the paper controls
 IN_PLANE_INPUTS = (0, 1)  # a_rho, a_t
 
 
-def continuous_hcw(radius_m: float, mean_motion_rad_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time (A, B), shapes (6, 6) and (6, 3), of x' = A x + B a."""
+def continuous_hcw(
+    radius_m: float, mean_motion_rad_s: float, radial_stiffness_s2: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A, B), shapes (6, 6) and (6, 3), of x' = A x + B a.
+
+    ``radial_stiffness_s2``: the coefficient of rho in rho'' (1/s^2); 0 is HCW's 3 n^2.
+    Schweighart and Sedwick's J2 model keeps HCW's form with (5 c^2 - 2) n_kep^2 there and the
+    frame's rate n c as n (agents/params.py)."""
     r, n = radius_m, mean_motion_rad_s
     a = np.zeros((STATE_DIM, STATE_DIM))
     a[RHO, RHO_DOT] = a[THETA, THETA_DOT] = a[Z, Z_DOT] = 1.0
-    a[RHO_DOT, RHO] = 3.0 * n * n
+    a[RHO_DOT, RHO] = radial_stiffness_s2 or 3.0 * n * n
     a[RHO_DOT, THETA_DOT] = 2.0 * r * n
     a[THETA_DOT, RHO_DOT] = -2.0 * n / r
     a[Z_DOT, Z] = -n * n
@@ -44,9 +50,11 @@ def zoh(a_c: np.ndarray, b_c: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.n
     return phi[:nx, :nx], phi[:nx, nx:]
 
 
-def discrete_hcw(radius_m: float, mean_motion_rad_s: float, dt_s: float):
+def discrete_hcw(
+    radius_m: float, mean_motion_rad_s: float, dt_s: float, radial_stiffness_s2: float = 0.0
+):
     """Discrete (A, B) with x(k+1) = A x(k) + B a(k), a held constant over dt_s."""
-    return zoh(*continuous_hcw(radius_m, mean_motion_rad_s), dt_s)
+    return zoh(*continuous_hcw(radius_m, mean_motion_rad_s, radial_stiffness_s2), dt_s)
 
 
 def prediction_matrices(a_d: np.ndarray, b_d: np.ndarray, horizon: int):

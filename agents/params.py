@@ -30,6 +30,7 @@ class MpcParams:
     rho_scale_m: float = 1000.0
     input_weight_scale: float = 1.0
     input_cost_from_step: int = 0
+    radial_stiffness_s2: float = 0.0  # rho's coefficient in rho'' (agents/model.py); 0: 3 n^2
 
     def __post_init__(self) -> None:
         positive = (

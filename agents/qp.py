@@ -58,7 +58,7 @@ class ScaledModel:
     def __init__(self, params: MpcParams):
         self.params = params
         n, length = params.mean_motion_rad_s, params.rho_scale_m
-        a6, b6 = discrete_hcw(params.radius_m, n, params.dt_s)
+        a6, b6 = discrete_hcw(params.radius_m, n, params.dt_s, params.radial_stiffness_s2)
         idx = np.array(IN_PLANE)
         a4, b4 = a6[np.ix_(idx, idx)], b6[np.ix_(idx, np.array(IN_PLANE_INPUTS))]
         self.scale = np.array([length, 1.0, length * n, n])  # SI = scale * scaled

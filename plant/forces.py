@@ -310,11 +310,21 @@ def zonal_chief_rates(
     (Schweighart & Sedwick's n sqrt(1 + s) for J2; the exact circular orbit at the equator);
     the node drifts at J2's first-order rate -3/2 n J2 (Re/R)^2 cos i. u is the argument of
     latitude, measured from the drifting node."""
-    u = np.linspace(0.0, 2.0 * np.pi, 72, endpoint=False)  # exact for degree <= 6 terms
+    ci = math.cos(inclination_rad)
+    n = math.sqrt(mu_m3_s2 / radius_m**3)
+    raan_rate = -1.5 * n * k.j[0] * (k.r_earth_m / radius_m) ** 2 * ci
+    pull = mean_radial_pull_s2(radius_m, inclination_rad, mu_m3_s2, degree, k)
+    return math.sqrt(pull) - raan_rate * ci, raan_rate
+
+
+def mean_radial_pull_s2(
+    radius_m: float, inclination_rad: float, mu_m3_s2: float, degree: int, k: Constants
+) -> float:
+    """-<g_r> / R in 1/s^2: the point mass and zonal terms' inward pull averaged over the
+    circle of radius R at that inclination (exact for degree <= 6 with 72 points)."""
+    u = np.linspace(0.0, 2.0 * np.pi, 72, endpoint=False)
     ci, si = math.cos(inclination_rad), math.sin(inclination_rad)
     r = radius_m * np.column_stack([np.cos(u), np.sin(u) * ci, np.sin(u) * si])
     pull = zonal_accel(r, mu_m3_s2, degree, k)
     g_r = -mu_m3_s2 / radius_m**2 + np.mean(np.einsum("ij,ij->i", pull, r)) / radius_m
-    n = math.sqrt(mu_m3_s2 / radius_m**3)
-    raan_rate = -1.5 * n * k.j[0] * (k.r_earth_m / radius_m) ** 2 * ci
-    return math.sqrt(-g_r / radius_m) - raan_rate * ci, raan_rate
+    return -g_r / radius_m

@@ -15,7 +15,8 @@ from agents.model import discrete_hcw
 def response(params, x0, horizon=None):
     """(free response (Np, 6), input response (Np, 6, 2 Np)) per unit v (fraction of u_max)."""
     np_ = horizon or params.horizon
-    a, b = discrete_hcw(params.radius_m, params.mean_motion_rad_s, params.dt_s)
+    p = params
+    a, b = discrete_hcw(p.radius_m, p.mean_motion_rad_s, p.dt_s, p.radial_stiffness_s2)
     b_in = b[:, :2] * params.u_max_m_s2
     free = np.zeros((np_, 6))
     forced = np.zeros((np_, 6, 2 * np_))

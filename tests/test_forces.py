@@ -376,3 +376,35 @@ def test_the_mean_orbit_start_is_symmetric_in_the_mean_anomaly():
     x = mean_orbit_states(radius, inc, 0.0, [0.785, 2 * math.pi - 0.785], K.gm_earth)
     nodes = [math.atan2(h[0], -h[1]) for h in np.cross(x[:, :3], x[:, 3:])]
     assert nodes[0] == pytest.approx(-nodes[1], abs=1e-9)  # the short-periodic node is odd in u
+
+
+def test_schweighart_sedwick_predicts_the_j2_plant_better_than_hcw():
+    """A satellite 300 m below its slot, swinging and drifting, free, on the equator under
+    J2..J6 (zonal chief): the model's one-orbit prediction against the plant's truth. HCW
+    misses J2's radial pull."""
+    from agents.model import discrete_hcw
+    from plant.frames import cylindrical_to_eci
+    from plant.world import Plant
+
+    errors = {}
+    for model in ("hcw", "schweighart-sedwick"):
+        s = scenario_from_dict({"plant": {"forces": ["zonal"]}, "controller": {"model": model}})
+        p, ref = s.mpc_params(), s.reference_orbit()
+        x0 = np.array([-300.0, 0.0, 0.0, 0.3, 0.0, 0.0])  # drifting and swinging
+        plant = Plant(ref, p.dt_s, [0], cylindrical_to_eci(x0[None, :], 0.0, ref), s.integrator(),
+                      make_plant(s).perturb)  # fmt: skip
+        a, _ = discrete_hcw(p.radius_m, p.mean_motion_rad_s, p.dt_s, p.radial_stiffness_s2)
+        x = x0.copy()
+        for _ in range(16):
+            plant.advance(np.zeros((1, 3)))
+            x = a @ x
+        truth = plant.cylindrical()[0]
+        errors[model] = (abs(x[0] - truth[0]), abs(x[1] - truth[1]) * ref.radius_m)
+    hcw, ss = errors["hcw"], errors["schweighart-sedwick"]
+    # measured: radial 0.44 vs 1.9 m (the rest is second order), along track 2.3 vs 56 m
+    assert ss[0] < hcw[0] / 3 and ss[1] < hcw[1] / 10, errors
+
+
+def test_schweighart_sedwick_is_hcw_without_zonal_terms():
+    plain = scenario_from_dict({"controller": {"model": "schweighart-sedwick"}})
+    assert plain.mpc_params() == Scenario().mpc_params()

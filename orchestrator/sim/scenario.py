@@ -30,10 +30,17 @@ from orchestrator.sim.forces_config import (
 from plant.chief import zonal_mean_chief
 from plant.dynamics import IntegratorSettings
 from plant.events import Crash, RunEvents
-from plant.forces import ForceModel, Spacecraft, brahe_constants, zonal_chief_rates
+from plant.forces import (
+    ForceModel,
+    Spacecraft,
+    brahe_constants,
+    mean_radial_pull_s2,
+    zonal_chief_rates,
+)  # fmt: skip
 from plant.orbit import MU_EARTH_M3_S2, R_EARTH_M, ReferenceOrbit
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
+MODELS = ("hcw", "schweighart-sedwick")
 
 
 class ScenarioError(ValueError):
@@ -78,6 +85,9 @@ class ControllerConfig:
     rho_scale_m: float = 1000.0
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
+    # the prediction model: "hcw" (the paper) or "schweighart-sedwick" (HCW's form with J2's
+    # mean radial pull, docs/FIDELITY.md); identical to HCW without zonal forces
+    model: str = "hcw"
 
 
 @dataclass(frozen=True)
@@ -169,8 +179,8 @@ class Scenario:
         if ref.inclination_rad == 0.0:  # the equator: the zonal field's exact circular orbit
             rate, raan_rate = zonal_chief_rates(
                 ref.radius_m, 0.0, ref.mu_m3_s2, degree, brahe_constants()
-            )
-            return dataclasses.replace(ref, zonal_rate_rad_s=rate, raan_rate_rad_s=raan_rate)
+            )  # the node means nothing here: the frame turns at the whole rate about the pole
+            return dataclasses.replace(ref, zonal_rate_rad_s=rate + raan_rate)
         sma, rate, raan_rate = zonal_mean_chief(
             ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, degree
         )
@@ -190,9 +200,12 @@ class Scenario:
 
     def mpc_params(self) -> MpcParams:
         c, ref = self.controller, self.reference_orbit()
+        # the frame's turn about the orbit normal: the chief's rate in its plane plus the
+        # plane's own turn (J2's node drift) projected on the normal
+        frame_rate = ref.mean_motion_rad_s + ref.raan_rate_rad_s * math.cos(ref.inclination_rad)
         return MpcParams(
             radius_m=ref.radius_m,
-            mean_motion_rad_s=ref.mean_motion_rad_s,
+            mean_motion_rad_s=frame_rate,
             dt_s=c.dt_s,
             horizon=c.horizon,
             u_max_m_s2=c.thrust_n / c.mass_kg,
@@ -203,7 +216,20 @@ class Scenario:
             rho_scale_m=c.rho_scale_m,
             input_weight_scale=self.input_weight_scale(),
             input_cost_from_step=self.conventions.input_cost_from_step,
+            radial_stiffness_s2=self.radial_stiffness_s2(),
         )
+
+    def radial_stiffness_s2(self) -> float:
+        """0 (HCW's 3 n^2) or Schweighart and Sedwick's (5 c^2 - 2) n^2, n the Keplerian rate
+        of R and (n c)^2 the zonal field's radial pull averaged over the circle, over R."""
+        degree = self.force_model().degree
+        if self.controller.model == "hcw" or degree == 0:
+            return 0.0
+        ref = self.reference_orbit()
+        pull = mean_radial_pull_s2(
+            ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, degree, brahe_constants()
+        )
+        return 5.0 * pull - 2.0 * ref.keplerian_rate_rad_s**2
 
     def input_weight_scale(self) -> float:
         """u_max in the unit alpha_u weighs the input in (conventions.input_weight_unit)."""
@@ -421,6 +447,10 @@ def validate(s: Scenario) -> None:
         r.satellites * s.run.steps <= MAX_SAT_STEPS,
         f"run.steps: ring.satellites x run.steps must be <= {MAX_SAT_STEPS:,}, got "
         f"{r.satellites} x {s.run.steps}",
+    )
+    _require(
+        c.model in MODELS,
+        f"controller.model: must be one of {', '.join(MODELS)}, got {c.model!r}",
     )
     _require(
         c.stale_plans in STALE_PLANS,
