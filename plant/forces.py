@@ -92,18 +92,21 @@ class Constants:
     hp_max_g_km3: np.ndarray = field(repr=False)
 
     @cached_property
-    def hp_min_slope(self) -> np.ndarray:
-        """1 / scale height (1/km) of each section of the minimum-density column (brahe's
-        ln(c[i+1] / c[i]) / (h[i] - h[i+1]))."""
-        return _hp_slope(self.hp_height_km, self.hp_min_g_km3)
+    def j_array(self) -> np.ndarray:
+        return np.asarray(self.j)
 
     @cached_property
-    def hp_max_slope(self) -> np.ndarray:
-        return _hp_slope(self.hp_height_km, self.hp_max_g_km3)
-
-
-def _hp_slope(height_km: np.ndarray, density: np.ndarray) -> np.ndarray:
-    return np.log(density[1:] / density[:-1]) / (height_km[:-1] - height_km[1:])
+    def hp_sections(self) -> np.ndarray:
+        """One row per height section i: h[i] km, ln c_min[i], ln c_max[i], and the inverse
+        scale heights (1/km) of both columns, brahe's ln(c[i+1] / c[i]) / (h[i] - h[i+1])."""
+        h = self.hp_height_km
+        cols = [h[:-1]]
+        cols += [np.log(c[:-1]) for c in (self.hp_min_g_km3, self.hp_max_g_km3)]
+        cols += [
+            np.log(c[1:] / c[:-1]) / (h[:-1] - h[1:])
+            for c in (self.hp_min_g_km3, self.hp_max_g_km3)
+        ]
+        return np.column_stack(cols)
 
 
 def brahe_constants() -> Constants:
@@ -133,37 +136,37 @@ def brahe_constants() -> Constants:
 # The force formulas, each for arrays of satellites (r, v: (M, 3) ECI) --------------------
 
 
-def _legendre_tables(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients of P_n(s) and P_n'(s) in powers s^0..s^degree, one column per n = 2..degree
-    (Bonnet's recursion on the coefficient vectors, done once)."""
+def _zonal_tables(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Polynomials in s = z / r, as coefficients of s^0..s^degree (rows), one column per
+    n = 2..degree: (n + 1) P_n(s) + s P_n'(s) (the radial factor) and P_n'(s) (the polar
+    one); Legendre's P_n by Bonnet's recursion on the coefficient vectors, done once."""
     p = [np.eye(degree + 1)[0], np.eye(degree + 1)[1]]  # P_0 = 1, P_1 = s
     for n in range(1, degree):
         p.append(((2 * n + 1) * np.roll(p[n], 1) - n * p[n - 1]) / (n + 1))
     power = np.arange(degree + 1)
-    dp = [np.append(q[1:] * power[1:], 0.0) for q in p]
-    return np.column_stack(p[2:]), np.column_stack(dp[2:])
+    dp = [np.append(q[1:] * power[1:], 0.0) for q in p]  # d/ds
+    radial = [(n + 1) * p[n] + np.roll(dp[n], 1) for n in range(2, degree + 1)]
+    return np.column_stack(radial), np.column_stack(dp[2:])
 
 
-_LEGENDRE = {d: _legendre_tables(d) for d in range(2, MAX_ZONAL_DEGREE + 1)}
+_ZONAL = {d: np.hstack(_zonal_tables(d)) for d in range(2, MAX_ZONAL_DEGREE + 1)}
+_POWERS = np.arange(MAX_ZONAL_DEGREE + 1)
 
 
 def zonal_accel(r: np.ndarray, mu_m3_s2: float, degree: int, k: Constants) -> np.ndarray:
     """The zonal terms J2..J<degree> (not the point mass): the gradient of
-    -mu J_n R^n P_n(z / r) / r^(n + 1), all degrees at once as small matrix products."""
-    r_norm = np.sqrt(np.einsum("ij,ij->i", r, r))
+    -mu J_n R^n P_n(z / r) / r^(n + 1), every degree at once,
+
+        a = mu / r^2 sum_n J_n (R / r)^n [((n + 1) P_n + s P_n') r_hat - P_n' z_hat]."""
+    r2 = np.einsum("ij,ij->i", r, r)
+    r_norm = np.sqrt(r2)
     s = r[:, 2] / r_norm
-    p_table, dp_table = _LEGENDRE[degree]
-    powers = s[:, None] ** np.arange(degree + 1)
-    p, dp = powers @ p_table, powers @ dp_table  # (M, degree - 1): P_n(s), P_n'(s)
-    m = np.arange(2, degree + 1)
-    coef = (
-        (mu_m3_s2 / r_norm**2)[:, None]
-        * np.asarray(k.j[: degree - 1])
-        * ((k.r_earth_m / r_norm)[:, None] ** m)
-    )
-    radial = np.einsum("ij,ij->i", coef, (m + 1) * p + s[:, None] * dp)
-    out = r * (radial / r_norm)[:, None]
-    out[:, 2] -= np.einsum("ij,ij->i", coef, dp)
+    terms = degree - 1
+    by_degree = (k.r_earth_m / r_norm)[:, None] ** _POWERS[2 : degree + 1] * k.j_array[:terms]
+    both = (s[:, None] ** _POWERS[: degree + 1]) @ _ZONAL[degree]  # (M, 2 terms)
+    both = np.einsum("imn,in->mi", both.reshape(-1, 2, terms), by_degree) * (mu_m3_s2 / r2)
+    out = r * (both[0] / r_norm)[:, None]
+    out[:, 2] -= both[1]
     return out
 
 
@@ -173,28 +176,36 @@ def geodetic_height_m(r: np.ndarray, k: Constants) -> np.ndarray:
     a, f = k.wgs84_a_m, k.wgs84_f
     b, e2 = a * (1.0 - f), f * (2.0 - f)
     p, z = np.hypot(r[:, 0], r[:, 1]), r[:, 2]
-    beta = np.arctan2(z * a, p * b)  # the parametric latitude's first guess
-    phi = np.arctan2(z + (a * a - b * b) / b * np.sin(beta) ** 3, p - e2 * a * np.cos(beta) ** 3)
-    sin_phi, cos_phi = np.sin(phi), np.cos(phi)
+    # the parametric latitude's first guess, tan(beta) = a z / (b p), and then the latitude,
+    # both as (sin, cos) pairs from their tangents' parts: no trigonometric call
+    hyp_b = np.hypot(a * z, b * p)
+    sin_b, cos_b = a * z / hyp_b, b * p / hyp_b
+    num = z + (a * a - b * b) / b * (sin_b * sin_b * sin_b)
+    den = p - e2 * a * (cos_b * cos_b * cos_b)
+    hyp = np.hypot(num, den)
+    sin_phi, cos_phi = num / hyp, den / hyp
     n = a / np.sqrt(1.0 - e2 * sin_phi * sin_phi)
     return p * cos_phi + z * sin_phi - a * a / n  # well conditioned at every latitude
 
 
-def harris_priester_density(r: np.ndarray, r_sun: np.ndarray, k: Constants) -> np.ndarray:
+def harris_priester_density(r: np.ndarray, r_sun: np.ndarray, k: Constants, r_norm=None):
     """Harris-Priester density in kg/m^3 (0 outside 100..1000 km), brahe's table and lag."""
     h_km = geodetic_height_m(r, k) / 1e3
-    hh, cmin, cmax = k.hp_height_km, k.hp_min_g_km3, k.hp_max_g_km3
-    i = np.clip(np.searchsorted(hh, h_km, side="right") - 1, 0, hh.size - 2)
+    hh = k.hp_height_km
+    i = np.searchsorted(hh, h_km, side="right") - 1
+    # (M, 5) rows: height, ln c_min, ln c_max, their inverse scale heights (np.clip and
+    # np.where cost 8 us each on 35 values, minimum / maximum and a mask 1 us)
+    section = k.hp_sections.take(np.minimum(np.maximum(i, 0), hh.size - 2), axis=0)
     ra, dec = math.atan2(r_sun[1], r_sun[0]), math.atan2(r_sun[2], math.hypot(*r_sun[:2]))
     lag = 0.523599  # the bulge's apex trails the Sun by 30 deg in right ascension (brahe's)
-    apex = np.array([math.cos(dec) * math.cos(ra + lag), math.cos(dec) * math.sin(ra + lag)])
-    apex = np.append(apex, math.sin(dec))
-    c_psi2 = 0.5 + 0.5 * (r @ apex) / np.sqrt(np.einsum("ij,ij->i", r, r))
-    below = hh[i] - h_km  # km, <= 0: the exponential interpolation within section i
-    d_min = cmin[i] * np.exp(below * k.hp_min_slope[i])
-    d_max = cmax[i] * np.exp(below * k.hp_max_slope[i])
-    density = (d_min + (d_max - d_min) * c_psi2**3) * 1e-12  # g/km^3 -> kg/m^3
-    return np.where((h_km > 100.0) & (h_km < 1000.0), density, 0.0)
+    cd = math.cos(dec)
+    apex = np.array([cd * math.cos(ra + lag), cd * math.sin(ra + lag), math.sin(dec)])
+    r_norm = np.sqrt(np.einsum("ij,ij->i", r, r)) if r_norm is None else r_norm
+    c_psi2 = 0.5 + 0.5 * (r @ apex) / r_norm
+    below = section[:, 0] - h_km  # km, <= 0: the exponential interpolation within the section
+    d_min, d_max = np.exp(section[:, 1:3] + below[:, None] * section[:, 3:5]).T
+    density = (d_min + (d_max - d_min) * (c_psi2 * c_psi2 * c_psi2)) * 1e-12  # g/km^3 -> kg/m^3
+    return density * ((h_km > 100.0) & (h_km < 1000.0))
 
 
 def exponential_density(r: np.ndarray, model: ForceModel, k: Constants) -> np.ndarray:
@@ -211,8 +222,9 @@ def drag_accel(r, v, density, ballistic_m2_kg, k: Constants) -> np.ndarray:
     return v_rel * (-0.5 * density * ballistic_m2_kg * speed)[:, None]
 
 
-def illumination(r: np.ndarray, r_sun: np.ndarray, shadow: str, k: Constants) -> np.ndarray:
-    """Fraction of the Sun's disc seen (1 lit, 0 umbra), Earth the occulter."""
+def illumination(r, r_sun, shadow: str, k: Constants, r_norm=None, from_sun=None, d_sun=None):
+    """Fraction of the Sun's disc seen (1 lit, 0 umbra), Earth the occulter; ``from_sun`` =
+    r - r_sun and its norm ``d_sun`` may be passed in (Perturbations shares them)."""
     if shadow == "off":
         return np.ones(len(r))
     if shadow == "cylindrical":
@@ -220,13 +232,14 @@ def illumination(r: np.ndarray, r_sun: np.ndarray, shadow: str, k: Constants) ->
         along = r @ e_sun
         across = np.linalg.norm(r - along[:, None] * e_sun, axis=1)
         return np.where((along >= 1.0) | (across > k.r_earth_m), 1.0, 0.0)
-    to_sun = r_sun - r
-    d_sun = np.sqrt(np.einsum("ij,ij->i", to_sun, to_sun))
-    r_norm = np.sqrt(np.einsum("ij,ij->i", r, r))
+    from_sun = r - r_sun if from_sun is None else from_sun
+    d_sun = np.sqrt(np.einsum("ij,ij->i", from_sun, from_sun)) if d_sun is None else d_sun
+    r_norm = np.sqrt(np.einsum("ij,ij->i", r, r)) if r_norm is None else r_norm
     a = np.arcsin(k.r_sun_m / d_sun)  # the Sun's apparent radius
     b = np.arcsin(k.r_earth_m / r_norm)  # the Earth's
-    c = np.arccos(np.clip(-np.einsum("ij,ij->i", r, to_sun) / (r_norm * d_sun), -1.0, 1.0))
-    lit = np.where(c >= a + b, 1.0, 0.0)
+    cos_c = np.einsum("ij,ij->i", r, from_sun) / (r_norm * d_sun)
+    c = np.arccos(np.minimum(np.maximum(cos_c, -1.0), 1.0))
+    lit = (c >= a + b).astype(float)
     partial = np.flatnonzero((np.abs(a - b) < c) & (c < a + b))
     if partial.size:  # the overlap of the two discs, for the few in the penumbra
         a, b, c = a[partial], b[partial], c[partial]
@@ -237,17 +250,19 @@ def illumination(r: np.ndarray, r_sun: np.ndarray, shadow: str, k: Constants) ->
     return lit
 
 
-def srp_accel(r, r_sun, lit, cr_area_m2_kg, k: Constants) -> np.ndarray:
-    """Cannonball solar pressure, scaled to the Sun's distance, times the lit fraction."""
-    d = r - r_sun
-    d3 = np.einsum("ij,ij->i", d, d) ** 1.5
+def srp_accel(r, r_sun, lit, cr_area_m2_kg, k: Constants, d=None, d3=None) -> np.ndarray:
+    """Cannonball solar pressure, scaled to the Sun's distance, times the lit fraction; d =
+    r - r_sun and |d|^3 may be passed in."""
+    d = r - r_sun if d is None else d
+    d3 = np.einsum("ij,ij->i", d, d) ** 1.5 if d3 is None else d3
     return d * (lit * cr_area_m2_kg * k.p_sun_n_m2 * k.au_m**2 / d3)[:, None]
 
 
-def third_body_accel(r: np.ndarray, r_body: np.ndarray, gm: float) -> np.ndarray:
-    """The body's pull on the satellite minus its pull on the Earth (the indirect term)."""
-    d = r - r_body
-    d3 = np.einsum("ij,ij->i", d, d) ** 1.5
+def third_body_accel(r, r_body, gm: float, d=None, d3=None) -> np.ndarray:
+    """The body's pull on the satellite minus its pull on the Earth (the indirect term); d =
+    r - r_body and |d|^3 may be passed in."""
+    d = r - r_body if d is None else d
+    d3 = np.einsum("ij,ij->i", d, d) ** 1.5 if d3 is None else d3
     return -gm * (d / d3[:, None] + r_body / np.linalg.norm(r_body) ** 3)
 
 
@@ -286,16 +301,29 @@ class Perturbations:
     def accel(self, t_s: float, r: np.ndarray, v: np.ndarray) -> np.ndarray:
         m, k = self.model, self.k
         out = zonal_accel(r, self.mu, m.degree, k) if m.degree else np.zeros_like(r)
-        needs_sun = self.srp or self.sun or (self.drag and m.density == "harris-priester")
-        epc = self.epoch + t_s if needs_sun or self.moon else None
-        r_sun = np.asarray(self._sun(epc)) if needs_sun else None
+        hp = self.drag and m.density == "harris-priester"
+        if not (self.srp or self.sun or self.moon or hp):
+            if self.drag:
+                out += drag_accel(r, v, exponential_density(r, m, k), self.ballistic_m2_kg, k)
+            return out
+        epc = self.epoch + t_s
+        r_sun = np.asarray(self._sun(epc))
+        r_norm = np.sqrt(np.einsum("ij,ij->i", r, r))
         if self.drag:
-            out += drag_accel(r, v, self.density(r, r_sun), self.ballistic_m2_kg, k)
+            rho = (
+                harris_priester_density(r, r_sun, k, r_norm) if hp else exponential_density(r, m, k)
+            )
+            out += drag_accel(r, v, rho, self.ballistic_m2_kg, k)
+        if self.srp or self.sun:  # one geometry for both: d = r - r_sun
+            d = r - r_sun
+            d2 = np.einsum("ij,ij->i", d, d)
+            d_norm = np.sqrt(d2)
+            d3 = d2 * d_norm
         if self.srp:
-            lit = illumination(r, r_sun, m.shadow, k)
-            out += srp_accel(r, r_sun, lit, self.cr_area_m2_kg, k)
+            lit = illumination(r, r_sun, m.shadow, k, r_norm, d, d_norm)
+            out += srp_accel(r, r_sun, lit, self.cr_area_m2_kg, k, d, d3)
         if self.sun:
-            out += third_body_accel(r, r_sun, k.gm_sun)
+            out += third_body_accel(r, r_sun, k.gm_sun, d, d3)
         if self.moon:
             out += third_body_accel(r, np.asarray(self._moon(epc)), k.gm_moon)
         return out

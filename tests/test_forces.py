@@ -175,14 +175,16 @@ def test_the_whole_plant_follows_brahes_propagator_over_one_orbit(inclination_de
     prop.propagate_to(epoch + period)
     theirs = np.asarray(prop.current_state())
     pert = Perturbations(forces, craft, K.gm_earth)
-    tight = IntegratorSettings("DOP853", 1e-12, 1e-8)
+    # tighter than the plant's default: the shadow's edges make SRP jump within seconds, and
+    # at 1e-12 / 1e-8 each integrator's step over them leaves a few cm
+    tight = IntegratorSettings("DOP853", 1e-13, 1e-9)
     ours, t_s = x0[None, :], 0.0
     for _ in range(16):  # sampling steps, as the plant takes them
         ours, _ = propagate(ours, period / 16, K.gm_earth, None, tight, pert.accel, t_s)
         t_s += period / 16
     kepler, _ = propagate(x0[None, :], period, K.gm_earth, None, tight)
     assert np.linalg.norm(kepler[0, :3] - theirs[:3]) > 10e3  # the forces moved it by km
-    assert np.linalg.norm(ours[0, :3] - theirs[:3]) < 0.05  # m (the shadow's edges)
+    assert np.linalg.norm(ours[0, :3] - theirs[:3]) < 0.02  # m; measured 2 and 6 mm
     assert np.linalg.norm(ours[0, 3:] - theirs[3:]) < 5e-5  # m/s
 
 

@@ -1,0 +1,96 @@
+"""Benchmark: the plant's cost per step with each force set (issue 17), side by side in one
+run, on the paper's ring (35 survivors of 40) and on a big ring.
+
+For each force set it builds the plant of the scenario and advances it ``--steps`` sampling
+periods with the same seeded thrust (a stand-in for the controllers, so only the plant is
+timed), with the vectorized forces and, for the all-forces set, with brahe called per
+satellite (``[plant] backend = "brahe"``). It reports the wall per step, the right-hand-side
+evaluations per step and the cost per evaluation and satellite, and the ratio to the two-body
+plant. Prints JSON.
+
+    python benchmarks/bench_plant_forces.py [--steps 400] [--big 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import emit  # noqa: E402
+
+from orchestrator.sim.runner import make_plant  # noqa: E402
+from orchestrator.sim.scenario import scenario_from_dict  # noqa: E402
+
+EVERY = ["two-body", "zonal", "drag", "srp", "sun", "moon"]
+SETS = {
+    "two-body": ["two-body"],
+    "j2": ["two-body", "j2"],
+    "zonal J2..J6": ["two-body", "zonal"],
+    "drag (Harris-Priester)": ["two-body", "drag"],
+    "srp (conical shadow)": ["two-body", "srp"],
+    "sun + moon": ["two-body", "sun", "moon"],
+    "every force": EVERY,
+}
+
+
+def time_plant(forces, steps: int, satellites: int, backend: str = "numpy") -> dict:
+    ring = {"satellites": satellites, "deorbit": satellites // 8}
+    s = scenario_from_dict({"plant": {"forces": forces, "backend": backend}, "ring": ring})
+    plant = make_plant(s)
+    thrust = np.random.default_rng(7).uniform(-1e-4, 1e-4, (steps, len(plant.ids), 3))
+    plant.advance(thrust[0])  # first call: imports, caches
+    start, evals = time.perf_counter(), plant.rhs_evaluations
+    for k in range(1, steps):
+        plant.advance(thrust[k])
+    wall = time.perf_counter() - start
+    evals = plant.rhs_evaluations - evals
+    return {
+        "satellites": len(plant.ids),
+        "wall_s": wall,
+        "ms_per_step": wall / (steps - 1) * 1e3,
+        "rhs_per_step": evals / (steps - 1),
+        "us_per_rhs_and_satellite": wall / evals / len(plant.ids) * 1e6,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--big", type=int, default=1000, help="satellites of the big ring")
+    ap.add_argument("--brahe-steps", type=int, default=40, help="steps of the brahe backend")
+    args = ap.parse_args()
+    rows = {name: time_plant(f, args.steps, 40) for name, f in SETS.items()}
+    base = rows["two-body"]["ms_per_step"]
+    for row in rows.values():
+        row["vs_two_body"] = row["ms_per_step"] / base
+    library = time_plant(EVERY, args.brahe_steps, 40, backend="brahe")
+    library["vs_two_body"] = library["ms_per_step"] / base
+    library["vs_vectorized"] = library["ms_per_step"] / rows["every force"]["ms_per_step"]
+    big_steps = max(args.steps // 10, 5)
+    big = {
+        name: time_plant(SETS[name], big_steps, args.big) for name in ("two-body", "every force")
+    }
+    big["every force"]["vs_two_body"] = (
+        big["every force"]["ms_per_step"] / big["two-body"]["ms_per_step"]
+    )
+    per_sat = {
+        n: r["us_per_rhs_and_satellite"]
+        for n, r in (("40", rows["every force"]), (str(args.big), big["every force"]))
+    }
+    emit({
+        "benchmark": "plant_forces",
+        "steps": args.steps,
+        "paper_ring": rows,
+        "every_force_with_brahe_per_satellite": library,
+        "big_ring": big,
+        "every_force_us_per_rhs_and_satellite": per_sat,
+    })  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
