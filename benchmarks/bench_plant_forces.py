@@ -8,7 +8,7 @@ satellite (``[plant] backend = "brahe"``). It reports the wall per step, the rig
 evaluations per step and the cost per evaluation and satellite, and the ratio to the two-body
 plant. Prints JSON.
 
-    python benchmarks/bench_plant_forces.py [--steps 400] [--big 1000]
+    python benchmarks/bench_plant_forces.py [--steps 400] [--big 1000] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -38,7 +38,13 @@ SETS = {
 }
 
 
-def time_plant(forces, steps: int, satellites: int, backend: str = "numpy") -> dict:
+def time_plant(forces, steps, satellites, backend="numpy", repeats=1) -> dict:
+    """The fastest of ``repeats`` timings (the machine's noise only ever adds time)."""
+    runs = [_time_plant(forces, steps, satellites, backend) for _ in range(repeats)]
+    return min(runs, key=lambda row: row["ms_per_step"]) | {"repeats": repeats}
+
+
+def _time_plant(forces, steps: int, satellites: int, backend: str) -> dict:
     ring = {"satellites": satellites, "deorbit": satellites // 8}
     s = scenario_from_dict({"plant": {"forces": forces, "backend": backend}, "ring": ring})
     plant = make_plant(s)
@@ -63,8 +69,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--big", type=int, default=1000, help="satellites of the big ring")
     ap.add_argument("--brahe-steps", type=int, default=40, help="steps of the brahe backend")
+    ap.add_argument("--repeats", type=int, default=3, help="timings per case; the fastest kept")
     args = ap.parse_args()
-    rows = {name: time_plant(f, args.steps, 40) for name, f in SETS.items()}
+    rows = {name: time_plant(f, args.steps, 40, repeats=args.repeats) for name, f in SETS.items()}
     base = rows["two-body"]["ms_per_step"]
     for row in rows.values():
         row["vs_two_body"] = row["ms_per_step"] / base

@@ -56,12 +56,22 @@ def two_body_rhs(mu_m3_s2: float, accel_rtn_m_s2: np.ndarray | None, perturb=Non
         coef_r = coef_r + a_r / r_norm - along * rv
         out[:, 3:] = r * coef_r[:, None] + v * (along * r2)[:, None]
         if a_n is not None:
-            out[:, 3:] += np.cross(r, v) * (a_n / h_norm)[:, None]
+            out[:, 3:] += _cross(r, v) * (a_n / h_norm)[:, None]
         if perturb is not None:
             out[:, 3:] += perturb(t0_s + t, r, v)
         return out.ravel()
 
     return rhs
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b for (M, 3) arrays, the same products in the same order as np.cross,
+    whose axis handling costs ~50 us a call on 35 rows (more than the rest of the RHS)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 def propagate(

@@ -6,8 +6,9 @@ tests/test_forces.py): the zonal coefficients and their radius, the Harris-Pries
 the Sun and Moon ephemerides (called once per evaluation, for all satellites). What is ours is
 the vectorization: brahe's functions take one satellite per call, which costs about 15 us per
 satellite and evaluation with every force on (benchmarks/bench_plant_forces.py), so the same
-formulas are written here once for arrays. ``backend = "brahe"`` (plant/forces_library.py)
-calls the library per satellite instead.
+formulas are compiled once, as one loop over the satellites, in plant/force_kernels.py
+(Numba). ``backend = "brahe"`` (plant/forces_library.py) calls the library per satellite
+instead.
 
 Frame: ECI with its z axis taken as Earth's pole (brahe's EARTH_ROTATION_ONLY model): the
 zonal field, the atmosphere's rotation and the diurnal bulge are axially symmetric, so no
@@ -133,137 +134,44 @@ def brahe_constants() -> Constants:
     )
 
 
-# The force formulas, each for arrays of satellites (r, v: (M, 3) ECI) --------------------
+# The force formulas, for arrays of satellites (r: (M, 3) ECI): plant/force_kernels.py ------
 
 
-def _zonal_tables(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Polynomials in s = z / r, as coefficients of s^0..s^degree (rows), one column per
-    n = 2..degree: (n + 1) P_n(s) + s P_n'(s) (the radial factor) and P_n'(s) (the polar
-    one); Legendre's P_n by Bonnet's recursion on the coefficient vectors, done once."""
-    p = [np.eye(degree + 1)[0], np.eye(degree + 1)[1]]  # P_0 = 1, P_1 = s
-    for n in range(1, degree):
-        p.append(((2 * n + 1) * np.roll(p[n], 1) - n * p[n - 1]) / (n + 1))
-    power = np.arange(degree + 1)
-    dp = [np.append(q[1:] * power[1:], 0.0) for q in p]  # d/ds
-    radial = [(n + 1) * p[n] + np.roll(dp[n], 1) for n in range(2, degree + 1)]
-    return np.column_stack(radial), np.column_stack(dp[2:])
+def _kernels():
+    from plant import force_kernels  # Numba: only perturbed plants pay its import
 
-
-_ZONAL = {d: np.hstack(_zonal_tables(d)) for d in range(2, MAX_ZONAL_DEGREE + 1)}
-_POWERS = np.arange(MAX_ZONAL_DEGREE + 1)
+    return force_kernels
 
 
 def zonal_accel(r: np.ndarray, mu_m3_s2: float, degree: int, k: Constants) -> np.ndarray:
-    """The zonal terms J2..J<degree> (not the point mass): the gradient of
-    -mu J_n R^n P_n(z / r) / r^(n + 1), every degree at once,
-
-        a = mu / r^2 sum_n J_n (R / r)^n [((n + 1) P_n + s P_n') r_hat - P_n' z_hat]."""
-    r2 = np.einsum("ij,ij->i", r, r)
-    r_norm = np.sqrt(r2)
-    s = r[:, 2] / r_norm
-    terms = degree - 1
-    by_degree = (k.r_earth_m / r_norm)[:, None] ** _POWERS[2 : degree + 1] * k.j_array[:terms]
-    both = (s[:, None] ** _POWERS[: degree + 1]) @ _ZONAL[degree]  # (M, 2 terms)
-    both = np.einsum("imn,in->mi", both.reshape(-1, 2, terms), by_degree) * (mu_m3_s2 / r2)
-    out = r * (both[0] / r_norm)[:, None]
-    out[:, 2] -= both[1]
-    return out
+    """The zonal terms J2..J<degree> (not the point mass), (M, 3) m/s^2."""
+    fk = _kernels()
+    r = np.ascontiguousarray(r, dtype=float)
+    return fk.zonal_rows(r, float(mu_m3_s2), int(degree), k.r_earth_m, k.j_array)
 
 
 def geodetic_height_m(r: np.ndarray, k: Constants) -> np.ndarray:
-    """Height above the WGS-84 ellipsoid by Bowring's formula (1976), one pass: 3e-9 m from
-    brahe's at 150..950 km (tests/test_forces.py)."""
-    a, f = k.wgs84_a_m, k.wgs84_f
-    b, e2 = a * (1.0 - f), f * (2.0 - f)
-    p, z = np.hypot(r[:, 0], r[:, 1]), r[:, 2]
-    # the parametric latitude's first guess, tan(beta) = a z / (b p), and then the latitude,
-    # both as (sin, cos) pairs from their tangents' parts: no trigonometric call
-    hyp_b = np.hypot(a * z, b * p)
-    sin_b, cos_b = a * z / hyp_b, b * p / hyp_b
-    num = z + (a * a - b * b) / b * (sin_b * sin_b * sin_b)
-    den = p - e2 * a * (cos_b * cos_b * cos_b)
-    hyp = np.hypot(num, den)
-    sin_phi, cos_phi = num / hyp, den / hyp
-    n = a / np.sqrt(1.0 - e2 * sin_phi * sin_phi)
-    return p * cos_phi + z * sin_phi - a * a / n  # well conditioned at every latitude
+    """Height above the WGS-84 ellipsoid by Bowring's formula: 3e-9 m from brahe's at
+    150..950 km (tests/test_forces.py)."""
+    fk = _kernels()
+    return fk.geodetic_height_rows(np.ascontiguousarray(r, dtype=float), k.wgs84_a_m, k.wgs84_f)
 
 
-def harris_priester_density(r: np.ndarray, r_sun: np.ndarray, k: Constants, r_norm=None):
+def harris_priester_density(r: np.ndarray, r_sun: np.ndarray, k: Constants) -> np.ndarray:
     """Harris-Priester density in kg/m^3 (0 outside 100..1000 km), brahe's table and lag."""
-    h_km = geodetic_height_m(r, k) / 1e3
-    hh = k.hp_height_km
-    i = np.searchsorted(hh, h_km, side="right") - 1
-    # (M, 5) rows: height, ln c_min, ln c_max, their inverse scale heights (np.clip and
-    # np.where cost 8 us each on 35 values, minimum / maximum and a mask 1 us)
-    section = k.hp_sections.take(np.minimum(np.maximum(i, 0), hh.size - 2), axis=0)
-    ra, dec = math.atan2(r_sun[1], r_sun[0]), math.atan2(r_sun[2], math.hypot(*r_sun[:2]))
-    lag = 0.523599  # the bulge's apex trails the Sun by 30 deg in right ascension (brahe's)
-    cd = math.cos(dec)
-    apex = np.array([cd * math.cos(ra + lag), cd * math.sin(ra + lag), math.sin(dec)])
-    r_norm = np.sqrt(np.einsum("ij,ij->i", r, r)) if r_norm is None else r_norm
-    c_psi2 = 0.5 + 0.5 * (r @ apex) / r_norm
-    below = section[:, 0] - h_km  # km, <= 0: the exponential interpolation within the section
-    d_min, d_max = np.exp(section[:, 1:3] + below[:, None] * section[:, 3:5]).T
-    density = (d_min + (d_max - d_min) * (c_psi2 * c_psi2 * c_psi2)) * 1e-12  # g/km^3 -> kg/m^3
-    return density * ((h_km > 100.0) & (h_km < 1000.0))
+    fk = _kernels()
+    r = np.ascontiguousarray(r, dtype=float)
+    apex = fk.bulge_apex(np.asarray(r_sun, dtype=float))
+    c = fk.pack_constants(k, k.gm_earth)
+    return fk.harris_priester_rows(r, apex, c, k.hp_height_km, k.hp_sections)
 
 
-def exponential_density(r: np.ndarray, model: ForceModel, k: Constants) -> np.ndarray:
-    h = np.sqrt(np.einsum("ij,ij->i", r, r)) - k.r_earth_m
-    above_base_m = h - model.exp_base_altitude_m
-    return model.exp_density_kg_m3 * np.exp(-above_base_m / model.exp_scale_height_m)
-
-
-def drag_accel(r, v, density, ballistic_m2_kg, k: Constants) -> np.ndarray:
-    """-1/2 rho Cd A/m |v_rel| v_rel, the air turning with the Earth; ``ballistic`` = Cd A/m."""
-    w = k.omega_earth_rad_s
-    v_rel = v + w * np.column_stack([r[:, 1], -r[:, 0], np.zeros(len(r))])
-    speed = np.sqrt(np.einsum("ij,ij->i", v_rel, v_rel))
-    return v_rel * (-0.5 * density * ballistic_m2_kg * speed)[:, None]
-
-
-def illumination(r, r_sun, shadow: str, k: Constants, r_norm=None, from_sun=None, d_sun=None):
-    """Fraction of the Sun's disc seen (1 lit, 0 umbra), Earth the occulter; ``from_sun`` =
-    r - r_sun and its norm ``d_sun`` may be passed in (Perturbations shares them)."""
-    if shadow == "off":
-        return np.ones(len(r))
-    if shadow == "cylindrical":
-        e_sun = r_sun / np.linalg.norm(r_sun)
-        along = r @ e_sun
-        across = np.linalg.norm(r - along[:, None] * e_sun, axis=1)
-        return np.where((along >= 1.0) | (across > k.r_earth_m), 1.0, 0.0)
-    from_sun = r - r_sun if from_sun is None else from_sun
-    d_sun = np.sqrt(np.einsum("ij,ij->i", from_sun, from_sun)) if d_sun is None else d_sun
-    r_norm = np.sqrt(np.einsum("ij,ij->i", r, r)) if r_norm is None else r_norm
-    a = np.arcsin(k.r_sun_m / d_sun)  # the Sun's apparent radius
-    b = np.arcsin(k.r_earth_m / r_norm)  # the Earth's
-    cos_c = np.einsum("ij,ij->i", r, from_sun) / (r_norm * d_sun)
-    c = np.arccos(np.minimum(np.maximum(cos_c, -1.0), 1.0))
-    lit = (c >= a + b).astype(float)
-    partial = np.flatnonzero((np.abs(a - b) < c) & (c < a + b))
-    if partial.size:  # the overlap of the two discs, for the few in the penumbra
-        a, b, c = a[partial], b[partial], c[partial]
-        x = (c * c + a * a - b * b) / (2.0 * c)
-        y = np.sqrt(a * a - x * x)
-        area = a * a * np.arccos(x / a) + b * b * np.arccos((c - x) / b) - c * y
-        lit[partial] = 1.0 - area / (np.pi * a * a)
-    return lit
-
-
-def srp_accel(r, r_sun, lit, cr_area_m2_kg, k: Constants, d=None, d3=None) -> np.ndarray:
-    """Cannonball solar pressure, scaled to the Sun's distance, times the lit fraction; d =
-    r - r_sun and |d|^3 may be passed in."""
-    d = r - r_sun if d is None else d
-    d3 = np.einsum("ij,ij->i", d, d) ** 1.5 if d3 is None else d3
-    return d * (lit * cr_area_m2_kg * k.p_sun_n_m2 * k.au_m**2 / d3)[:, None]
-
-
-def third_body_accel(r, r_body, gm: float, d=None, d3=None) -> np.ndarray:
-    """The body's pull on the satellite minus its pull on the Earth (the indirect term); d =
-    r - r_body and |d|^3 may be passed in."""
-    d = r - r_body if d is None else d
-    d3 = np.einsum("ij,ij->i", d, d) ** 1.5 if d3 is None else d3
-    return -gm * (d / d3[:, None] + r_body / np.linalg.norm(r_body) ** 3)
+def illumination(r: np.ndarray, r_sun: np.ndarray, shadow: str, k: Constants) -> np.ndarray:
+    """Fraction of the Sun's disc seen (1 lit, 0 umbra), the Earth the occulter."""
+    fk = _kernels()
+    r = np.ascontiguousarray(r, dtype=float)
+    c = fk.pack_constants(k, k.gm_earth)
+    return fk.illumination_rows(r, np.asarray(r_sun, dtype=float), fk.SHADOW_CODE[shadow], c)
 
 
 # All of them, for the plant --------------------------------------------------------------
@@ -280,8 +188,13 @@ class Perturbations:
         self.epoch = brahe.Epoch(model.epoch_utc)
         self._sun, self._moon = brahe.sun_position, brahe.moon_position
         f = model.forces
-        self.drag, self.srp = "drag" in f, "srp" in f
-        self.sun, self.moon = "sun" in f, "moon" in f
+        fk = self._fk = _kernels()
+        self._c = fk.pack_constants(self.k, mu_m3_s2, model)
+        self._density = fk.DENSITY_CODE[model.density] if "drag" in f else 0
+        self._shadow = fk.SHADOW_CODE[model.shadow]
+        self.srp, self.sun, self.moon = "srp" in f, "sun" in f, "moon" in f
+        self._needs_sun = self.srp or self.sun or self._density == 2
+        self._no_body = np.zeros(3)
 
     @cached_property
     def ballistic_m2_kg(self) -> np.ndarray:
@@ -293,39 +206,23 @@ class Perturbations:
         c = self.craft
         return c.column("reflectivity") * c.column("srp_area_m2") / c.column("mass_kg")
 
-    def density(self, r: np.ndarray, r_sun: np.ndarray | None) -> np.ndarray:
-        if self.model.density == "exponential":
-            return exponential_density(r, self.model, self.k)
-        return harris_priester_density(r, r_sun, self.k)
-
     def accel(self, t_s: float, r: np.ndarray, v: np.ndarray) -> np.ndarray:
-        m, k = self.model, self.k
-        out = zonal_accel(r, self.mu, m.degree, k) if m.degree else np.zeros_like(r)
-        hp = self.drag and m.density == "harris-priester"
-        if not (self.srp or self.sun or self.moon or hp):
-            if self.drag:
-                out += drag_accel(r, v, exponential_density(r, m, k), self.ballistic_m2_kg, k)
-            return out
-        epc = self.epoch + t_s
-        r_sun = np.asarray(self._sun(epc))
-        r_norm = np.sqrt(np.einsum("ij,ij->i", r, r))
-        if self.drag:
-            rho = (
-                harris_priester_density(r, r_sun, k, r_norm) if hp else exponential_density(r, m, k)
-            )
-            out += drag_accel(r, v, rho, self.ballistic_m2_kg, k)
-        if self.srp or self.sun:  # one geometry for both: d = r - r_sun
-            d = r - r_sun
-            d2 = np.einsum("ij,ij->i", d, d)
-            d_norm = np.sqrt(d2)
-            d3 = d2 * d_norm
-        if self.srp:
-            lit = illumination(r, r_sun, m.shadow, k, r_norm, d, d_norm)
-            out += srp_accel(r, r_sun, lit, self.cr_area_m2_kg, k, d, d3)
-        if self.sun:
-            out += third_body_accel(r, r_sun, k.gm_sun, d, d3)
-        if self.moon:
-            out += third_body_accel(r, np.asarray(self._moon(epc)), k.gm_moon)
+        k, fk = self.k, self._fk
+        r_sun = r_moon = apex = self._no_body
+        if self._needs_sun or self.moon:
+            epc = self.epoch + t_s
+            if self._needs_sun:
+                r_sun = np.asarray(self._sun(epc))
+                if self._density == 2:
+                    apex = fk.bulge_apex(r_sun)
+            if self.moon:
+                r_moon = np.asarray(self._moon(epc))
+        out = np.zeros_like(r)
+        fk.accel_all(
+            np.ascontiguousarray(r), np.ascontiguousarray(v), out, self._c, self.model.degree,
+            k.j_array, self._density, k.hp_height_km, k.hp_sections, apex, self.ballistic_m2_kg,
+            self.srp, self._shadow, self.cr_area_m2_kg, self.sun, self.moon, r_sun, r_moon,
+        )  # fmt: skip
         return out
 
 

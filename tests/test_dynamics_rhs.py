@@ -23,3 +23,10 @@ def test_fast_rhs_equals_gravity_plus_thrust_rotated_from_rtn(rng):
     np.testing.assert_allclose(got[:, 3:], gravity + rtn_to_eci(accel, r, v), rtol=0, atol=1e-13)
     coast = two_body_rhs(ref.mu_m3_s2, None)(0.0, x.ravel()).reshape(-1, 6)
     np.testing.assert_allclose(coast[:, 3:], gravity, rtol=1e-15)
+
+
+def test_the_rhs_cross_product_is_numpys_bit_for_bit(rng):
+    from plant.dynamics import _cross
+
+    a, b = rng.normal(size=(200, 3)) * 7e6, rng.normal(size=(200, 3)) * 7e3
+    np.testing.assert_array_equal(_cross(a, b), np.cross(a, b))

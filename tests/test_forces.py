@@ -146,7 +146,9 @@ def brahe_propagator(x0, craft_row, forces: ForceModel):
         drag=brahe.DragConfiguration(model=drag_model, area=index(1), cd=index(2)),
         srp=brahe.SolarRadiationPressureConfiguration(
             area=index(3), cr=index(4), eclipse_model=brahe.EclipseModel.CONICAL
-        ),
+        )
+        if "srp" in forces.forces
+        else None,
         third_body=[
             brahe.ThirdBodyConfiguration(brahe.ThirdBody.SUN, ephemeris_source=low),
             brahe.ThirdBodyConfiguration(brahe.ThirdBody.MOON, ephemeris_source=low),
@@ -163,8 +165,19 @@ def brahe_propagator(x0, craft_row, forces: ForceModel):
 
 
 @pytest.mark.parametrize("inclination_deg", [28.5, 97.4])
-def test_the_whole_plant_follows_brahes_propagator_over_one_orbit(inclination_deg):
-    forces = ForceModel(forces=ALL, epoch_utc=EPOCH)
+@pytest.mark.parametrize(
+    "names, limit_m",
+    [
+        # measured 0.12-0.14 mm at every tolerance from 1e-12 / 1e-8 to 1e-13 / 1e-10
+        (tuple(f for f in ALL if f != "srp"), 1e-3),
+        # measured 1-30 mm, not shrinking with the tolerance: the shadow's edges switch SRP
+        # within seconds and each integrator steps over them its own way
+        (ALL, 0.05),
+    ],
+    ids=["without-srp", "every-force"],
+)
+def test_the_whole_plant_follows_brahes_propagator_over_one_orbit(inclination_deg, names, limit_m):
+    forces = ForceModel(forces=names, epoch_utc=EPOCH)
     craft = Spacecraft((150.0,), (2.0,), (2.3,), (3.0,), (1.5,))  # large A/m: drag and SRP show
     radius = K.r_earth_m + 420e3
     inc = math.radians(inclination_deg)
@@ -175,8 +188,6 @@ def test_the_whole_plant_follows_brahes_propagator_over_one_orbit(inclination_de
     prop.propagate_to(epoch + period)
     theirs = np.asarray(prop.current_state())
     pert = Perturbations(forces, craft, K.gm_earth)
-    # tighter than the plant's default: the shadow's edges make SRP jump within seconds, and
-    # at 1e-12 / 1e-8 each integrator's step over them leaves a few cm
     tight = IntegratorSettings("DOP853", 1e-13, 1e-9)
     ours, t_s = x0[None, :], 0.0
     for _ in range(16):  # sampling steps, as the plant takes them
@@ -184,8 +195,8 @@ def test_the_whole_plant_follows_brahes_propagator_over_one_orbit(inclination_de
         t_s += period / 16
     kepler, _ = propagate(x0[None, :], period, K.gm_earth, None, tight)
     assert np.linalg.norm(kepler[0, :3] - theirs[:3]) > 10e3  # the forces moved it by km
-    assert np.linalg.norm(ours[0, :3] - theirs[:3]) < 0.02  # m; measured 2 and 6 mm
-    assert np.linalg.norm(ours[0, 3:] - theirs[3:]) < 5e-5  # m/s
+    assert np.linalg.norm(ours[0, :3] - theirs[:3]) < limit_m
+    assert np.linalg.norm(ours[0, 3:] - theirs[3:]) < limit_m * 2e-3  # m/s, ~ position / 500 s
 
 
 def test_j2_turns_an_inclined_orbits_node_at_the_analytic_rate():
