@@ -3,10 +3,10 @@ run, on the paper's ring (35 survivors of 40) and on a big ring.
 
 For each force set it builds the plant of the scenario and advances it ``--steps`` sampling
 periods with the same seeded thrust (a stand-in for the controllers, so only the plant is
-timed), with the vectorized forces and, for the all-forces set, with brahe called per
-satellite (``[plant] backend = "brahe"``). It reports the wall per step, the right-hand-side
-evaluations per step and the cost per evaluation and satellite, and the ratio to the two-body
-plant. Prints JSON.
+timed), with the compiled forces (plant/force_kernels.py) and, for the all-forces set, with
+brahe called per satellite (``[plant] backend = "brahe"``). It reports the wall per step, the
+right-hand-side evaluations per step and the cost per evaluation and satellite, and the ratio
+to the two-body plant. Prints JSON.
 
     python benchmarks/bench_plant_forces.py [--steps 400] [--big 1000] [--repeats 3]
 """
@@ -77,7 +77,7 @@ def main() -> None:
         row["vs_two_body"] = row["ms_per_step"] / base
     library = time_plant(EVERY, args.brahe_steps, 40, backend="brahe")
     library["vs_two_body"] = library["ms_per_step"] / base
-    library["vs_vectorized"] = library["ms_per_step"] / rows["every force"]["ms_per_step"]
+    library["vs_compiled"] = library["ms_per_step"] / rows["every force"]["ms_per_step"]
     big_steps = max(args.steps // 10, 5)
     big = {
         name: time_plant(SETS[name], big_steps, args.big) for name in ("two-body", "every force")

@@ -4,10 +4,10 @@ radiation pressure with Earth's shadow, the Sun and the Moon (docs/FIDELITY.md).
 The physics and every constant are brahe's (the library the plant is held to,
 tests/test_forces.py): the zonal coefficients and their radius, the Harris-Priester table,
 the Sun and Moon ephemerides (called once per evaluation, for all satellites). What is ours is
-the vectorization: brahe's functions take one satellite per call, which costs about 15 us per
+the loop: brahe's functions take one satellite per Python call, which costs 20-35 us per
 satellite and evaluation with every force on (benchmarks/bench_plant_forces.py), so the same
 formulas are compiled once, as one loop over the satellites, in plant/force_kernels.py
-(Numba). ``backend = "brahe"`` (plant/forces_library.py) calls the library per satellite
+(Numba): under 1 us per satellite and evaluation. ``backend = "brahe"`` (plant/forces_library.py) calls the library per satellite
 instead.
 
 Frame: ECI with its z axis taken as Earth's pole (brahe's EARTH_ROTATION_ONLY model): the

@@ -1,5 +1,5 @@
 """The same perturbations as plant/forces.py, each from brahe's own function, one satellite
-per call: the reference the vectorized forces are held to, and ``[plant] backend = "brahe"``
+per call: the reference the compiled forces are held to, and ``[plant] backend = "brahe"``
 for a user who wants the library's numbers at the library's cost (about 15 us per satellite
 and evaluation with every force on, benchmarks/bench_plant_forces.py)."""
 
