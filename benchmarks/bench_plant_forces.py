@@ -38,10 +38,18 @@ SETS = {
 }
 
 
-def time_plant(forces, steps, satellites, backend="numpy", repeats=1) -> dict:
-    """The fastest of ``repeats`` timings (the machine's noise only ever adds time)."""
-    runs = [_time_plant(forces, steps, satellites, backend) for _ in range(repeats)]
-    return min(runs, key=lambda row: row["ms_per_step"]) | {"repeats": repeats}
+def time_plants(cases: dict, steps: int, satellites: int, repeats: int) -> dict:
+    """Each case's fastest of ``repeats`` timings (the machine's noise only ever adds time),
+    taken in rounds of every case: this machine slows by up to 2x for minutes at a time, and
+    rounds spread such a phase over every case instead of one."""
+    runs: dict[str, list[dict]] = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, (forces, backend) in cases.items():
+            runs[name].append(_time_plant(forces, steps, satellites, backend))
+    return {
+        name: min(rows, key=lambda row: row["ms_per_step"]) | {"repeats": repeats}
+        for name, rows in runs.items()
+    }
 
 
 def _time_plant(forces, steps: int, satellites: int, backend: str) -> dict:
@@ -71,17 +79,17 @@ def main() -> None:
     ap.add_argument("--brahe-steps", type=int, default=40, help="steps of the brahe backend")
     ap.add_argument("--repeats", type=int, default=3, help="timings per case; the fastest kept")
     args = ap.parse_args()
-    rows = {name: time_plant(f, args.steps, 40, repeats=args.repeats) for name, f in SETS.items()}
+    cases = {name: (f, "compiled") for name, f in SETS.items()}
+    rows = time_plants(cases, args.steps, 40, args.repeats)
     base = rows["two-body"]["ms_per_step"]
     for row in rows.values():
         row["vs_two_body"] = row["ms_per_step"] / base
-    library = time_plant(EVERY, args.brahe_steps, 40, backend="brahe")
+    library = time_plants({"brahe": (EVERY, "brahe")}, args.brahe_steps, 40, 1)["brahe"]
     library["vs_two_body"] = library["ms_per_step"] / base
     library["vs_compiled"] = library["ms_per_step"] / rows["every force"]["ms_per_step"]
     big_steps = max(args.steps // 10, 5)
-    big = {
-        name: time_plant(SETS[name], big_steps, args.big) for name in ("two-body", "every force")
-    }
+    big_cases = {name: (SETS[name], "compiled") for name in ("two-body", "every force")}
+    big = time_plants(big_cases, big_steps, args.big, args.repeats)
     big["every force"]["vs_two_body"] = (
         big["every force"]["ms_per_step"] / big["two-body"]["ms_per_step"]
     )

@@ -41,15 +41,17 @@ def pack_constants(k, mu_m3_s2: float, model=None) -> np.ndarray:
     return c
 
 
-def bulge_apex(r_sun: np.ndarray) -> np.ndarray:
-    """Unit vector to the Harris-Priester bulge's apex: the Sun's direction, 30 deg later."""
-    ra = math.atan2(r_sun[1], r_sun[0])
-    dec = math.atan2(r_sun[2], math.hypot(r_sun[0], r_sun[1]))
+# One satellite at a time ---------------------------------------------------------------
+
+
+@njit(**_JIT)
+def bulge_apex_of(sx, sy, sz):
+    """Unit vector to the Harris-Priester bulge's apex: the Sun's direction, 30 deg later in
+    right ascension."""
+    ra = math.atan2(sy, sx)
+    dec = math.atan2(sz, math.hypot(sx, sy))
     cd = math.cos(dec)
     return np.array([cd * math.cos(ra + HP_LAG_RAD), cd * math.sin(ra + HP_LAG_RAD), math.sin(dec)])
-
-
-# One satellite at a time ---------------------------------------------------------------
 
 
 @njit(**_JIT)
@@ -155,15 +157,18 @@ def illumination_one(x, y, z, r, r_sun, shadow, c):
 
 @njit(**_JIT)
 def accel_all(
-    r, v, out, c, degree, j, density, hp_height_km, hp_sections, apex, ballistic_m2_kg,
+    r, v, out, c, degree, j, density, hp_height_km, hp_sections, ballistic_m2_kg,
     srp, shadow, cr_area_m2_kg, sun, moon, r_sun, r_moon,
 ):  # fmt: skip
     """out[i] = the perturbing acceleration (ECI m/s^2) of satellite i: zonal J2..J<degree>
     (degree 0: none), drag (density 0 none, 1 exponential, 2 Harris-Priester) with the air
     turning with the Earth, cannonball SRP scaled to the Sun's distance times the lit
-    fraction, the Sun's and the Moon's pull minus their pull on the Earth."""
+    fraction, the Sun's and the Moon's pull minus their pull on the Earth. ``out`` is
+    overwritten (it may come from np.empty)."""
     w = c[OMEGA]
     sx, sy, sz = r_sun[0], r_sun[1], r_sun[2]
+    if density == 2:
+        apex = bulge_apex_of(sx, sy, sz)
     s3 = (sx * sx + sy * sy + sz * sz) ** 1.5
     mx, my, mz = r_moon[0], r_moon[1], r_moon[2]
     m3 = (mx * mx + my * my + mz * mz) ** 1.5
@@ -207,9 +212,9 @@ def accel_all(
             ax -= g * (dx / d3 + mx / m3)
             ay -= g * (dy / d3 + my / m3)
             az -= g * (dz / d3 + mz / m3)
-        out[i, 0] += ax
-        out[i, 1] += ay
-        out[i, 2] += az
+        out[i, 0] = ax
+        out[i, 1] = ay
+        out[i, 2] = az
 
 
 # Array forms of single terms (the chief's mean pull, the tests) ----------------------------

@@ -7,8 +7,8 @@ the Sun and Moon ephemerides (called once per evaluation, for all satellites). W
 the loop: brahe's functions take one satellite per Python call, which costs 20-35 us per
 satellite and evaluation with every force on (benchmarks/bench_plant_forces.py), so the same
 formulas are compiled once, as one loop over the satellites, in plant/force_kernels.py
-(Numba): under 1 us per satellite and evaluation. ``backend = "brahe"`` (plant/forces_library.py) calls the library per satellite
-instead.
+(Numba): under 1 us per satellite and evaluation. ``backend = "brahe"``
+(plant/forces_library.py) calls the library per satellite instead.
 
 Frame: ECI with its z axis taken as Earth's pole (brahe's EARTH_ROTATION_ONLY model): the
 zonal field, the atmosphere's rotation and the diurnal bulge are axially symmetric, so no
@@ -27,7 +27,7 @@ import numpy as np
 FORCES = ("two-body", "j2", "zonal", "drag", "srp", "sun", "moon")
 DENSITY_MODELS = ("exponential", "harris-priester")
 SHADOW_MODELS = ("conical", "cylindrical", "off")  # off: SRP always in full sunlight
-BACKENDS = ("numpy", "brahe")
+BACKENDS = ("compiled", "brahe")  # compiled: plant/force_kernels.py
 MAX_ZONAL_DEGREE = 6
 
 
@@ -45,7 +45,7 @@ class ForceModel:
     exp_scale_height_m: float = 63.822e3
     shadow: str = "conical"
     epoch_utc: str = "2024-03-20T12:00:00Z"  # t = 0 of the run (the Sun and Moon need it)
-    backend: str = "numpy"
+    backend: str = "compiled"
 
     @property
     def degree(self) -> int:
@@ -161,7 +161,7 @@ def harris_priester_density(r: np.ndarray, r_sun: np.ndarray, k: Constants) -> n
     """Harris-Priester density in kg/m^3 (0 outside 100..1000 km), brahe's table and lag."""
     fk = _kernels()
     r = np.ascontiguousarray(r, dtype=float)
-    apex = fk.bulge_apex(np.asarray(r_sun, dtype=float))
+    apex = fk.bulge_apex_of(*(float(x) for x in r_sun))
     c = fk.pack_constants(k, k.gm_earth)
     return fk.harris_priester_rows(r, apex, c, k.hp_height_km, k.hp_sections)
 
@@ -208,19 +208,17 @@ class Perturbations:
 
     def accel(self, t_s: float, r: np.ndarray, v: np.ndarray) -> np.ndarray:
         k, fk = self.k, self._fk
-        r_sun = r_moon = apex = self._no_body
+        r_sun = r_moon = self._no_body
         if self._needs_sun or self.moon:
             epc = self.epoch + t_s
             if self._needs_sun:
                 r_sun = np.asarray(self._sun(epc))
-                if self._density == 2:
-                    apex = fk.bulge_apex(r_sun)
             if self.moon:
                 r_moon = np.asarray(self._moon(epc))
-        out = np.zeros_like(r)
+        out = np.empty(r.shape)
         fk.accel_all(
             np.ascontiguousarray(r), np.ascontiguousarray(v), out, self._c, self.model.degree,
-            k.j_array, self._density, k.hp_height_km, k.hp_sections, apex, self.ballistic_m2_kg,
+            k.j_array, self._density, k.hp_height_km, k.hp_sections, self.ballistic_m2_kg,
             self.srp, self._shadow, self.cr_area_m2_kg, self.sun, self.moon, r_sun, r_moon,
         )  # fmt: skip
         return out

@@ -1,6 +1,6 @@
-"""The high-fidelity plant (plant/forces.py): every force against brahe's own function at
-states no one tuned, the whole plant against brahe's propagator, and the analytic limits
-(J2's nodal regression, drag's decay rate, the zonal chief)."""
+"""The high-fidelity plant (plant/forces.py, plant/force_kernels.py): every force against
+brahe's own function at states no one tuned, the whole plant against brahe's propagator, and
+the analytic limits (J2's nodal regression, drag's decay rate, the zonal chief)."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def relative_error(ours: np.ndarray, theirs: np.ndarray) -> float:
         (("moon",), "harris-priester", "conical", 1e-9),
     ],
 )
-def test_each_vectorized_force_equals_brahes_own_function(rng, forces, density, shadow, tolerance):
+def test_each_compiled_force_equals_brahes_own_function(rng, forces, density, shadow, tolerance):
     r, v = random_leo(rng, 64)
     craft = random_craft(rng, 64)
     model = ForceModel(forces=forces, density=density, shadow=shadow, epoch_utc=EPOCH)
@@ -296,7 +296,7 @@ def short(forces, **plant) -> Scenario:
     return s.replace("ring", satellites=8, deorbit_ids=[2, 5], deorbit=2).replace("run", steps=12)
 
 
-def test_the_brahe_backend_flies_the_same_ring_as_the_vectorized_one():
+def test_the_brahe_backend_flies_the_same_ring_as_the_compiled_one():
     fast = run_in_process(short(list(ALL), ballistic_spread=0.2))
     slow = run_in_process(short(list(ALL), ballistic_spread=0.2, backend="brahe"))
     np.testing.assert_allclose(slow.traces.eci_m, fast.traces.eci_m, rtol=0, atol=1e-3)

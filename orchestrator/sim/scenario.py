@@ -111,7 +111,7 @@ class PlantConfig:
     shadow: str = "conical"  # or "cylindrical", "off"
     epoch_utc: str = "2024-03-20T12:00:00Z"
     chief: str = "auto"  # the virtual chief: "keplerian", "zonal", or auto (zonal with zonal terms)
-    backend: str = "numpy"  # or "brahe": the library per satellite (slow, the reference)
+    backend: str = "compiled"  # or "brahe": the library per satellite (slow, the reference)
     drag_area_m2: float = 1.0  # every satellite's mass is controller.mass_kg
     drag_coefficient: float = 2.2
     srp_area_m2: float = 1.0
