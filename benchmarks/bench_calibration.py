@@ -6,6 +6,15 @@ base scenario holding only that reading (``ringmpc sweep --scenario``), on a few
 neighbor counts (the screen); each sweep's report.json says how many of the cells it has lie
 within the paper's 1 sigma and the summed |mu_ours - mu_paper| / sigma_paper. Resumable:
 each candidate's sweep lives in --out/<candidate>/. Prints JSON, best first.
+
+``--figure PNG`` also draws every candidate's cells beside the paper's mu and sigma (Tables 2
+and 3 against p, one panel per table and controller); ``--plot-only`` draws the candidates
+already under --out without running anything.
+
+    python benchmarks/bench_calibration.py --scenarios 10 --neighbors 2,4,6,8,10 \
+        --units newton --cost-from 0 --chief-periods 0 --out bench-out/confirm
+    python benchmarks/bench_calibration.py --out bench-out/confirm --plot-only \
+        --figure docs/figures/calibration.png
 """
 
 from __future__ import annotations
@@ -40,7 +49,15 @@ def main() -> None:
     ap.add_argument("--chief-periods", default=",".join(f"{c:g}" for c in CHIEF_PERIODS))
     ap.add_argument("--out", type=Path, default=Path("bench-out/calibration"))
     ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--figure", type=Path, default=None, help="draw the candidates' cells")
+    ap.add_argument("--plot-only", action="store_true", help="run nothing; draw --out's")
     args = ap.parse_args()
+    if args.plot_only:
+        if args.figure is None:
+            ap.error("--plot-only: give --figure PNG")
+        done = sorted(d for d in args.out.iterdir() if (d / "sweep.json").exists())
+        draw(done, args.figure)
+        return
     grid = itertools.product(
         args.units.split(","),
         [int(x) for x in args.cost_from.split(",")],
@@ -76,6 +93,56 @@ def main() -> None:
         })  # fmt: skip
     rows.sort(key=lambda r: (-r["within_1_sigma"], r["normalized_error_sum"]))
     emit({"benchmark": "calibration", "scenarios": args.scenarios, "candidates": rows})
+    if args.figure is not None:
+        draw([args.out / r["candidate"] for r in rows], args.figure)
+
+
+CONTROLLERS = ("centmpc", "fd-mpc", "dmpc-is")
+TITLES = {2: "Table 2: position error [km]", 3: "Table 3: total input [m/s^2]"}
+
+
+def draw(candidate_dirs: list[Path], path: Path) -> None:
+    """Two rows (Tables 2, 3) by three controllers: the paper's mu +- sigma against p, and
+    each candidate's mu +- sigma over its scenarios, labelled with its cells within 1 sigma."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from orchestrator.experiments.report import load_rows, paper_comparison
+
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
+    found = {d.name: paper_comparison(load_rows(d)) for d in candidate_dirs}
+    for row, table in enumerate((2, 3)):
+        for col, controller in enumerate(CONTROLLERS):
+            ax = axes[row, col]
+            paper = [c for c in next(iter(found.values()))["cells"]
+                     if c["table"] == table and c["controller"] == controller]  # fmt: skip
+            p = [c["neighbors"] for c in paper]
+            ax.errorbar(p, [c["paper"]["mu"] for c in paper],
+                        yerr=[c["paper"]["sigma"] for c in paper], color="black", lw=2.5,
+                        capsize=4, label="paper", zorder=3)  # fmt: skip
+            for k, (name, result) in enumerate(found.items()):
+                cells = [c for c in result["cells"] if c["ours"] is not None
+                         and c["table"] == table and c["controller"] == controller]  # fmt: skip
+                if not cells:
+                    continue
+                ax.errorbar([c["neighbors"] + 0.15 * (k + 1) for c in cells],
+                            [c["ours"]["mu"] for c in cells],
+                            yerr=[c["ours"]["sigma"] or 0.0 for c in cells], marker="o", ms=4,
+                            capsize=2, label=f"{name} ({result['within_1_sigma']}/"
+                            f"{result['compared']})")  # fmt: skip
+            ax.set_yscale("log")
+            ax.set_title(f"{TITLES[table]}, {controller}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            if row == 1:
+                ax.set_xlabel("neighbors p")
+    axes[0, 0].legend(fontsize=7, title="reading (cells within the paper's 1 sigma)",
+                      title_fontsize=7)  # fmt: skip
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"calibration: wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":
