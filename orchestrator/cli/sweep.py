@@ -39,6 +39,34 @@ def _float_list(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"must be comma-separated numbers, got {text!r}") from None
 
 
+def add_executor_arguments(p: argparse.ArgumentParser) -> None:
+    from orchestrator.experiments.executors import EXECUTORS
+
+    p.add_argument(
+        "--jobs", type=at_least(1), metavar="J", help="--executor local: workers, default all cores"
+    )
+    p.add_argument(
+        "--executor", choices=EXECUTORS, default="local",
+        help="local: a process pool on this machine (default); dask: the workers of a "
+        "dask.distributed cluster (docs/DEPLOY.md)",
+    )  # fmt: skip
+    p.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="--executor dask: the scheduler's address"
+    )
+
+
+def scheduler_from_args(args) -> str | None:
+    """The dask scheduler's address, or None for the local pool; ExecutorError names the flag
+    that does not fit."""
+    from orchestrator.experiments.executors import ExecutorError
+
+    if args.executor == "dask" and not args.scheduler:
+        raise ExecutorError("--scheduler: --executor dask needs the scheduler, tcp://HOST:PORT")
+    if args.executor == "local" and args.scheduler:
+        raise ExecutorError("--scheduler: only with --executor dask")
+    return args.scheduler if args.executor == "dask" else None
+
+
 def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("sweep", help="the paper's scenario x p x controller sweep")
     p.description = f"Run a resumable sweep in parallel ({DEFAULTS})."
@@ -58,7 +86,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
         "controller, p, the deorbited draw and the flags above",
     )  # fmt: skip
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="sweep folder")
-    p.add_argument("--jobs", type=at_least(1), metavar="J", help="default: all cores")
+    add_executor_arguments(p)
     p.set_defaults(func=cmd_sweep)
     return p
 
@@ -94,12 +122,13 @@ def add_links_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=integer, default=400, metavar="STEPS", help="default 400")
     p.add_argument("--seed", type=integer, default=0, metavar="S", help="scenario j uses S + j")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="study folder")
-    p.add_argument("--jobs", type=at_least(1), metavar="J", help="default: all cores")
+    add_executor_arguments(p)
     p.set_defaults(func=cmd_links)
     return p
 
 
 def cmd_links(args) -> int:
+    from orchestrator.experiments.executors import ExecutorError
     from orchestrator.experiments.links import LinkStudyParams, run_study, write_links_report
     from orchestrator.experiments.sweep import SweepError
 
@@ -109,9 +138,9 @@ def cmd_links(args) -> int:
         satellites=args.sats, deorbit=args.deorbit, steps=args.steps, seed=args.seed,
     )  # fmt: skip
     try:
-        total, ran = run_study(params, args.out, args.jobs)
+        total, ran = run_study(params, args.out, args.jobs, scheduler_from_args(args))
         written = write_links_report(args.out, params)
-    except SweepError as exc:
+    except (SweepError, ExecutorError) as exc:
         return fail("links", str(exc))
     except KeyboardInterrupt:
         print("ringmpc links: interrupted (rerun the same command to resume)", file=sys.stderr)
@@ -153,15 +182,14 @@ def sweep_params_from_args(args):
 
 
 def cmd_sweep(args) -> int:
+    from orchestrator.experiments.executors import ExecutorError
     from orchestrator.experiments.sweep import SweepError, run_sweep
     from orchestrator.sim.scenario import ScenarioError
 
     try:
         params = sweep_params_from_args(args)
-        summary = run_sweep(params, args.out, args.jobs)
-    except ScenarioError as exc:
-        return fail("sweep", str(exc))
-    except SweepError as exc:
+        summary = run_sweep(params, args.out, args.jobs, scheduler_from_args(args))
+    except (ScenarioError, SweepError, ExecutorError) as exc:
         return fail("sweep", str(exc))
     except KeyboardInterrupt:
         print("ringmpc sweep: interrupted (rerun the same command to resume)", file=sys.stderr)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from messages.links import LOSS_MODELS, gilbert_elliott_rates
+from orchestrator.experiments.executors import executor_for
 from orchestrator.experiments.sweep import (
     SweepError,
     check_scenarios,
@@ -182,13 +183,17 @@ def expand(p: LinkStudyParams) -> list[LinkRunSpec]:
     return specs
 
 
-def run_study(p: LinkStudyParams, out_dir: Path, jobs: int | None = None) -> tuple[int, int]:
-    """(runs in the study, runs made now); resumes a stopped study in the same folder."""
+def run_study(
+    p: LinkStudyParams, out_dir: Path, jobs: int | None = None, scheduler: str | None = None
+) -> tuple[int, int]:
+    """(runs in the study, runs made now); resumes a stopped study in the same folder. Runs
+    on ``jobs`` local workers, or on the dask cluster whose scheduler is ``scheduler``."""
     specs = expand(p)
     check_sweep_file(out_dir, p, STUDY_FILE)
     check_scenarios(specs, based=False)
-    write_sweep_file(out_dir, p, STUDY_FILE)
-    return len(specs), run_specs(out_dir, specs, jobs, "links")
+    with executor_for(jobs, scheduler) as executor:
+        write_sweep_file(out_dir, p, STUDY_FILE)
+        return len(specs), run_specs(out_dir, specs, executor, "links")
 
 
 def load_params(out_dir: Path) -> LinkStudyParams | None:

@@ -13,18 +13,15 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
-from messages.signals import exit_with
+from orchestrator.experiments.executors import executor_for
 from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok, scenario_from_dict
-from orchestrator.swarm.launcher import warm_context
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
@@ -191,21 +188,6 @@ def read_result(folder: Path, spec) -> dict | None:
     return result if isinstance(result, dict) and spec.matches(result) else None
 
 
-def execute_run(spec, out_dir: str) -> str:
-    """Run one spec (a RunSpec or any spec with name, scenario_index, scenario()) into its
-    folder, from scratch (pool worker entry point); returns its name."""
-    from orchestrator.sim.results import write_run
-    from orchestrator.sim.runner import run_in_process
-
-    folder = run_dir(Path(out_dir), spec)
-    if folder.exists():
-        shutil.rmtree(folder)  # half-written: never trust any of it
-    write_run(
-        folder, run_in_process(spec.scenario()), extra={"sweep_scenario": spec.scenario_index}
-    )
-    return spec.name
-
-
 def runs_row(spec: RunSpec, result: dict) -> dict:
     pe = result["position_error_km"]
     return {
@@ -307,39 +289,26 @@ def _progress_bar(total: int, done: int, desc: str = "sweep") -> tqdm:
     )  # fmt: skip
 
 
-def run_specs(out_dir: Path, specs: list, jobs: int | None, desc: str) -> int:
-    """Run the specs not complete yet in ``out_dir`` (progress on stderr); how many ran."""
+def run_specs(out_dir: Path, specs: list, executor, desc: str) -> int:
+    """Run the specs not complete yet in ``out_dir`` on ``executor`` (executors.LocalPool or
+    DaskCluster, entered), progress on stderr; how many ran."""
     todo = pending(out_dir, specs)
     if todo:
-        workers = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
         with _progress_bar(len(specs), len(specs) - len(todo), desc) as bar:
-            run_pool(out_dir, todo, workers, bar)
+            executor.run(Path(out_dir), todo, bar)
     return len(todo)
 
 
-def run_pool(out_dir: Path, todo: list, jobs: int, bar: tqdm) -> None:
-    """Run specs on a process pool forked from the warm server (its workers import nothing
-    themselves); re-raises the first failure."""
-    pool = ProcessPoolExecutor(
-        max_workers=jobs, mp_context=warm_context(), initializer=exit_with, initargs=(os.getpid(),)
-    )
-    with pool:
-        futures = [pool.submit(execute_run, spec, str(out_dir)) for spec in todo]
-        try:
-            for future in as_completed(futures):
-                bar.set_postfix_str(future.result(), refresh=False)
-                bar.update(1)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-
-
-def run_sweep(params: SweepParams, out_dir: Path, jobs: int | None = None) -> SweepSummary:
-    """Expand, skip complete runs, run the rest in parallel, rewrite runs.csv."""
+def run_sweep(
+    params: SweepParams, out_dir: Path, jobs: int | None = None, scheduler: str | None = None
+) -> SweepSummary:
+    """Expand, skip complete runs, run the rest in parallel (on ``jobs`` local workers, or on
+    the dask cluster whose scheduler is ``scheduler``), rewrite runs.csv."""
     specs = expand_grid(params)
     check_sweep_file(out_dir, params)
     check_scenarios(specs, bool(params.base))
-    write_sweep_file(out_dir, params)
-    ran = run_specs(out_dir, specs, jobs, "sweep")
+    with executor_for(jobs, scheduler) as executor:  # a cluster is reached before any write
+        write_sweep_file(out_dir, params)
+        ran = run_specs(out_dir, specs, executor, "sweep")
     path = write_runs_csv(out_dir, collect_rows(out_dir, specs))
     return SweepSummary(len(specs), len(specs) - ran, ran, path)
