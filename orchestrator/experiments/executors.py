@@ -21,8 +21,14 @@ from messages.signals import exit_with
 from orchestrator.swarm.launcher import warm_context
 
 EXECUTORS = ("local", "dask")
+RUNS_DIR = "runs"
 CONNECT_TIMEOUT_S = 10.0
 RESULT_FILE = "result.json"  # orchestrator.sim.results.write_run's, the completeness mark
+
+
+def run_dir(out_dir: Path, spec) -> Path:
+    """A run's folder in a sweep's (or a study's) folder: ``runs/<name>/``."""
+    return Path(out_dir) / RUNS_DIR / spec.name
 
 
 class ExecutorError(ValueError):
@@ -33,7 +39,6 @@ def execute_run(spec, out_dir: str) -> str:
     """Run one spec (a RunSpec or any spec with name, scenario_index, scenario()) into its
     folder ``out_dir/runs/<name>``, from scratch (the pool workers' entry point); returns its
     name."""
-    from orchestrator.experiments.sweep import run_dir
     from orchestrator.sim.results import write_run
     from orchestrator.sim.runner import run_in_process
 
@@ -82,8 +87,6 @@ def run_remote(spec) -> tuple[str, dict[str, bytes]]:
     folder."""
     with tempfile.TemporaryDirectory(prefix="ringmpc-run-") as scratch:
         execute_run(spec, scratch)
-        from orchestrator.experiments.sweep import run_dir
-
         folder = run_dir(Path(scratch), spec)
         files = {
             path.relative_to(folder).as_posix(): path.read_bytes()
@@ -140,8 +143,6 @@ class DaskCluster:
 
     def run(self, out_dir: Path, todo: list, bar: tqdm) -> None:
         from distributed import as_completed as completed
-
-        from orchestrator.experiments.sweep import run_dir
 
         by_name = {spec.name: spec for spec in todo}
         # pure=False: a rerun of the same spec (a resumed sweep) is a new task, not a cache hit

@@ -20,12 +20,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
-from orchestrator.experiments.executors import executor_for
+from orchestrator.experiments.executors import RUNS_DIR, executor_for, run_dir
 from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok, scenario_from_dict
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
-RUNS_DIR = "runs"
 RUNS_COLUMNS = (
     "scenario", "seed", "controller", "neighbors", "deorbited",
     "position_error_mean_km", "position_error_max_km", "total_input", "delta_v_m_s",
@@ -173,10 +172,6 @@ def expand_grid(params: SweepParams) -> list[RunSpec]:
 
 
 # Run folders ---------------------------------------------------------------------------
-
-
-def run_dir(out_dir: Path, spec: RunSpec) -> Path:
-    return Path(out_dir) / RUNS_DIR / spec.name
 
 
 def read_result(folder: Path, spec) -> dict | None:
