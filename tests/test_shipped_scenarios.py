@@ -36,3 +36,8 @@ def test_every_shipped_scenario_runs(path):
 
 def test_the_paper_file_is_table_1():
     assert load_scenario(ROOT / "scenarios" / "paper.toml") == Scenario()
+
+
+def test_the_calibrated_file_changes_only_a_convention_the_paper_leaves_open():
+    calibrated = load_scenario(ROOT / "scenarios" / "paper-calibrated.toml")
+    assert calibrated == Scenario().replace("conventions", input_weight_unit="newton")
