@@ -98,16 +98,19 @@ def run_remote(spec) -> tuple[str, dict[str, bytes]]:
 
 def store_run(folder: Path, files: dict[str, bytes]) -> None:
     """A run's files into ``folder`` (replacing whatever was there), result.json last and
-    atomically, as write_run does: a sweep killed mid-way never sees a half-stored run."""
+    atomically, as write_run does: a sweep killed mid-way never sees a half-stored run (a run
+    is complete iff its result.json is there)."""
     if folder.exists():
         shutil.rmtree(folder)
-    folder.mkdir(parents=True)
-    for name in sorted(files, key=lambda n: n == RESULT_FILE):
-        path = folder / name
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_bytes(files[name])
-        os.replace(tmp, path)
+    for name, data in files.items():
+        if name != RESULT_FILE:
+            path = folder / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / (RESULT_FILE + ".tmp")
+    tmp.write_bytes(files[RESULT_FILE])
+    os.replace(tmp, folder / RESULT_FILE)
 
 
 class DaskCluster:
