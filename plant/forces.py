@@ -193,7 +193,8 @@ class Perturbations:
         self._density = fk.DENSITY_CODE[model.density] if "drag" in f else 0
         self._shadow = fk.SHADOW_CODE[model.shadow]
         self.srp, self.sun, self.moon = "srp" in f, "sun" in f, "moon" in f
-        self._needs_sun = self.srp or self.sun or self._density == 2
+        hp = self._density == fk.DENSITY_CODE["harris-priester"]  # its bulge follows the Sun
+        self._needs_sun = self.srp or self.sun or hp
         self._no_body = np.zeros(3)
 
     @cached_property

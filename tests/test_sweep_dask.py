@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import time
 
 import pytest
 
 distributed = pytest.importorskip("distributed")
 
+from messages.transport import free_loopback_port  # noqa: E402
 from orchestrator.experiments.executors import store_run  # noqa: E402
 from orchestrator.experiments.sweep import (  # noqa: E402
     SweepParams,
@@ -102,12 +102,6 @@ def test_a_stored_run_writes_its_result_last(tmp_path):
     assert mtimes["result.json"] >= max(mtimes.values())
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 FLAGS = ["--scenarios", "1", "--neighbors", "2", "--sats", "8", "--deorbit", "1", "--steps", "4"]
 
 
@@ -127,7 +121,7 @@ def test_bad_executor_flags_are_one_line_errors_that_write_nothing(tmp_path, ext
 
 def test_an_unreachable_scheduler_is_refused_before_anything_is_written(tmp_path):
     out = tmp_path / "never"
-    address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
+    address = f"tcp://127.0.0.1:{free_loopback_port()}"  # nothing listens there
     proc = ringmpc("sweep", *FLAGS, "--executor", "dask", "--scheduler", address, "--out", str(out))
     assert_refused(proc, "--scheduler", out)
     assert address in proc.stderr
