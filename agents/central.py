@@ -34,16 +34,20 @@ from messages.names import QpPath
 class CentralController:
     """Solves for every satellite at once from every sensed state."""
 
-    def __init__(self, params: MpcParams, neighbors: int, model: ScaledModel | None = None):
+    def __init__(
+        self, params: MpcParams, neighbors: int, model: ScaledModel | None = None, planes=()
+    ):
+        """``planes``: a Walker shell's satellites by plane (id lists); each plane is a ring
+        of its own, its joint QP solved apart. Empty: the one ring."""
         self.neighbors = neighbors
+        self.planes = tuple(tuple(int(i) for i in plane) for plane in planes)
         self.model = m = model or ScaledModel(params)
         self.predictor = PlanPredictor(params)
         chol = la.cho_factor(m.h0)
         self.k0 = -la.cho_solve(chol, m.q0_x)  # (2Np, 4): V0 = S0 @ k0.T
         self.kappa = la.cho_solve(chol, m.g_theta)  # H0^-1 g
         self.gamma = float(m.g_theta @ self.kappa)
-        self._sparse_key = None
-        self._sparse: SparseQP | None = None
+        self._sparse: dict[tuple, SparseQP] = {}  # by (ids, neighbor sets): one per plane
 
     def graph(self, ids, thetas) -> tuple[list[Neighbors], np.ndarray, np.ndarray]:
         """Neighbor sets, the averaging operator D = I - Avg (M, M) and offsets c (M,)."""
@@ -68,6 +72,16 @@ class CentralController:
 
     def decide_all(self, states: Mapping[int, np.ndarray]) -> dict[int, Decision]:
         """states {id: (6,)} of every controlled satellite -> {id: Decision}."""
+        if not self.planes:
+            return self._decide_ring(states)
+        out: dict[int, Decision] = {}
+        for plane in self.planes:
+            mine = {sat: states[sat] for sat in plane if sat in states}
+            if mine:
+                out.update(self._decide_ring(mine))
+        return out
+
+    def _decide_ring(self, states: Mapping[int, np.ndarray]) -> dict[int, Decision]:
         ids = sorted(states)
         x0s = np.array([states[i] for i in ids])
         thetas = x0s[:, THETA]
@@ -107,8 +121,9 @@ class CentralController:
 
     def _sparse_for(self, ids, chosen, dtd) -> SparseQP:
         key = (tuple(ids), tuple(nb.ids for nb in chosen))
-        if key != self._sparse_key:
+        if key not in self._sparse:
+            if len(self._sparse) > len(self.planes):  # the graph changed: build afresh
+                self._sparse.clear()
             coupling = 2.0 * self.model.w_theta * dtd
-            self._sparse = SparseQP(self.model, count=len(ids), coupling=coupling)
-            self._sparse_key = key
-        return self._sparse
+            self._sparse[key] = SparseQP(self.model, count=len(ids), coupling=coupling)
+        return self._sparse[key]

@@ -24,9 +24,9 @@ from messages.transport import Bus, Lifecycle, client_config
 class CentralNode:
     """Zenoh adapter of one CentralProtocol: decode, feed it with the time, put."""
 
-    def __init__(self, bus: Bus, run: str, params: MpcParams, neighbors: int):
+    def __init__(self, bus: Bus, run: str, params: MpcParams, neighbors: int, planes=()):
         self.bus, self.run = bus, run
-        self.protocol = CentralProtocol(params, neighbors, time.perf_counter)
+        self.protocol = CentralProtocol(params, neighbors, time.perf_counter, planes)
         self.life = Lifecycle(bus, run, step_now=lambda: self.protocol.last_step)
 
     def declare(self) -> None:
@@ -65,6 +65,7 @@ class CentralNode:
 class CentralNodeConfig:
     params: MpcParams
     neighbors: int
+    planes: tuple = ()  # a Walker shell's satellite ids by plane; (): one ring
 
 
 def main(argv=None) -> int:
@@ -80,7 +81,7 @@ def run_central(config: CentralNodeConfig, run: str, connect: str) -> int:
     with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            node = CentralNode(bus, run, config.params, config.neighbors)
+            node = CentralNode(bus, run, config.params, config.neighbors, config.planes)
             node.declare()
             node.serve(stop)
             bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats())

@@ -19,8 +19,9 @@ from messages.schemas import MAX_AHEAD, Sensing, Truth
 class CentralProtocol:
     """``timer`` measures the joint solve (seconds, any origin), as AgentProtocol's does."""
 
-    def __init__(self, params: MpcParams, neighbors: int, timer: Callable[[], float]):
-        self.controller = CentralController(params, neighbors)
+    def __init__(self, params: MpcParams, neighbors: int, timer: Callable[[], float], planes=()):
+        """``planes``: a Walker shell's satellites by plane (each solved as its own ring)."""
+        self.controller = CentralController(params, neighbors, planes=planes)
         self.timer = timer
         self.expected: dict[int, tuple[int, ...]] = {}  # step -> ids in the ring (from truth)
         self.sensed: dict[int, dict[int, Sensing]] = {}  # step -> sat -> sensing

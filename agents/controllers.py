@@ -65,8 +65,9 @@ class LocalController:
         if kind not in (FD_MPC, DMPC_IS):
             raise ValueError(f"kind must be one of {FD_MPC}, {DMPC_IS}; got {kind!r}")
         self.kind, self.neighbors = kind, neighbors
-        self.qp = LocalQP(model or ScaledModel(params))
-        self.predictor = PlanPredictor(params)
+        model = model or ScaledModel(params)
+        self.qp = LocalQP(model)
+        self.predictor = model.shared("predictor", lambda: PlanPredictor(params))
 
     def decide(
         self,

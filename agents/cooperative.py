@@ -119,11 +119,9 @@ class CoopAgent:
     ):
         self.sat, self.neighbors, self.settings = sat, neighbors, settings
         self.model = m = model or ScaledModel(params)
-        self.predictor = PlanPredictor(params)
-        chol = la.cho_factor(m.h0)
-        self.k0 = -la.cho_solve(chol, m.q0_x)  # v0 = k0 @ s0
-        self.kappa = la.cho_solve(chol, m.g_theta)  # H0^-1 g
-        self.gamma = float(m.g_theta @ self.kappa)
+        self.predictor = m.shared("predictor", lambda: PlanPredictor(params))
+        # v0 = k0 @ s0; kappa = H0^-1 g; gamma = g' H0^-1 g (read-only, shared in a process)
+        self.k0, self.kappa, self.gamma = m.shared("coop", lambda: _coop_terms(m))
         self.w = m.w_theta
         self.rho = settings.rho or math.sqrt(self.w / self.gamma)
         self.edges: dict[int, _Edge] = {}
@@ -247,6 +245,12 @@ class CoopAgent:
             neighbors=st.neighbors,
             qp=QpSolution(vi, st.path, st.status, st.iterations),
         )
+
+
+def _coop_terms(m: ScaledModel):
+    chol = la.cho_factor(m.h0)
+    kappa = la.cho_solve(chol, m.g_theta)
+    return -la.cho_solve(chol, m.q0_x), kappa, float(m.g_theta @ kappa)
 
 
 def solve_together(agents: Mapping[int, CoopAgent], states: Mapping[int, np.ndarray]):

@@ -81,6 +81,14 @@ class ScaledModel:
         self.w_u = w_u
         self.h0 = 2.0 * (np.diag(w_u) + self.gamma_rho.T @ wg)
         self.q0_x = 2.0 * wg.T @ self.phi_rho  # q = q0_x @ s0 (+ theta terms)
+        self._shared: dict = {}
+
+    def shared(self, key, build):
+        """``build()``, once per key for every QP of this model: read-only data that the
+        agents of one process share (a pre-factored gain, Clarabel's matrices, ...)."""
+        if key not in self._shared:
+            self._shared[key] = build()
+        return self._shared[key]
 
     def to_scaled(self, x0: np.ndarray) -> np.ndarray:
         """SI 6-state -> scaled in-plane state with theta measured from itself (so 0)."""
@@ -99,18 +107,11 @@ class LocalQP:
     """The per-satellite QP of FD-MPC and DMPC-IS."""
 
     def __init__(self, model: ScaledModel, settings: clarabel.DefaultSettings | None = None):
-        self.model = m = model
-        np_ = m.params.horizon
-        self.nv = NV * np_
-        hess = m.h0 + 2.0 * m.w_theta * np.outer(m.g_theta, m.g_theta)
-        q_x = m.q0_x + 2.0 * m.w_theta * np.outer(m.g_theta, m.phi_theta_end)
-        q_t = -2.0 * m.w_theta * m.g_theta
-        self.hessian = hess
-        self.q_x, self.q_t = q_x, q_t  # q(s0, theta_bar) = q_x @ s0 + q_t * theta_bar
-        chol = la.cho_factor(hess)
-        # Box-free minimiser v* = gain @ [s0, theta_bar].
-        self.gain = -la.cho_solve(chol, np.column_stack([q_x, q_t]))
-        self._sparse = SparseQP(m, settings)
+        self.model = model
+        self.nv = NV * model.params.horizon
+        # q(s0, theta_bar) = q_x @ s0 + q_t * theta_bar; box-free minimiser gain @ [s0, theta_bar]
+        self.hessian, self.q_x, self.q_t, self.gain = model.shared("local", lambda: _local(model))
+        self._sparse = SparseQP(model, settings)
 
     def linear_term(self, s0: np.ndarray, theta_bar_rel: float) -> np.ndarray:
         return self.q_x @ s0 + self.q_t * theta_bar_rel
@@ -134,6 +135,15 @@ class LocalQP:
                 np.clip(fallback, -1.0, 1.0).reshape(-1, NV), QpPath.FALLBACK, status, iters
             )
         return QpSolution(v.reshape(-1, NV), QpPath.CLARABEL, status, iters)
+
+
+def _local(m: ScaledModel):
+    """The local QP's Hessian, linear-term maps and box-free gain."""
+    hess = m.h0 + 2.0 * m.w_theta * np.outer(m.g_theta, m.g_theta)
+    q_x = m.q0_x + 2.0 * m.w_theta * np.outer(m.g_theta, m.phi_theta_end)
+    q_t = -2.0 * m.w_theta * m.g_theta
+    chol = la.cho_factor(hess)
+    return hess, q_x, q_t, -la.cho_solve(chol, np.column_stack([q_x, q_t]))
 
 
 def clarabel_settings() -> clarabel.DefaultSettings:
@@ -160,16 +170,47 @@ class SparseQP:
     row theta(Np) = sum_k (a_theta r(k) + b_theta v(k)) (b carries the k = 0 terms), then the
     box. (Measured: a quarter fewer KKT rows than keeping theta per step, same answers.)
     ``coupling`` is an optional (M, M) matrix added to P on the terminal-theta variables.
+
+    One satellite's matrices are built once per model and shared (ScaledModel.shared); the
+    Clarabel solver, which holds each QP's own iterates, is made at its first solve.
     """
 
     R = (0, 2, 3)  # rho, rho_dot, theta_dot in the scaled state
 
     def __init__(self, model: ScaledModel, settings=None, count: int = 1, coupling=None):
-        m, np_ = model, model.params.horizon
+        np_ = model.params.horizon
         self.count, self.np_ = count, np_
         nv, nr = NV * np_, len(self.R) * np_
         self.block = nv + nr + 1
         self.theta_end_offset = nv + nr  # index of theta(Np) in a block
+        r = list(self.R)
+        self.a_r, self.b_r = model.a[np.ix_(r, r)], model.b[r]
+        self.a_theta, self.b_theta = model.a[S_THETA, r], model.b[S_THETA]
+        if count == 1:
+            key = ("sparse", None if coupling is None else np.asarray(coupling).tobytes())
+            data = model.shared(key, lambda: self._matrices(model, coupling))
+        else:  # CentMPC's joint QP: one per neighbor graph, not kept
+            data = self._matrices(model, coupling)
+        self.p_upper, self.a_mat, self.b, self.rows, self.eq_rows = data
+        self.q = np.zeros(self.block * count)
+        self.cones = []
+        for _ in range(count):
+            self.cones += [clarabel.ZeroConeT(nr + 1), clarabel.NonnegativeConeT(2 * nv)]
+        self.settings = settings
+        self._solver: clarabel.DefaultSolver | None = None
+
+    @property
+    def solver(self) -> clarabel.DefaultSolver:
+        if self._solver is None:
+            self._solver = clarabel.DefaultSolver(
+                self.p_upper, self.q, self.a_mat, self.b, self.cones,
+                self.settings or clarabel_settings(),
+            )  # fmt: skip
+        return self._solver
+
+    def _matrices(self, m: ScaledModel, coupling):
+        """P's upper triangle, A, b and the row counts (read-only once built)."""
+        count, nv, nr = self.count, NV * self.np_, len(self.R) * self.np_
         p_diag = np.zeros(self.block)
         p_diag[:nv] = 2.0 * m.w_u
         p_diag[nv : nv + nr : len(self.R)] = 2.0 * m.w_rho  # rho is r[0]
@@ -180,22 +221,12 @@ class SparseQP:
             idx = self.theta_end_offset + self.block * np.arange(count)
             c = sp.coo_matrix(coupling)
             p = p + sp.csc_matrix((c.data, (idx[c.row], idx[c.col])), shape=p.shape)
-        r = list(self.R)
-        self.a_r, self.b_r = m.a[np.ix_(r, r)], m.b[r]
-        self.a_theta, self.b_theta = m.a[S_THETA, r], m.b[S_THETA]
         eq = self._dynamics_rows()
         box = sp.hstack([sp.eye(nv), sp.csc_matrix((nv, nr + 1))])
         one = sp.vstack([eq, box, -box])
         a_mat = sp.kron(sp.eye(count), one, format="csc")
-        self.rows, self.eq_rows = one.shape[0], eq.shape[0]
-        self.b = np.tile(np.concatenate([np.zeros(nr + 1), np.ones(2 * nv)]), count)
-        self.q = np.zeros(self.block * count)
-        cones = []
-        for _ in range(count):
-            cones += [clarabel.ZeroConeT(nr + 1), clarabel.NonnegativeConeT(2 * nv)]
-        self.solver = clarabel.DefaultSolver(
-            sp.triu(p, format="csc"), self.q, a_mat, self.b, cones, settings or clarabel_settings()
-        )
+        b = np.tile(np.concatenate([np.zeros(nr + 1), np.ones(2 * nv)]), count)
+        return sp.triu(p, format="csc"), a_mat, b, one.shape[0], eq.shape[0]
 
     def _dynamics_rows(self):
         np_, nr = self.np_, len(self.R)

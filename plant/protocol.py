@@ -26,6 +26,7 @@ from plant.dynamics import IntegratorSettings
 from plant.events import RunEvents
 from plant.orbit import ReferenceOrbit
 from plant.record import Traces
+from plant.shell import Shell
 from plant.world import Plant, ring_plant
 
 ASK_AGAIN_S = 1.0  # no new command for this long: send the step again (lost to a router
@@ -50,6 +51,7 @@ class WorldSpec:
     observer_grace_s: float = 10.0
     events: dict = field(default_factory=dict)  # plant.events.RunEvents as JSON
     forces: dict = field(default_factory=dict)  # {"model": ForceModel, "craft": Spacecraft}
+    shell: dict = field(default_factory=dict)  # plant.shell.Shell fields; {}: one ring
 
     def plant(self) -> Plant:
         ref = ReferenceOrbit(**self.orbit)
@@ -60,6 +62,7 @@ class WorldSpec:
             self.survivors,
             IntegratorSettings(**self.integrator),
             self.perturbations(ref.mu_m3_s2),
+            Shell(**self.shell) if self.shell else None,
         )
 
     def perturbations(self, mu_m3_s2: float):

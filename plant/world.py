@@ -8,37 +8,66 @@ from plant.dynamics import DEFAULT_INTEGRATOR, IntegratorSettings, propagate
 from plant.frames import cylindrical_to_eci, eci_to_cylindrical
 from plant.orbit import ReferenceOrbit
 from plant.sensing import sensed_sets
+from plant.shell import PlaneRows, Shell
 
 
 def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
     """(N, 6) ECI states at t = 0: satellite i at argument of latitude 2 pi i / N, on the
     circular orbit of radius R at its natural rate (Keplerian, or in the zonal field's mean),
     whatever rate the chief's frame turns at."""
+    return circle_states(2.0 * np.pi * np.arange(satellites) / satellites, ref)
+
+
+def circle_states(angles_rad: np.ndarray, ref: ReferenceOrbit) -> np.ndarray:
+    """(M, 6) ECI states at t = 0 on ``ref``'s circle at the arguments of latitude given."""
     if ref.mean_sma_m > 0.0:  # an inclined ring in the zonal field: its mean orbit
         from plant.chief import mean_orbit_states
 
-        slots = 2.0 * np.pi * np.arange(satellites) / satellites
         return mean_orbit_states(
-            ref.mean_sma_m, ref.inclination_rad, ref.raan_rad, slots, ref.mu_m3_s2
+            ref.mean_sma_m, ref.inclination_rad, ref.raan_rad, angles_rad, ref.mu_m3_s2
         )
-    cyl = np.zeros((satellites, 6))
-    cyl[:, 1] = 2.0 * np.pi * np.arange(satellites) / satellites
+    cyl = np.zeros((len(angles_rad), 6))
+    cyl[:, 1] = angles_rad
     cyl[:, 4] = ref.natural_rate_rad_s - ref.mean_motion_rad_s  # 0 unless the chief's
     # period is set apart from the orbit's (conventions.chief_period_s)
     return cylindrical_to_eci(cyl, 0.0, ref)
 
 
+def shell_initial_state(shell: Shell, ref: ReferenceOrbit, ids) -> np.ndarray:
+    """(M, 6) ECI states at t = 0 of the satellites ``ids`` of a Walker shell whose plane 0
+    flies ``ref``."""
+    ids = list(ids)
+    if shell.planes == 1 and shell.phasing == 0:
+        return ring_initial_state(shell.satellites, ref)[ids]
+    out = np.empty((len(ids), 6))
+    planes, angles = shell.plane_of(ids), shell.slot_angles_rad(ids)
+    for j in np.unique(planes).tolist():
+        rows = np.flatnonzero(planes == j)
+        out[rows] = circle_states(angles[rows], shell.plane_orbit(ref, j))
+    return out
+
+
 def ring_plant(
-    ref, dt_s, satellites, survivors, settings=DEFAULT_INTEGRATOR, perturb=None
+    ref, dt_s, satellites, survivors, settings=DEFAULT_INTEGRATOR, perturb=None, shell=None
 ) -> Plant:
-    """The plant of a ring of ``satellites`` of which only ``survivors`` remain at t = 0;
-    ``perturb``: plant.forces.perturbations(...) or None (two-body)."""
-    state = ring_initial_state(satellites, ref)[list(survivors)]
-    return Plant(ref, dt_s, survivors, state, settings, perturb)
+    """The plant of a ring (or a Walker ``shell``, plant.shell.Shell) of ``satellites`` of
+    which only ``survivors`` remain at t = 0; ``perturb``: plant.forces.perturbations(...) or
+    None (two-body)."""
+    shell = Shell(satellites) if shell is None else shell
+    state = shell_initial_state(shell, ref, survivors)
+    if shell.planes == 1:
+        return Plant(ref, dt_s, survivors, state, settings, perturb)
+    planes = tuple(shell.plane_of(survivors).tolist())
+    return Plant(ref, dt_s, survivors, state, settings, perturb, shell.plane_orbits(ref), planes)
 
 
 class Plant:
-    """Truth for the live satellites; integer step k owns the clock (t_s = k * dt_s)."""
+    """Truth for the live satellites; integer step k owns the clock (t_s = k * dt_s).
+
+    A Walker shell's plant has one chief per plane (``plane_orbits``) and each row's plane
+    (``plane_of_row``): cylindrical states and sensing are taken plane by plane, one
+    integration moves every satellite. Without them, the one ring of ``ref``.
+    """
 
     def __init__(
         self,
@@ -48,8 +77,12 @@ class Plant:
         state_eci: np.ndarray,
         settings: IntegratorSettings = DEFAULT_INTEGRATOR,
         perturb=None,
+        plane_orbits: tuple[ReferenceOrbit, ...] | None = None,
+        plane_of_row: tuple[int, ...] = (),
     ):
         self.ref, self.dt_s, self.settings, self.perturb = ref, dt_s, settings, perturb
+        self.plane_orbits = plane_orbits
+        self.plane_rows = PlaneRows(tuple(plane_of_row)).rows if plane_orbits else ()
         self.ids = list(ids)
         self.state_eci = np.array(state_eci, dtype=float)
         self.step_index = 0
@@ -61,7 +94,13 @@ class Plant:
         return self.step_index * self.dt_s
 
     def cylindrical(self) -> np.ndarray:
-        return eci_to_cylindrical(self.state_eci, self.t_s, self.ref)
+        if self.plane_orbits is None:
+            return eci_to_cylindrical(self.state_eci, self.t_s, self.ref)
+        out = np.empty_like(self.state_eci)
+        for ref, rows in zip(self.plane_orbits, self.plane_rows, strict=False):
+            if rows.size:
+                out[rows] = eci_to_cylindrical(self.state_eci[rows], self.t_s, ref)
+        return out
 
     @property
     def active_ids(self) -> list[int]:
@@ -72,8 +111,15 @@ class Plant:
         self.active[self.ids.index(sat)] = False
 
     def sensing_from(self, cyl: np.ndarray, per_side: int) -> dict[int, tuple[int, ...]]:
-        """Who each ring satellite senses, given this step's cylindrical states (M, 6)."""
-        return sensed_sets(self.active_ids, cyl[self.active, 1], per_side)
+        """Who each ring satellite senses, given this step's cylindrical states (M, 6): in a
+        shell, satellites of its own plane (a sort per plane, no pairwise work)."""
+        if self.plane_orbits is None:
+            return sensed_sets(self.active_ids, cyl[self.active, 1], per_side)
+        out: dict[int, tuple[int, ...]] = {}
+        for rows in self.plane_rows:
+            on = rows[self.active[rows]]
+            out.update(sensed_sets([self.ids[r] for r in on.tolist()], cyl[on, 1], per_side))
+        return out
 
     def advance(self, accel_rtn_m_s2: np.ndarray) -> None:
         """Integrate dt_s with (M, 3) accelerations held in each satellite's RTN frame."""

@@ -131,3 +131,38 @@ def test_a_satellite_deorbited_mid_run_leaves_the_recorded_ring(tmp_path):
     text = next(n for n in labels if n.endswith("labels"))
     steps = rec["/world/satellites"]["steps"]
     assert "4" in labels[text][steps.index(4)] and "4" not in labels[text][steps.index(5)]
+
+
+def test_a_shell_recording_draws_every_plane_and_each_plan_in_its_own_plane(tmp_path):
+    shell = tmp_path / "shell.toml"
+    shell.write_text(
+        "[orbit]\ninclination_deg = 53.0\n[ring]\nsatellites = 12\ndeorbit_ids = [1, 6]\n"
+        '[shell]\nplanes = 3\nphasing = 1\n[controller]\nkind = "dmpc-is"\n[run]\nsteps = 4\n'
+    )
+    proc = ringmpc(
+        "run", "--scenario", str(shell), "--viewer", "save", "--out", str(tmp_path / "r")
+    )
+    assert proc.returncode == 0, proc.stderr
+    rec = read_recording(tmp_path / "r" / "recording.rrd")
+    orbits = rec["/world/reference_orbit"]
+    strips = next(n for n in orbits["columns"] if n.endswith("strips"))
+    planes = [np.array(s) for s in orbits["columns"][strips][0]]
+    assert len(planes) == 3, "one circle per plane"
+    normals = []
+    for circle in planes:
+        n = np.cross(circle[0], circle[90])
+        normals.append(n / np.linalg.norm(n))
+    # the deorbited satellites are marked on their own plane's circle
+    gone = next(n for n in rec["/world/deorbited"]["columns"] if n.endswith("positions"))
+    for sat, pos in zip((1, 6), rec["/world/deorbited"]["columns"][gone][0], strict=True):
+        assert abs(np.dot(normals[sat // 4], pos)) < 1e-3 * np.linalg.norm(pos)
+        assert abs(np.dot(normals[(sat // 4 + 1) % 3], pos)) > 0.1 * np.linalg.norm(pos)
+    # a plan's first point is the satellite one step later, give or take HCW's error
+    tr = read_traces(tmp_path / "r" / "traces.csv")
+    plans = rec["/world/plans"]
+    col = next(n for n in plans["columns"] if n.endswith("strips"))
+    for step, strips_k in zip(plans["steps"], plans["columns"][col], strict=True):
+        rows = tr["step"] == step + 1
+        truth = np.column_stack([tr["x_eci_m"], tr["y_eci_m"], tr["z_eci_m"]])[rows] / 1e3
+        first = np.array([s[0] for s in strips_k])
+        assert np.max(np.linalg.norm(first - truth, axis=1)) < 1.0, step  # km

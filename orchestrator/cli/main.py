@@ -231,7 +231,9 @@ def open_view(mode: str, scenario: Scenario, out_dir: Path):
         rec = open_recording(f"run-{out_dir.name}", target.save_path, target.grpc_url)
     except Exception as exc:  # Rerun missing or broken, an unwritable recording path
         return GuardedView.failed(f"{type(exc).__name__}: {exc}"), target
-    view = GuardedView(RingLogger(rec, scenario.reference_orbit(), scenario.controller.dt_s))
+    view = GuardedView(
+        RingLogger(rec, scenario.reference_orbit(), scenario.controller.dt_s, scenario.walker())
+    )
     view.log_static(scenario.ring.satellites, scenario.survivor_ids(), scenario.deorbited_ids())
     return view, target
 

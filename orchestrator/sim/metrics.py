@@ -12,6 +12,11 @@ def position_error_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: flo
     order by angle); D_bar the chord between neighbors of an equally spaced ring of the
     same survivors on the reference orbit, 2 R sin(pi / M).
     """
+    return _mean_max(spacing_errors_km(r_eci_m, thetas_rad, radius_m))
+
+
+def spacing_errors_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: float):
+    """Each satellite's |D_i - D_bar| (km), in ring order (see :func:`position_error_km`)."""
     count = len(thetas_rad)
     order = np.argsort(thetas_rad, kind="stable")
     r = r_eci_m[order]
@@ -19,7 +24,29 @@ def position_error_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: flo
     behind = np.linalg.norm(r - np.roll(r, 1, axis=0), axis=1)
     d_i = 0.5 * (ahead + behind)
     d_bar = 2.0 * radius_m * np.sin(np.pi / count)
-    err = np.abs(d_i - d_bar) / 1e3
+    return np.abs(d_i - d_bar) / 1e3
+
+
+def shell_position_error_km(
+    r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: float, planes: np.ndarray
+) -> tuple[dict, list[dict]]:
+    """The shell's mean and max |D_i - D_bar| (every satellite against its own plane's
+    ring), and each plane's; ``planes``: each row's plane index. A plane with fewer than
+    two satellites left has no spacing: it is skipped (None in its row)."""
+    planes = np.asarray(planes)
+    errors, rows = [], []
+    for j in range(int(planes.max()) + 1 if planes.size else 0):
+        mine = np.flatnonzero(planes == j)
+        if mine.size < 2:
+            rows.append(None)
+            continue
+        e = spacing_errors_km(r_eci_m[mine], thetas_rad[mine], radius_m)
+        errors.append(e)
+        rows.append(_mean_max(e))
+    return _mean_max(np.concatenate(errors) if errors else np.full(1, np.nan)), rows
+
+
+def _mean_max(err: np.ndarray) -> dict:
     return {"mean": float(np.mean(err)), "max": float(np.max(err))}
 
 

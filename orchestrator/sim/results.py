@@ -10,7 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from messages.names import PATH_CODES, PATH_NAMES, QpPath
-from orchestrator.sim.metrics import input_totals, position_error_km, timing_stats
+from orchestrator.sim.metrics import (
+    input_totals,
+    position_error_km,
+    shell_position_error_km,
+    timing_stats,
+)  # fmt: skip
 from orchestrator.sim.runner import RunOutput
 
 TRACE_COLUMNS = (
@@ -32,8 +37,11 @@ def summarize(out: RunOutput) -> dict:
     per_qp = tr.step_solve_s if kind == "centmpc" else tr.solve_s.ravel()
     paths = tr.qp_path[:, :1] if kind == "centmpc" else tr.qp_path
     counts = {name: int(np.sum(paths == code)) for name, code in PATH_CODES.items()}
-    ring = tr.active[-1]  # the satellites still in the ring at the end
-    return {
+    shell = s.walker()
+    planes = shell.plane_of(tr.ids) if shell.planes > 1 else None
+    radius_m = s.reference_orbit().radius_m
+    final, per_plane = spacing_error(tr, -1, radius_m, planes)
+    result = {
         "controller": kind,
         "neighbors": s.controller.neighbors,
         "seed": s.ring.seed,
@@ -43,10 +51,8 @@ def summarize(out: RunOutput) -> dict:
         "survivors": tr.ring_ids(-1),
         "steps": tr.steps,  # as simulated (a stopped swarm has fewer)
         "dt_s": dt_s,
-        "position_error_km": position_error_km(
-            tr.eci_m[-1][ring, :3], tr.cyl[-1][ring, 1], s.reference_orbit().radius_m
-        ),
-        "position_error_history_km": error_history(tr, s.reference_orbit().radius_m),
+        "position_error_km": final,
+        "position_error_history_km": error_history(tr, radius_m, planes),
         "total_input": total_input,
         "delta_v_m_s": delta_v,
         "optimization_time_s": float(np.sum(tr.step_solve_s)),
@@ -63,20 +69,58 @@ def summarize(out: RunOutput) -> dict:
         "plant_rhs_evaluations": out.rhs_evaluations,
         "scenario": s.to_dict(),
     }
+    if planes is not None:
+        result["shell"] = shell_section(s, tr, planes, per_plane)
+    return result
+
+
+def spacing_error(tr, k: int, radius_m: float, planes) -> tuple[dict, list | None]:
+    """Step k's position error (mean, max km) over the ring or the shell (``planes``: each
+    trace column's plane, None for the one ring), and the shell's per plane."""
+    ring = tr.active[k]
+    r, theta = tr.eci_m[k][ring, :3], tr.cyl[k][ring, 1]
+    if planes is None:
+        return position_error_km(r, theta, radius_m), None
+    return shell_position_error_km(r, theta, radius_m, planes[ring])
+
+
+def shell_section(s, tr, planes: np.ndarray, per_plane: list) -> dict:
+    """The Walker shell's geometry and each plane's metrics (result.json "shell")."""
+    w = s.shell
+    rows = []
+    for j, error in enumerate(per_plane):
+        cols = np.flatnonzero(planes == j)
+        total, dv = input_totals(tr.accel_rtn_m_s2[:, cols], s.controller.dt_s)
+        rows.append({
+            "plane": j,
+            "survivors": int(np.sum(tr.active[-1][cols])),
+            "position_error_km": error,
+            "total_input": total,
+            "delta_v_m_s": dv,
+        })  # fmt: skip
+    return {
+        "walker": f"{s.orbit.inclination_deg:g}: {s.ring.satellites}/{w.planes}/{w.phasing}",
+        "planes": w.planes,
+        "per_plane": s.walker().per_plane,
+        "phasing": w.phasing,
+        "raan_spread_deg": w.raan_spread_deg,
+        "failures": w.failures,
+        "per_plane_metrics": rows,
+    }
 
 
 HISTORY_EVERY_STEPS = 25
 
 
-def error_history(tr, radius_m: float, every: int = HISTORY_EVERY_STEPS) -> dict:
+def error_history(tr, radius_m: float, planes=None, every: int = HISTORY_EVERY_STEPS) -> dict:
     """The mean position error (km) every ``every`` steps and at the end: how fast the ring
-    converges, not only where it ends (docs/LINKS.md reads rates off it)."""
+    (or the shell, ``planes`` as in :func:`spacing_error`) converges, not only where it ends
+    (docs/LINKS.md reads rates off it)."""
     steps = sorted({*range(0, tr.steps + 1, every), tr.steps})
-    mean = []
-    for k in steps:
-        ring = tr.active[k]
-        mean.append(position_error_km(tr.eci_m[k][ring, :3], tr.cyl[k][ring, 1], radius_m)["mean"])
-    return {"steps": steps, "mean": mean}
+    return {
+        "steps": steps,
+        "mean": [spacing_error(tr, k, radius_m, planes)[0]["mean"] for k in steps],
+    }
 
 
 FAULT_KEYS = (
@@ -172,7 +216,22 @@ def human_summary(result: dict) -> str:
             if total is not None
             else "  total input      unknown (the commands died with the plant)\n"
         )
+        + shell_summary(result.get("shell"))
         + f"  optimization     {opt:.2f} s   QP median {qp['median_ms']:.3f} ms"
         f"  p95 {qp['p95_ms']:.3f} ms  ({qp['solves']} solves, {qp['failures']} fallbacks)\n"
         f"  wall time        {result['wall_time_s']:.2f} s"
+    )
+
+
+def shell_summary(shell: dict | None) -> str:
+    """One line on the planes: the best and worst plane's mean error."""
+    if not shell:
+        return ""
+    rows = [r for r in shell["per_plane_metrics"] if r["position_error_km"] is not None]
+    best = min(rows, key=lambda r: r["position_error_km"]["mean"])
+    worst = max(rows, key=lambda r: r["position_error_km"]["mean"])
+    return (
+        f"  shell            {shell['walker']}  plane mean error from "
+        f"{best['position_error_km']['mean']:.3f} km (plane {best['plane']}) to "
+        f"{worst['position_error_km']['mean']:.3f} km (plane {worst['plane']})\n"
     )

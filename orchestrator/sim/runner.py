@@ -46,7 +46,16 @@ def world_spec(scenario: Scenario, observers=()) -> dict:
         "observers": list(observers),
         "events": scenario.events().to_json(),
         "forces": forces_spec(scenario),
+        "shell": shell_spec(scenario),
     }
+
+
+def shell_spec(scenario: Scenario) -> dict:
+    """The Walker shell's geometry (plant.shell.Shell fields); {} for the one ring."""
+    shell = scenario.walker()
+    if shell.planes == 1 and shell.phasing == 0:
+        return {}
+    return dataclasses.asdict(shell)
 
 
 def forces_spec(scenario: Scenario) -> dict:
@@ -184,7 +193,9 @@ class CentralStation:
 
     def __init__(self, scenario: Scenario, plant: PlantProtocol):
         c = scenario.controller
-        self.protocol = CentralProtocol(scenario.mpc_params(), c.neighbors, time.perf_counter)
+        self.protocol = CentralProtocol(
+            scenario.mpc_params(), c.neighbors, time.perf_counter, scenario.central_planes()
+        )
         plant.on_presence(Role.CENTRAL, 0, appeared=True, alive=True)
         self.decided: dict = {}
         self.counts = None

@@ -38,6 +38,7 @@ from plant.forces import (
     zonal_chief_rates,
 )  # fmt: skip
 from plant.orbit import MU_EARTH_M3_S2, R_EARTH_M, ReferenceOrbit
+from plant.shell import Shell
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
 MODELS = ("hcw", "schweighart-sedwick")
@@ -62,6 +63,23 @@ class RingConfig:
     deorbit: int = 5
     deorbit_ids: list[int] = field(default_factory=list)  # explicit ids override the draw
     seed: int = 0
+
+
+SHELL_FAILURES = ("shell", "per-plane")
+
+
+@dataclass(frozen=True)
+class ShellConfig:
+    """A Walker shell i: T/P/F (plant/shell.py, docs/SCALING.md): ring.satellites = T split
+    into ``planes`` = P rings, orbit.inclination_deg = i, ``phasing`` = F. One plane is the
+    single ring of the paper."""
+
+    planes: int = 1
+    phasing: int = 0  # plane j's satellites start 2 pi F j / T further along
+    raan_spread_deg: float = 360.0  # the planes' nodes span this: 360 a delta, 180 a star
+    # "shell": ring.deorbit satellites drawn over the whole shell from ring.seed;
+    # "per-plane": ring.deorbit drawn in every plane (each from ring.seed and the plane)
+    failures: str = "shell"
 
 
 @dataclass(frozen=True)
@@ -156,6 +174,7 @@ class ConventionsConfig:
 class Scenario:
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
     ring: RingConfig = field(default_factory=RingConfig)
+    shell: ShellConfig = field(default_factory=ShellConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     run: RunConfig = field(default_factory=RunConfig)
     plant: PlantConfig = field(default_factory=PlantConfig)
@@ -190,6 +209,21 @@ class Scenario:
 
     def force_model(self) -> ForceModel:
         return force_model(self.plant)
+
+    def walker(self) -> Shell:
+        """The shell's geometry (one plane: the ring)."""
+        w = self.shell
+        return Shell(self.ring.satellites, w.planes, w.phasing, math.radians(w.raan_spread_deg))
+
+    def central_planes(self) -> tuple[tuple[int, ...], ...]:
+        """What CentMPC's station knows of the shell: its satellites by plane; () for the ring."""
+        if self.shell.planes == 1:
+            return ()
+        return tuple(tuple(p) for p in self.plane_members())
+
+    def plane_members(self, ids=None) -> list[list[int]]:
+        """``ids`` (default: the survivors) grouped by plane."""
+        return self.walker().members(self.survivor_ids() if ids is None else ids)
 
     def spacecraft(self) -> Spacecraft:
         """The survivors' properties, in plant row order."""
@@ -275,6 +309,13 @@ class Scenario:
         r = self.ring
         if r.deorbit_ids:
             return sorted(r.deorbit_ids)
+        if self.shell.failures == "per-plane":
+            per = self.walker().per_plane
+            out = []
+            for j in range(self.shell.planes):  # each plane its own stream: [seed, plane]
+                rng = np.random.default_rng([r.seed, j])
+                out += [j * per + int(i) for i in rng.choice(per, size=r.deorbit, replace=False)]
+            return sorted(out)
         rng = np.random.default_rng(r.seed)
         return sorted(int(i) for i in rng.choice(r.satellites, size=r.deorbit, replace=False))
 
@@ -377,6 +418,8 @@ LIMITS = {
     "orbit.earth_radius_m": (1e3, 1e9),
     "ring.satellites": (2, 5000),
     "ring.seed": (0, 2**63 - 1),
+    "shell.planes": (1, 5000),
+    "shell.raan_spread_deg": (1e-6, 360.0),
     "controller.horizon": (1, 1000),
     "controller.dt_s": (1e-3, 86_400.0),
     "controller.thrust_n": (1e-9, 1e4),
@@ -423,11 +466,15 @@ def validate(s: Scenario) -> None:
     _require(len(set(ids)) == len(ids), f"ring.deorbit_ids: duplicate ids in {ids}")
     bad = [i for i in ids if not 0 <= i < r.satellites]
     _require(not bad, f"ring.deorbit_ids: ids must lie in 0..{r.satellites - 1}, got {bad}")
-    count = len(ids) if ids else r.deorbit
     _require(0 <= r.deorbit, f"ring.deorbit: must be >= 0, got {r.deorbit}")
+    _validate_shell(s)
+    per_plane = s.shell.failures == "per-plane" and not ids
+    size = s.walker().per_plane if per_plane else r.satellites
+    count = len(ids) if ids else r.deorbit
+    where = "each plane's" if per_plane else "the"
     _require(
-        count <= r.satellites - 2,
-        f"ring.deorbit: must leave at least 2 of {r.satellites} satellites, got {count}",
+        count <= size - 2,
+        f"ring.deorbit: must leave at least 2 of {where} {size} satellites, got {count}",
     )
     _require(
         c.kind in CONTROLLERS,
@@ -437,11 +484,12 @@ def validate(s: Scenario) -> None:
         neighbors_ok(c.neighbors),
         f"controller.neighbors: must be a positive even number, got {c.neighbors}",
     )
-    survivors = r.satellites - count
+    smallest = min(len(plane) for plane in s.plane_members())
+    in_plane = " of the smallest plane" if s.shell.planes > 1 else ""
     _require(
-        c.neighbors < survivors,
-        f"controller.neighbors: must be less than the {survivors} surviving satellites, "
-        f"got {c.neighbors}",
+        c.neighbors < smallest,
+        f"controller.neighbors: must be less than the {smallest} surviving satellites"
+        f"{in_plane}, got {c.neighbors}",
     )
     _require(
         r.satellites * s.run.steps <= MAX_SAT_STEPS,
@@ -472,6 +520,26 @@ def validate(s: Scenario) -> None:
     _require(
         p.method in INTEGRATORS,
         f"plant.method: must be one of {', '.join(INTEGRATORS)}, got {p.method!r}",
+    )
+
+
+def _validate_shell(s: Scenario) -> None:
+    w, total = s.shell, s.ring.satellites
+    _require(
+        total % w.planes == 0,
+        f"shell.planes: must divide ring.satellites ({total}), got {w.planes}",
+    )
+    _require(
+        0 <= w.phasing < w.planes,
+        f"shell.phasing: must lie in 0..{w.planes - 1} (shell.planes - 1), got {w.phasing}",
+    )
+    _require(
+        w.failures in SHELL_FAILURES,
+        f"shell.failures: must be one of {', '.join(SHELL_FAILURES)}, got {w.failures!r}",
+    )
+    _require(
+        total // w.planes >= 3,
+        f"shell.planes: each plane needs at least 3 satellites, got {total} / {w.planes}",
     )
 
 

@@ -63,7 +63,7 @@ class SwarmNodes:
 
     def central_config(self) -> CentralNodeConfig:
         s = self.scenario
-        return CentralNodeConfig(s.mpc_params(), s.controller.neighbors)
+        return CentralNodeConfig(s.mpc_params(), s.controller.neighbors, s.central_planes())
 
     def viewer_config(self) -> ViewerNodeConfig:
         v, plans = self.viewer, self.scenario.controller.kind == DMPC_IS

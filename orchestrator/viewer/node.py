@@ -21,6 +21,7 @@ from messages.transport import MAX_AHEAD, Bus, Lifecycle, client_config
 from orchestrator.viewer.observer import ViewerNodeConfig
 from orchestrator.viewer.ring_view import RingLogger, open_recording
 from plant.orbit import ReferenceOrbit
+from plant.shell import Shell
 
 
 class ViewerNode:
@@ -146,7 +147,7 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
     world = config.world
     ref = ReferenceOrbit(**world.orbit)
     rec = open_recording(run, config.save, config.grpc_url)
-    view = RingLogger(rec, ref, world.dt_s)
+    view = RingLogger(rec, ref, world.dt_s, Shell(**world.shell) if world.shell else None)
     deorbited = sorted(set(range(world.satellites)) - set(world.survivors))
     view.log_static(world.satellites, world.survivors, deorbited)
     stop = StopFlag().install()

@@ -25,6 +25,7 @@ import rerun.blueprint as rrb
 from messages.names import QpPath
 from plant.frames import cylindrical_to_eci
 from plant.orbit import ReferenceOrbit
+from plant.shell import Shell
 
 KM = 1e-3
 SAT_SERIES = {
@@ -67,10 +68,16 @@ def blueprint() -> rrb.Blueprint:
 class RingLogger:
     """Logs one run into a Rerun recording stream."""
 
-    def __init__(self, rec: rr.RecordingStream, ref: ReferenceOrbit, dt_s: float):
+    def __init__(
+        self, rec: rr.RecordingStream, ref: ReferenceOrbit, dt_s: float, shell: Shell | None = None
+    ):
+        """``shell``: a Walker shell's geometry (every plane drawn, each satellite in its
+        plane's frame); None for the one ring of ``ref``."""
         self.rec, self.ref, self.dt_s = rec, ref, dt_s
+        self.shell = shell if shell is not None and shell.planes > 1 else None
         self.ids: list[int] = []
         self.colors = np.zeros((0, 3), dtype=np.uint8)
+        self.planes = np.zeros(0, dtype=int)  # each satellite's plane, in ``ids`` order
 
     def _time(self, step: int) -> None:
         self.rec.set_time("step", sequence=step)
@@ -80,6 +87,8 @@ class RingLogger:
         rec, r_km = self.rec, self.ref.radius_m * KM
         self.ids = list(survivors)
         self.colors = sat_colors(self.ids)
+        if self.shell is not None:
+            self.planes = self.shell.plane_of(self.ids)
         earth = self.ref.earth_radius_m * KM
         rec.log(
             "world/earth",
@@ -88,14 +97,15 @@ class RingLogger:
         )
         phi = np.linspace(0.0, 2 * np.pi, 361)
         circle = np.column_stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)]) * r_km
-        orbit = circle @ self.ref.plane_to_eci.T
+        orbits = [circle @ ref.plane_to_eci.T for ref in self._plane_orbits()]
         rec.log(
-            "world/reference_orbit", rr.LineStrips3D([orbit], colors=[[150, 150, 150]]), static=True
+            "world/reference_orbit", rr.LineStrips3D(orbits, colors=[[150, 150, 150]]), static=True
         )
         if deorbited:
             cyl = np.zeros((len(deorbited), 6))
-            cyl[:, 1] = 2 * np.pi * np.asarray(deorbited) / satellites
-            pos = cylindrical_to_eci(cyl, 0.0, self.ref)[:, :3] * KM
+            shell = self.shell or Shell(satellites)
+            cyl[:, 1] = shell.slot_angles_rad(deorbited)
+            pos = self._to_eci(cyl, 0.0, shell.plane_of(deorbited))[:, :3] * KM
             labels = [f"{i} deorbited" for i in deorbited]
             rec.log(
                 "world/deorbited",
@@ -112,14 +122,38 @@ class RingLogger:
         for name in SAT_SERIES:
             rec.log(f"series/{name}", rr.SeriesLines(names=names, colors=self.colors), static=True)
 
+    def _plane_orbits(self) -> tuple[ReferenceOrbit, ...]:
+        return (self.ref,) if self.shell is None else self.shell.plane_orbits(self.ref)
+
+    def _to_eci(self, cyl: np.ndarray, t_s, planes) -> np.ndarray:
+        """Cylindrical rows, each in its plane's frame (``planes``), to ECI."""
+        if self.shell is None:
+            return cylindrical_to_eci(cyl, t_s, self.ref)
+        out = np.empty_like(cyl)
+        t_s = np.broadcast_to(t_s, len(cyl))
+        for j, ref in enumerate(self._plane_orbits()):
+            rows = np.flatnonzero(np.asarray(planes) == j)
+            if rows.size:
+                out[rows] = cylindrical_to_eci(cyl[rows], t_s[rows], ref)
+        return out
+
+    def _spacing_error_deg(self, theta: np.ndarray, on: np.ndarray) -> np.ndarray:
+        """Each satellite's angle from equal spacing in its own ring (NaN once gone)."""
+        from orchestrator.sim.metrics import equal_spacing_error_rad
+
+        out = np.full(len(on), np.nan)
+        planes = self.planes if self.shell is not None else np.zeros(len(on), dtype=int)
+        for j in np.unique(planes[on]).tolist():
+            rows = np.flatnonzero(on & (planes == j))
+            out[rows] = np.degrees(equal_spacing_error_rad(theta[rows]))
+        return out
+
     def _ring(self, active) -> np.ndarray:
         return np.ones(len(self.ids), dtype=bool) if active is None else np.asarray(active, bool)
 
     def log_truth(self, step: int, eci: np.ndarray, cyl: np.ndarray, active=None) -> None:
         """All satellites' true state at the start of ``step``; (M, 6) in ``ids`` order.
         ``active`` (M,) bool: who is still in the ring (a deorbited one is not drawn)."""
-        from orchestrator.sim.metrics import equal_spacing_error_rad
-
         self._time(step)
         on = self._ring(active)
         rec, labels = self.rec, [str(i) for i, a in zip(self.ids, on, strict=True) if a]
@@ -131,9 +165,7 @@ class RingLogger:
         ring = np.column_stack([np.degrees(cyl[on, 1]), cyl[on, 0] * KM])
         rec.log("ring/satellites", rr.Points2D(ring, colors=colors, radii=[1.5], labels=labels))
         rec.log("series/rho_km", rr.Scalars(np.where(on, cyl[:, 0] * KM, np.nan)))
-        spacing = np.full(len(on), np.nan)
-        spacing[on] = np.degrees(equal_spacing_error_rad(cyl[on, 1]))
-        rec.log("series/angle_error_equal_deg", rr.Scalars(spacing))
+        rec.log("series/angle_error_equal_deg", rr.Scalars(self._spacing_error_deg(cyl[:, 1], on)))
 
     def log_commands(
         self, step: int, accel, setpoint, theta, solve_s, paths, missing: int, active=None
@@ -163,7 +195,8 @@ class RingLogger:
         horizon = len(plans[sats[0]])
         times = (step + 1 + np.arange(horizon)) * self.dt_s
         states = np.concatenate([plans[s] for s in sats])
-        pos = cylindrical_to_eci(states, np.tile(times, len(sats)), self.ref)[:, :3] * KM
+        planes = np.repeat(self.shell.plane_of(sats), horizon) if self.shell else None
+        pos = self._to_eci(states, np.tile(times, len(sats)), planes)[:, :3] * KM
         strips = pos.reshape(len(sats), horizon, 3)
         self.rec.log(
             "world/plans",
