@@ -6,6 +6,7 @@ satellites the ring holds.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -23,6 +24,17 @@ def wrap_angle(angle_rad):
 def offset_ahead(theta_own: float, theta_other):
     """Ring-order offset of another satellite ahead of us, in [0, 2 pi)."""
     return np.remainder(np.asarray(theta_other) - theta_own, TWO_PI)
+
+
+# Scalar forms for the per-step path: Python's float % is numpy's remainder (fmod, then the
+# divisor's sign), bit for bit, without an array round trip (tests/test_neighbors.py)
+def _ahead(theta_own: float, theta_other: float) -> float:
+    return (theta_other - theta_own) % TWO_PI
+
+
+def _wrap(angle_rad: float) -> float:
+    wrapped = (angle_rad + math.pi) % TWO_PI - math.pi
+    return math.pi if wrapped == -math.pi else wrapped
 
 
 @dataclass(frozen=True)
@@ -45,7 +57,7 @@ def select_neighbors(theta_own: float, sensed_theta: Mapping[int, float], p: int
     Ties break on id, so the choice is deterministic.
     """
     ids = sorted(sensed_theta)
-    ahead_off = {i: float(offset_ahead(theta_own, sensed_theta[i])) for i in ids}
+    ahead_off = {i: _ahead(theta_own, float(sensed_theta[i])) for i in ids}
     by_ahead = sorted(ids, key=lambda i: (ahead_off[i], i))
     by_behind = sorted(ids, key=lambda i: ((TWO_PI - ahead_off[i]) % TWO_PI, i))
     ahead = tuple(by_ahead[: p // 2])
@@ -68,11 +80,11 @@ def neighbor_offsets(
     """
     out = []
     for i in chosen.ids:
-        off = float(offset_ahead(theta_own, sensed_theta[i]))
+        off = _ahead(float(theta_own), float(sensed_theta[i]))
         if i in chosen.behind and off > 0.0:
             off -= TWO_PI
         if predicted_theta is not None and i in predicted_theta:
-            off += float(wrap_angle(predicted_theta[i] - sensed_theta[i]))
+            off += _wrap(float(predicted_theta[i]) - float(sensed_theta[i]))
         out.append(off)
     return np.asarray(out)
 
@@ -81,4 +93,7 @@ def setpoint_offset(theta_own, sensed_theta, chosen: Neighbors, predicted_theta=
     """theta_bar - theta_own (rad): the mean of the neighbors' offsets (paper eq. 7)."""
     if not chosen.ids:
         return 0.0
-    return float(np.mean(neighbor_offsets(theta_own, sensed_theta, chosen, predicted_theta)))
+    offsets = neighbor_offsets(theta_own, sensed_theta, chosen, predicted_theta)
+    if len(offsets) < 8:  # numpy sums fewer than 8 in order from 0: the same mean, cheaper
+        return sum(offsets.tolist()) / len(offsets)
+    return float(np.mean(offsets))

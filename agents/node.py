@@ -22,7 +22,7 @@ from messages.blas import one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
-from messages.node_args import node_parser
+from messages.node_args import id_list, node_parser
 from messages.schemas import CoopRound, NeighborPlan, NodeStats, Sensing
 from messages.signals import StopFlag
 from messages.transport import Bus, Lifecycle, client_config
@@ -31,22 +31,27 @@ from messages.transport import Bus, Lifecycle, client_config
 class AgentNode:
     """Zenoh adapter of one AgentProtocol: decode, feed the protocol with the time, put."""
 
-    def __init__(self, bus: Bus, run: str, cfg: AgentConfig):
+    def __init__(self, bus: Bus, run: str, cfg: AgentConfig, model=None):
+        """``model``: the read-only QP data (agents.qp.ScaledModel) when a host shares it."""
         self.bus, self.run, self.cfg = bus, run, cfg
-        self.protocol = agent_protocol(cfg, time.perf_counter)
+        self.protocol = agent_protocol(cfg, time.perf_counter, model)
         self.life = Lifecycle(bus, run, cfg.sat, self.protocol.newest)
         self.presence = Presence()  # peers' tokens, one per process
 
     def declare(self) -> None:
+        self.life.declare()
+        self.bus.watch_liveliness(keys.alive_all(self.run, Role.AGENT), "peer")
+        self.declare_own()
+
+    def declare_own(self) -> None:
+        """This satellite's keys, then its token (last: the readiness barrier)."""
         run, sat = self.run, self.cfg.sat
         self.bus.subscribe(keys.sense(run, sat), "sense")
         if self.cfg.kind == DMPC_IS:
             self.bus.subscribe(keys.plans_to(run, sat), "plan")
         if self.cfg.kind == DMPC_COOP:
             self.bus.subscribe(keys.coop_rounds_to(run, sat), "round")
-        self.life.declare()
-        self.bus.watch_liveliness(keys.alive_all(run, Role.AGENT), "peer")
-        self.bus.declare_token(keys.alive(run, Role.AGENT, sat))  # last: the readiness barrier
+        self.bus.declare_token(keys.alive(run, Role.AGENT, sat))
 
     def handle(self, tag: str, key: str, data) -> None:
         if tag == "peer":
@@ -90,7 +95,12 @@ class AgentNode:
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = node_parser("python -m agents", __doc__)
-    ap.add_argument("--sat", type=int, help="this spacecraft's id (default: claim one)")
+    who = ap.add_mutually_exclusive_group()
+    who.add_argument("--sat", type=int, help="this spacecraft's id (default: claim one)")
+    who.add_argument(
+        "--sats", type=id_list, metavar="I,J,...",
+        help="host these spacecraft in this one process, each its own agent (agents/host_node.py)",
+    )  # fmt: skip
     ap.add_argument(
         "--from-step", type=int, default=None, metavar="K",
         help="the first step this agent will be asked about (a restart; default: 0, or the "
@@ -103,6 +113,9 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     one_blas_thread()
     config = read_config(args.config, AgentNodeConfig)
+    if args.sats is not None:  # python -m agents hands --sats to agents.host
+        print("agent: --sats is served by agents.host_node (python -m agents)", file=sys.stderr)
+        return 2
     return run_agent(config, args.run, args.connect, args.sat, args.from_step)
 
 

@@ -15,6 +15,21 @@ def run_id(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def id_list(text: str) -> list[int]:
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        ids = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be comma-separated integers, got {text!r}"
+        ) from None
+    if any(i < 0 for i in ids):
+        raise argparse.ArgumentTypeError(f"ids must be >= 0, got {text!r}")
+    if len(set(ids)) != len(ids):
+        raise argparse.ArgumentTypeError(f"duplicate ids in {text!r}")
+    return ids
+
+
 def node_parser(prog: str, description: str | None) -> argparse.ArgumentParser:
     """A node's parser with --run, --connect and --config; the node adds its identity."""
     ap = argparse.ArgumentParser(prog=prog, description=description)

@@ -83,9 +83,10 @@ def client_config(connect: str, extra: dict | None = None) -> zenoh.Config:
 class Bus:
     """One node's view of the swarm: counted puts, queued subscriptions, liveliness."""
 
-    def __init__(self, session: zenoh.Session):
+    def __init__(self, session: zenoh.Session, events: queue.SimpleQueue | None = None):
+        """``events``: another bus's queue, to share its session's event loop (agents/host.py)."""
         self.session = session
-        self.events: queue.SimpleQueue = queue.SimpleQueue()  # (tag, key, payload bytes)
+        self.events = queue.SimpleQueue() if events is None else events  # (tag, key, bytes)
         self.sent_messages = 0
         self.sent_bytes = 0
         self.received_messages = 0

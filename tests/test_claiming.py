@@ -97,3 +97,33 @@ def test_a_restarted_agent_reclaims_the_orphaned_satellite(tmp_path):
     orphan = misses.pop(ids[2])
     assert 0 < orphan < 400, "uncontrolled while no agent had it, controlled again after"
     assert max(misses.values()) <= 1, "the others never waited on the dead one"
+
+
+def test_agent_hosts_claim_several_satellites_each_and_fly_the_in_process_run(tmp_path):
+    """`ringmpc agent --agents 4` twice, for 6 survivors: the hosts claim at the same time,
+    at most 4 each, stop asking once the plant has none left, and fly the in-process run."""
+    import numpy as np
+
+    from orchestrator.sim.runner import run_in_process
+    from orchestrator.sim.scenario import load_scenario
+
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    args = common(tmp_path, endpoint, steps=6)
+    procs = []
+    with zenoh.open(router_config(endpoint)):
+        try:
+            procs.append(start(["plant", *args, "--out", str(tmp_path)], tmp_path / "plant.log"))
+            logs = [tmp_path / f"host{i}.log" for i in range(2)]
+            procs += [start(["agent", *args, "--agents", "4"], log) for log in logs]
+            assert procs[0].wait(120) == 0, (tmp_path / "plant.log").read_text()[-800:]
+            for p in procs[1:]:
+                assert p.wait(60) == 0, "a host exits by itself once the run is over"
+        finally:
+            stop_processes(procs)
+    ids = [sorted(int(i) for i in CLAIMED.findall(log.read_text())) for log in logs]
+    assert all(1 <= len(i) <= 4 for i in ids), ids
+    assert sorted(ids[0] + ids[1]) == [0, 1, 2, 3, 4, 7], "every survivor claimed exactly once"
+    traces, meta = load_traces(tmp_path / "swarm_traces.npz")
+    assert meta["status"] == "complete" and sum(meta["deadline_misses"]) == 0
+    expected = run_in_process(load_scenario(tmp_path / "s.toml")).traces
+    np.testing.assert_array_equal(traces.accel_rtn_m_s2, expected.accel_rtn_m_s2)

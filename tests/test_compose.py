@@ -23,7 +23,8 @@ COMPOSE = REPO / "compose.yaml"
 DOCKERFILE = REPO / "Dockerfile"
 ENDPOINT = "tcp/router:7447"
 APP = "/app"  # the Dockerfile's WORKDIR, where the repo is copied
-PROJECT_SERVICES = ("plant", "agent", "viewer")
+PROJECT_SERVICES = ("plant", "agent", "viewer", "agent-host")
+MESH = {"router-b": "tcp/router:7447", "agent-host": "tcp/router-b:7447"}  # profile "mesh"
 
 _DEFAULTED = re.compile(r"\$\{(\w+):?-([^}]*)\}")
 
@@ -97,17 +98,28 @@ def test_project_services_share_one_built_image(compose, name):
     service = compose["services"][name]
     assert service.get("build") == "."
     assert service.get("image") == compose["services"]["plant"]["image"]
-    assert service.get("depends_on") == ["router"]
-    assert option(command_of(compose, name), "--connect") == [ENDPOINT]
+    router = "router-b" if name in MESH else "router"
+    assert service.get("depends_on") == [router]
+    assert option(command_of(compose, name), "--connect") == [MESH.get(name, ENDPOINT)]
     assert len(option(command_of(compose, name), "--run")) == 1
 
 
 def test_every_connect_endpoint_is_the_router(compose):
+    """The one-host services use the router; the mesh's its second router, which joins it."""
     for name in compose["services"]:
         if name == "router":
             continue
         for endpoint in option(command_of(compose, name), "--connect"):
-            assert endpoint == ENDPOINT, f"{name}: --connect {endpoint}"
+            assert endpoint == MESH.get(name, ENDPOINT), f"{name}: --connect {endpoint}"
+    for name in MESH:
+        assert compose["services"][name]["profiles"] == ["mesh"], "off by default"
+
+
+def test_the_second_router_listens_like_the_first(compose):
+    command = compose["services"]["router-b"]["command"]
+    assert compose["services"]["router-b"]["image"] == compose["services"]["router"]["image"]
+    assert option(command, "--listen") == ["tcp/0.0.0.0:7447"]
+    assert "--no-multicast-scouting" in command
 
 
 def test_run_id_comes_from_one_variable_with_a_default(compose):
@@ -152,8 +164,18 @@ def test_scenario_file_exists_and_agent_count_matches(compose):
     local = REPO / path.removeprefix(APP + "/")
     assert local.is_file(), f"compose.yaml runs {path}, but {local.relative_to(REPO)} is missing"
     survivors = len(load_scenario(local).survivor_ids())
-    scale = re.findall(r"--scale agent=(\d+)", COMPOSE.read_text())
-    assert scale and all(int(n) == survivors for n in scale), (scale, survivors)
+    (per_host,) = option(command_of(compose, "agent-host"), "--agents")
+    ups = [line for line in COMPOSE.read_text().splitlines() if "docker compose" in line]
+    counted = 0
+    for line in (u for u in ups if " up " in u):  # every way up flies every survivor
+        agents = re.findall(r"--scale agent=(\d+)", line)
+        hosts = re.findall(r"--scale agent-host=(\d+)", line)
+        if not agents:
+            continue  # prose: "--scale agent=N"
+        total = int(agents[0]) + (int(hosts[0]) * int(per_host) if hosts else 0)
+        assert total == survivors, (line, survivors)
+        counted += 1
+    assert counted >= 3
 
 
 def test_dockerfile_minimal():

@@ -120,3 +120,23 @@ def test_wrap_angle_lands_in_minus_pi_to_pi(angle):
     w = float(wrap_angle(angle))
     assert -np.pi < w <= np.pi
     assert np.isclose(np.cos(w), np.cos(angle)) and np.isclose(np.sin(w), np.sin(angle), atol=1e-9)
+
+
+def test_the_scalar_angle_forms_are_numpys_bit_for_bit():
+    """The per-step path's float forms (agents/neighbors.py) against the array forms."""
+    import math
+
+    from agents.neighbors import _ahead, _wrap, offset_ahead, setpoint_offset, wrap_angle
+
+    rng = np.random.default_rng(7)
+    values = rng.uniform(-20, 20, (20000, 2)) * rng.choice([1e-9, 1.0, 1e3], (20000, 1))
+    edges = [math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 0.0, -0.0, 2 * math.pi, 1e-300]
+    for a, b in [*values.tolist(), *((0.0, e) for e in edges), *((e, 0.0) for e in edges)]:
+        assert _ahead(a, b) == float(offset_ahead(a, b))
+        assert _wrap(b) == float(wrap_angle(b))
+    # the mean of up to 7 offsets in plain order is numpy's
+    for p in (2, 4, 6, 8, 10):
+        others = {i: float(t) for i, t in enumerate(rng.uniform(0, 2 * np.pi, p + 3))}
+        chosen = select_neighbors(1.0, others, p)
+        offsets = neighbor_offsets(1.0, others, chosen)
+        assert setpoint_offset(1.0, others, chosen) == float(np.mean(offsets))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from messages.node_args import id_list  # noqa: F401  (one rule for every id list)
+
 
 def integer(text: str) -> int:
     try:
@@ -32,21 +34,6 @@ def number(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return value
-
-
-def id_list(text: str) -> list[int]:
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        ids = [int(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"must be comma-separated integers, got {text!r}"
-        ) from None
-    if any(i < 0 for i in ids):
-        raise argparse.ArgumentTypeError(f"ids must be >= 0, got {text!r}")
-    if len(set(ids)) != len(ids):
-        raise argparse.ArgumentTypeError(f"duplicate ids in {text!r}")
-    return ids
 
 
 def endpoint(text: str) -> str:

@@ -264,6 +264,7 @@ def cmd_view(args) -> int:
 def cmd_swarm(args) -> int:
     from orchestrator.cli.progress import step_progress
     from orchestrator.sim.results import human_summary
+    from orchestrator.swarm.nodes import hosting_conflict
     from orchestrator.swarm.supervisor import (
         Swarm,
         SwarmError,
@@ -281,14 +282,18 @@ def cmd_swarm(args) -> int:
         )
     if args.connect and scenario.faults.router_restarts:
         raise ScenarioError("--router-restart: needs the swarm's own router, drop --connect")
+    options = SwarmOptions(
+        connect=args.connect, deadline_s=args.deadline_s, viewer=args.viewer, secure=args.secure,
+        agents_per_process=args.agents_per_process, hosts=args.hosts,
+    )  # fmt: skip
+    conflict = hosting_conflict(scenario, options)
+    if conflict:
+        raise ScenarioError(conflict)
     check_out_dir(out_dir)
     if args.connect:
         check_reachable(args.connect, args.connect_timeout_s)
     if args.dry_run:
         return dry_run("swarm", scenario, out_dir)
-    options = SwarmOptions(
-        connect=args.connect, deadline_s=args.deadline_s, viewer=args.viewer, secure=args.secure
-    )
     try:
         with step_progress(scenario.run.steps, "swarm") as tick:
             swarm = Swarm(scenario, out_dir, options, run_id=args.run)
@@ -349,6 +354,16 @@ def build_parser() -> argparse.ArgumentParser:
     swarm.add_argument(
         "--router-restart", type=at_least(1), action="append", metavar="STEP",
         help="faults.router_restarts: SIGKILL the router at STEP and start a new one; repeatable",
+    )  # fmt: skip
+    swarm.add_argument(
+        "--agents-per-process", type=at_least(1), default=1, metavar="K",
+        help="run K spacecraft in each agent process, each still its own agent (default 1: "
+        "every spacecraft its own process; docs/SCALING.md)",
+    )  # fmt: skip
+    swarm.add_argument(
+        "--hosts", type=at_least(1), default=1, metavar="H",
+        help="H Zenoh routers in a mesh on loopback, one per simulated host, the agents spread "
+        "over them (a shell's planes in turn); default 1",
     )  # fmt: skip
     swarm.add_argument(
         "--secure", action="store_true",

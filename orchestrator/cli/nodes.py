@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from messages.names import Role, ViewerMode
-from orchestrator.cli.argtypes import endpoint, integer, seconds
+from orchestrator.cli.argtypes import at_least, endpoint, integer, seconds
 
 ROLES = (Role.PLANT, Role.AGENT, Role.VIEWER)
 
@@ -26,7 +26,13 @@ def add_node_parsers(sub) -> None:
         p.add_argument("--run", required=True, help="run id shared by every node of the swarm")
         p.add_argument("--connect", type=endpoint, required=True, metavar="tcp/HOST:PORT")
         if role == Role.AGENT:
-            p.add_argument("--sat", type=integer, metavar="ID", help="default: claim one")
+            who = p.add_mutually_exclusive_group()
+            who.add_argument("--sat", type=integer, metavar="ID", help="default: claim one")
+            who.add_argument(
+                "--agents", type=at_least(1), default=1, metavar="K",
+                help="claim up to K satellites and fly each as its own agent in this one "
+                "process (an agent host, docs/DEPLOY.md)",
+            )  # fmt: skip
         else:
             p.add_argument("--out", type=Path, required=True, metavar="DIR")
         if role in (Role.PLANT, Role.AGENT):
@@ -55,7 +61,10 @@ def scenario_and_run(args):
 
 def cmd_node(args) -> int:
     """The node's typed configuration, built from the scenario as the swarm builds it."""
+    from messages.blas import one_blas_thread
     from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
+
+    one_blas_thread()  # as every node the swarm starts: the same numbers, bit for bit
 
     scenario, run = scenario_and_run(args)
     out = getattr(args, "out", None) or Path(".")
@@ -86,6 +95,10 @@ def cmd_node(args) -> int:
         from agents.central_node import run_central
 
         return run_central(nodes.central_config(), run, args.connect)
+    if args.agents > 1:
+        from agents.host_node import run_host
+
+        return run_host(nodes.agent_config(), run, args.connect, count=args.agents)
     from agents.node import run_agent
 
     return run_agent(nodes.agent_config(), run, args.connect, args.sat, None)

@@ -31,6 +31,7 @@ class Child:
     log: Path
     killed: bool = False  # by the fault schedule: its death is not a failure
     usage: dict | None = None  # its CPU time and peak memory, read just before it was stopped
+    reports: int = 1  # the stats it sends at exit: one per node it runs (an agent host: K)
 
     @property
     def router(self) -> bool:
@@ -79,12 +80,12 @@ class Children:
     def __len__(self) -> int:
         return len(self.all)
 
-    def spawn(self, name: str, args: list[str]) -> Child:
+    def spawn(self, name: str, args: list[str], reports: int = 1) -> Child:
         log = self.log_dir / f"{name}.log"
         env = {k: v for k, v in os.environ.items() if k not in (ENV_USER, ENV_PASSWORD)}
         env |= child_env() | self.env_for(name.removesuffix(RESTARTED))
         proc = ForkedProcess(args, env, log)
-        child = Child(name, proc, log)
+        child = Child(name, proc, log, reports=reports)
         self.all.append(child)
         return child
 
@@ -127,8 +128,9 @@ class Children:
     def expected_reports(self, viewer_gone: bool) -> int:
         """How many nodes should send their stats at exit (not routers, not killed ones)."""
         return sum(
-            not c.killed and not c.router and not (c.name == Role.VIEWER and viewer_gone)
+            c.reports
             for c in self.all
+            if not c.killed and not c.router and not (c.name == Role.VIEWER and viewer_gone)
         )
 
     def stop_all(self, grace_s: float = TERM_GRACE_S) -> None:

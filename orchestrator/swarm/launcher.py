@@ -35,6 +35,7 @@ from setproctitle import setproctitle
 # starts a thread at import (the viewer's Rerun is imported by the viewer node itself).
 PRELOAD = [
     "agents.node",
+    "agents.host_node",
     "agents.central_node",
     "plant.node",
     "orchestrator.viewer.observer",

@@ -34,6 +34,37 @@ class SwarmOptions:
     viewer: str = ViewerMode.SAVE  # none | save | spawn | serve (see orchestrator.viewer.observer)
     secure: bool = False  # per-run Zenoh users and an access-control list (messages.security)
     observer_grace_s: float = 10.0  # plant: wait for the viewer's token after the controllers'
+    # agents hosted per process (agents/host_node.py): 1 is every spacecraft its own process
+    agents_per_process: int = 1
+    # Zenoh routers in a mesh on loopback, one per simulated host; the agents spread over them
+    # (a shell plane by plane, a ring in blocks), the plant and the viewer on the first
+    hosts: int = 1
+
+
+def hosting_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
+    """Why ``--agents-per-process`` above 1 cannot run this swarm, as a one-line error, or
+    None. A crash kills a process, and a secured agent is its process's Zenoh user."""
+    if options.hosts > 1:
+        if options.connect:
+            return "--hosts: runs its own mesh of routers, drop --connect"
+        if scenario.faults.router_restarts:
+            return "--hosts: router restarts need the one router of --hosts 1"
+        if options.secure:
+            return "--hosts: --secure needs the one router of --hosts 1"
+        if scenario.controller.kind == CENTMPC:
+            return "--hosts: centmpc has one ground station, nothing to spread over hosts"
+    if options.agents_per_process == 1:
+        return None
+    if scenario.controller.kind == CENTMPC:
+        return "--agents-per-process: centmpc has no agents (one ground station), drop it"
+    if scenario.faults.crashes:
+        return (
+            "--agents-per-process: faults.crashes kill an agent's process; with several agents "
+            "in a process use 1"
+        )
+    if options.secure:
+        return "--agents-per-process: --secure binds each agent's process to its satellite; use 1"
+    return None
 
 
 class SwarmNodes:
@@ -42,6 +73,8 @@ class SwarmNodes:
     def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id: str):
         self.scenario, self.out_dir, self.options, self.run_id = scenario, out_dir, options, run_id
         self.viewer = ViewerTarget(ViewerMode.NONE)  # where the recording goes, once prepared
+        self.hosted: dict[str, int] = {}  # agent host process name -> agents it runs
+        self.endpoints: list[str] = []  # the routers of a mesh (--hosts), the first the plant's
 
     # Node configurations: one typed file each, written once per run --------------------
     def world(self) -> WorldSpec:
@@ -100,10 +133,42 @@ class SwarmNodes:
                 Role.CENTRAL: ["-m", "agents", "--central", *self.node_args(endpoint, Role.CENTRAL)]
             }
         out = {}
+        if o.agents_per_process > 1:
+            for group in self.agent_groups():
+                name = f"agents-{group[0]}-{group[-1]}"
+                sats = ",".join(map(str, group))
+                where = self.endpoint_of(group[0], endpoint)
+                out[name] = ["-m", "agents", "--sats", sats, *self.agent_args(where)]
+                self.hosted[name] = len(group)
+            return out
         for sat in s.survivor_ids():
             program = o.agent_program.get(sat, ["-m", "agents"])
-            out[f"agent-{sat}"] = [*program, "--sat", str(sat), *self.agent_args(endpoint)]
+            where = self.endpoint_of(sat, endpoint)
+            out[f"agent-{sat}"] = [*program, "--sat", str(sat), *self.agent_args(where)]
         return out
+
+    def host_of(self, sat: int) -> int:
+        """The simulated host (router) of satellite ``sat``'s agent: a shell's planes in turn,
+        a ring's survivors in blocks."""
+        hosts, s = self.options.hosts, self.scenario
+        if hosts == 1:
+            return 0
+        if s.shell.planes > 1:
+            return int(s.walker().plane_of([sat])[0]) % hosts
+        ids = s.survivor_ids()
+        return ids.index(sat) * hosts // len(ids)
+
+    def endpoint_of(self, sat: int, default: str) -> str:
+        return self.endpoints[self.host_of(sat)] if self.endpoints else default
+
+    def agent_groups(self) -> list[list[int]]:
+        """The survivors host by host, in id order within (plane by plane in a shell),
+        ``agents_per_process`` to a process; a host's last may have fewer."""
+        k = self.options.agents_per_process
+        by_host: dict[int, list[int]] = {}
+        for sat in self.scenario.survivor_ids():
+            by_host.setdefault(self.host_of(sat), []).append(sat)
+        return [ids[i : i + k] for _, ids in sorted(by_host.items()) for i in range(0, len(ids), k)]
 
     def agent_args(self, endpoint: str) -> list[str]:
         """An agent's command line without --sat (a restarted agent claims its satellite)."""
@@ -114,11 +179,15 @@ class SwarmNodes:
         secured run: each agent's user is bound to its satellite) names the satellite;
         otherwise it claims the orphan from the plant, as a deployment would."""
         claim = ["--sat", str(sat)] if bound else []
-        return ["-m", "agents", *claim, "--from-step", str(from_step), *self.agent_args(endpoint)]
+        where = self.endpoint_of(sat, endpoint)
+        return ["-m", "agents", *claim, "--from-step", str(from_step), *self.agent_args(where)]
 
-    def router_args(self, endpoint: str, secure_dir: str | None) -> list[str]:
-        """The swarm's own router; ``secure_dir``: its user dictionary and access list."""
+    def router_args(self, endpoint: str, secure_dir: str | None, peers=()) -> list[str]:
+        """The swarm's own router; ``secure_dir``: its user dictionary and access list;
+        ``peers``: the routers it joins (a mesh)."""
         args = ["-m", "orchestrator.swarm.router_node", "--listen", endpoint, "--run", self.run_id]
+        for peer in peers:
+            args += ["--peer", peer]
         if secure_dir is not None:
             sats = ",".join(map(str, self.scenario.survivor_ids()))
             args += ["--secure-dir", secure_dir, "--sats", sats, "--roles", ",".join(self.roles())]

@@ -2,9 +2,10 @@
 
 The swarm runs its router in a child process so a router restart is a real one (SIGKILL,
 then a new process on the same port: Zenoh rebinds at once, clients reconnect by
-themselves). With ``--secure-dir`` it authenticates every client against the run's user
-dictionary in that directory and applies the run's access-control list
-(messages/security.py); no password is ever on its command line.
+themselves). With ``--peer`` it joins other routers: a mesh, one router per host, each
+host's nodes its clients (docs/DEPLOY.md). With ``--secure-dir`` it authenticates every
+client against the run's user dictionary in that directory and applies the run's
+access-control list (messages/security.py); no password is ever on its command line.
 """
 
 from __future__ import annotations
@@ -28,6 +29,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         prog="python -m orchestrator.swarm.router_node", description=__doc__
     )
     ap.add_argument("--listen", type=endpoint, required=True, help="e.g. tcp/127.0.0.1:7447")
+    ap.add_argument(
+        "--peer", type=endpoint, action="append", default=[], metavar="tcp/HOST:PORT",
+        help="another router to connect to (a mesh of routers, one per host); repeatable",
+    )  # fmt: skip
     ap.add_argument("--secure-dir", help="directory holding the run's user dictionary")
     ap.add_argument("--run", help="run id (secure: the key space the ACL covers)")
     ap.add_argument("--sats", type=id_list, default=[], help="secure: the agents' satellites")
@@ -37,7 +42,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def config_from(args) -> zenoh.Config:
     if args.secure_dir is None:
-        return router_config(args.listen)
+        mesh = {"connect/endpoints": args.peer} if args.peer else None
+        return router_config(args.listen, mesh)
     run = keys.check_run(args.run)
     roles = tuple(r for r in args.roles.split(",") if r)
     extra = router_auth(args.secure_dir) | {"access_control": acl_config(run, args.sats, roles)}

@@ -28,7 +28,7 @@ from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
-from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
+from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, hosting_conflict
 from orchestrator.swarm.result import (
     messaging_section,
     swarm_output,
@@ -45,6 +45,9 @@ STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by
 
 class Swarm:
     def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id=None):
+        conflict = hosting_conflict(scenario, options)
+        if conflict:
+            raise ValueError(conflict)
         self.scenario, self.out_dir, self.options = scenario, out_dir, options
         self.run_id = run_id or f"r{os.getpid()}-{secrets.token_hex(4)}"
         self.nodes = SwarmNodes(scenario, out_dir, options, self.run_id)
@@ -89,6 +92,14 @@ class Swarm:
             "router" if not n else f"router-{n}", self.nodes.router_args(self.endpoint, secure_dir)
         )
 
+    def start_mesh(self) -> None:
+        """--hosts H: H - 1 more routers, each joining those before it (a full mesh)."""
+        ends = [self.endpoint]
+        for i in range(1, self.options.hosts):
+            ends.append(f"tcp/127.0.0.1:{free_loopback_port()}")
+            self.children.spawn(f"router-host-{i}", self.nodes.router_args(ends[i], None, ends[:i]))
+        self.nodes.endpoints = ends if len(ends) > 1 else []
+
     def open_session(self) -> zenoh.Session:
         """The router (unless external; with its users when secured), then our own session."""
         own = None
@@ -98,6 +109,7 @@ class Swarm:
                     self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
                     own = self.secured.own_auth()
                 self.start_router()
+                self.start_mesh()
             return zenoh.open(client_config(self.endpoint, own))
         except Exception:
             self.close()
@@ -111,7 +123,7 @@ class Swarm:
             self.children.spawn(Role.VIEWER, viewer)
         plant = self.children.spawn(Role.PLANT, self.nodes.plant_args(self.endpoint))
         for name, args in self.nodes.controller_args(self.endpoint).items():
-            self.children.spawn(name, args)
+            self.children.spawn(name, args, reports=self.nodes.hosted.get(name, 1))
         return plant
 
     def close(self) -> None:

@@ -1,0 +1,162 @@
+"""Agent host: K spacecraft in one process (``ringmpc swarm --agents-per-process K``).
+
+Each hosted agent is the agent node of one satellite: its own protocol (plan memory, link
+faults, counters), its own keys, its own liveliness token and its own message counts. The
+process shares what is not an agent's: the Zenoh session, the event loop, the read-only QP
+data (one agents.qp.ScaledModel) and the watch on the plant and the peers' tokens. The
+results are the one-agent-per-process swarm's, bit for bit (tests/test_agent_host.py).
+
+The loop decides only for agents that got a message (and, every POLL_S, those still waiting
+for plans): with hundreds of agents per process, a step costs each of them one poll, not one
+per message the process receives.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import zenoh
+
+from agents.node import AgentNode, claim_satellite, parse_args
+from agents.protocol import AgentConfig, AgentNodeConfig
+from agents.qp import ScaledModel
+from messages import keys
+from messages.blas import one_blas_thread
+from messages.config_file import read_config
+from messages.liveness import Presence
+from messages.names import Exit, Role
+from messages.signals import StopFlag
+from messages.transport import POLL_S, Bus, Lifecycle, client_config, next_event
+
+SEP = "@"  # a hosted agent's event tags: "<tag>@<sat>"
+
+
+class AgentPort(Bus):
+    """One hosted agent's bus: the host's session and event queue, its own subscriptions
+    (tagged with its satellite), token and counts."""
+
+    def __init__(self, host: Bus, sat: int):
+        super().__init__(host.session, host.events)
+        self.sat = sat
+
+    def subscribe(self, key: str, tag: str) -> None:
+        super().subscribe(key, f"{tag}{SEP}{self.sat}")
+
+
+class AgentHost:
+    """The agents of ``configs`` (one per satellite) on ``bus``, until each has left."""
+
+    def __init__(self, bus: Bus, run: str, configs: list[AgentConfig]):
+        self.bus, self.run = bus, run
+        model = ScaledModel(configs[0].params)  # every agent's is the same (one scenario)
+        self.agents = {
+            c.sat: AgentNode(AgentPort(bus, c.sat), run, c, model) for c in configs
+        }  # fmt: skip
+        self.size = len(self.agents)
+        self.presence = Presence()
+        self.life = Lifecycle(bus, run)  # the host's: the plant's token and the run's end
+        self.dirty: set[int] = set()  # agents that got a message since their last poll
+        self.polled_s = 0.0
+
+    def declare(self) -> None:
+        self.life.declare()
+        self.bus.watch_liveliness(keys.alive_all(self.run, Role.AGENT), "peer")
+        for agent in self.agents.values():
+            agent.declare_own()
+
+    def handle(self, tag: str, key: str, data) -> None:
+        if SEP in tag:
+            name, sat = tag.split(SEP)
+            agent = self.agents.get(int(sat))
+            if agent is not None:
+                agent.handle(name, key, data)
+                self.dirty.add(agent.cfg.sat)
+        elif tag == "peer":
+            node = self.presence.update(key, data)
+            peer, alive = keys.last_int(node), node in self.presence.nodes
+            for agent in self.agents.values():
+                agent.protocol.on_peer(peer, bool(data), alive)
+        elif tag in ("control", Role.PLANT):  # each agent reads the run's controls itself
+            self.life.handle(tag, data)
+            for agent in self.agents.values():
+                agent.life.handle(tag, data)
+
+    def decide(self) -> None:
+        now = time.monotonic()
+        due = self.dirty
+        if now - self.polled_s >= POLL_S:  # the waits that may have run out
+            due = due | {s for s, a in self.agents.items() if a.protocol.pending is not None}
+            self.polled_s = now
+        for sat in sorted(due):
+            if sat in self.agents:
+                self.agents[sat].decide()
+        self.dirty = set()
+        for sat in [s for s, a in self.agents.items() if a.life.stopping]:
+            self.leave(sat)  # deorbited (or told to stop)
+
+    def leave(self, sat: int) -> None:
+        """The agent reports and goes: its token and keys vanish, the others stay."""
+        agent = self.agents.pop(sat)
+        stats = agent.stats()  # the process's CPU and memory, shared with its other agents
+        counters = stats.counters | {"agents_in_process": self.size}
+        self.bus.put(
+            keys.stats(self.run, Role.AGENT, sat), dataclasses.replace(stats, counters=counters)
+        )
+        agent.bus.close(linger_s=0.0)
+
+    def serve(self, stop: StopFlag) -> None:
+        while self.agents and not (stop.stopped or self.life.stopping):
+            event = next_event(self.bus, POLL_S)
+            while event is not None:  # drain before acting
+                self.handle(*event)
+                event = next_event(self.bus, 0.0)
+            self.decide()
+        for sat in list(self.agents):
+            self.leave(sat)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    one_blas_thread()
+    config = read_config(args.config, AgentNodeConfig)
+    return run_host(config, args.run, args.connect, args.sats, args.from_step or 0)
+
+
+def run_host(
+    config: AgentNodeConfig, run: str, connect: str, sats=None, from_step: int = 0, count=0
+) -> int:
+    """The spacecraft ``sats`` in this process until the run ends; ``sats`` None: claim up
+    to ``count`` from the plant (as many as it has left)."""
+    stop = StopFlag().install()
+    with zenoh.open(client_config(connect)) as session:
+        bus = Bus(session)
+        try:
+            if sats is None:
+                configs = claim_many(bus, run, config, count, stop)
+            else:
+                configs = [config.for_sat(sat, from_step) for sat in sats]
+            if not configs:
+                return Exit.INCOMPLETE
+            host = AgentHost(bus, run, configs)
+            host.declare()
+            host.serve(stop)
+        finally:
+            bus.close()
+    return 0
+
+
+def claim_many(bus: Bus, run: str, config: AgentNodeConfig, count: int, stop: StopFlag):
+    """Up to ``count`` satellites claimed one by one; the first refusal ends the claims (the
+    plant has none left), a refusal before any claim is waited out as one agent waits."""
+    configs = []
+    while len(configs) < count and not stop.stopped:
+        timeout_s = CLAIM_MORE_S if configs else 120.0
+        sat, step = claim_satellite(bus, run, stop, timeout_s)
+        if sat is None:
+            break
+        configs.append(config.for_sat(sat, step))
+    return configs
+
+
+CLAIM_MORE_S = 3.0  # after a first claim, how long one more may take before the host starts
