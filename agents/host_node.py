@@ -2,8 +2,9 @@
 
 Each hosted agent is the agent node of one satellite: its own protocol (plan memory, link
 faults, counters), its own keys, its own liveliness token and its own message counts. The
-process shares what is not an agent's: the Zenoh session, the event loop, the read-only QP
-data (one agents.qp.ScaledModel) and the watch on the plant and the peers' tokens. The
+process shares what is not an agent's: the event loop, the read-only QP data (one
+agents.qp.ScaledModel) and the watch on the plant and the peers' tokens; each agent has its
+own Zenoh session. The
 results are the one-agent-per-process swarm's, bit for bit (tests/test_agent_host.py).
 
 The loop decides only for agents that got a message (and, every POLL_S, those still waiting
@@ -27,31 +28,46 @@ from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
 from messages.signals import StopFlag
-from messages.transport import POLL_S, Bus, Lifecycle, client_config, next_event
+from messages.transport import (
+    POLL_S,
+    Bus,
+    Lifecycle,
+    client_config,
+    next_event,
+    process_usage,
+)
 
 SEP = "@"  # a hosted agent's event tags: "<tag>@<sat>"
 
 
 class AgentPort(Bus):
-    """One hosted agent's bus: the host's session and event queue, its own subscriptions
-    (tagged with its satellite), token and counts."""
+    """One hosted agent's bus: its own Zenoh session, subscriptions (their events tagged
+    with its satellite, into the host's queue), token and counts.
 
-    def __init__(self, host: Bus, sat: int):
-        super().__init__(host.session, host.events)
+    Its own session, not the host's: a session matches every message against each of its
+    subscriptions, so one session for K agents costs O(K) per message (measured: 753 agents
+    in one session took 1 s to take in a step's 1506 plans, in their own sessions 0.12 s)."""
+
+    def __init__(self, host: Bus, sat: int, connect: str):
+        super().__init__(zenoh.open(client_config(connect)), host.events)
         self.sat = sat
 
     def subscribe(self, key: str, tag: str) -> None:
         super().subscribe(key, f"{tag}{SEP}{self.sat}")
 
+    def close(self, linger_s: float = 0.1) -> None:
+        super().close(linger_s)
+        self.session.close()
+
 
 class AgentHost:
     """The agents of ``configs`` (one per satellite) on ``bus``, until each has left."""
 
-    def __init__(self, bus: Bus, run: str, configs: list[AgentConfig]):
+    def __init__(self, bus: Bus, run: str, configs: list[AgentConfig], connect: str):
         self.bus, self.run = bus, run
         model = ScaledModel(configs[0].params)  # every agent's is the same (one scenario)
         self.agents = {
-            c.sat: AgentNode(AgentPort(bus, c.sat), run, c, model) for c in configs
+            c.sat: AgentNode(AgentPort(bus, c.sat, connect), run, c, model) for c in configs
         }  # fmt: skip
         self.size = len(self.agents)
         self.presence = Presence()
@@ -95,10 +111,11 @@ class AgentHost:
         for sat in [s for s, a in self.agents.items() if a.life.stopping]:
             self.leave(sat)  # deorbited (or told to stop)
 
-    def leave(self, sat: int) -> None:
-        """The agent reports and goes: its token and keys vanish, the others stay."""
+    def leave(self, sat: int, usage: dict | None = None) -> None:
+        """The agent reports and goes: its token and keys vanish, the others stay. ``usage``:
+        the process's CPU and memory, read once for agents leaving together."""
         agent = self.agents.pop(sat)
-        stats = agent.stats()  # the process's CPU and memory, shared with its other agents
+        stats = agent.stats(usage)  # the process's CPU and memory, shared with its other agents
         counters = stats.counters | {"agents_in_process": self.size}
         self.bus.put(
             keys.stats(self.run, Role.AGENT, sat), dataclasses.replace(stats, counters=counters)
@@ -112,8 +129,9 @@ class AgentHost:
                 self.handle(*event)
                 event = next_event(self.bus, 0.0)
             self.decide()
+        usage = process_usage()
         for sat in list(self.agents):
-            self.leave(sat)
+            self.leave(sat, usage)
 
 
 def main(argv=None) -> int:
@@ -138,9 +156,13 @@ def run_host(
                 configs = [config.for_sat(sat, from_step) for sat in sats]
             if not configs:
                 return Exit.INCOMPLETE
-            host = AgentHost(bus, run, configs)
-            host.declare()
-            host.serve(stop)
+            host = AgentHost(bus, run, configs, connect)
+            try:
+                host.declare()
+                host.serve(stop)
+            finally:
+                for sat in list(host.agents):  # stopped early: each session still closed
+                    host.agents.pop(sat).bus.close(linger_s=0.0)
         finally:
             bus.close()
     return 0

@@ -85,8 +85,9 @@ class AgentNode:
     def serve(self, stop: StopFlag) -> None:
         self.life.serve(stop, self.handle, self.decide)
 
-    def stats(self) -> NodeStats:
-        counters = self.protocol.counters() | self.bus.counters(self.protocol.rejected)
+    def stats(self, usage: dict | None = None) -> NodeStats:
+        """``usage``: the process's CPU and memory when already read (an agent host's)."""
+        counters = self.protocol.counters() | self.bus.counters(self.protocol.rejected, usage)
         return NodeStats(
             step=max(self.protocol.last_step, 0), role=Role.AGENT, node=self.cfg.sat,
             counters=counters,

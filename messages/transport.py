@@ -2,10 +2,14 @@
 
 Facts this module is built on (measured with eclipse-zenoh 1.10.2, docs/ARCHITECTURE.md):
 sessions are always closed (an open callback subscriber hangs interpreter exit); multicast
-scouting is off and endpoints are explicit loopback ones; no Publisher objects are declared
-(a declared publisher drops puts for ~1 ms after a new remote subscriber appears, a plain
-``session.put`` does not); callbacks only push into a queue, the node's main thread does the
-work; lockstep traffic uses congestion control BLOCK so nothing is dropped silently.
+scouting is off and endpoints are explicit loopback ones; puts go through declared
+publishers, one per key (the router then routes from its cache: a plain ``session.put`` cost
+it 1 ms of CPU per message at 1500 agents, docs/SCALING.md), except under ``--secure``, where
+a declared publisher never hears of its subscribers and drops everything; a declared
+publisher can miss a subscriber that appeared within ~1 ms, which the lockstep survives (the
+readiness barrier comes after every subscription, and the plant asks again after
+ASK_AGAIN_S); callbacks only push into a queue, the node's main thread does the work;
+lockstep traffic uses congestion control BLOCK so nothing is dropped silently.
 """
 
 from __future__ import annotations
@@ -52,7 +56,12 @@ def router_config(listen: str, extra: dict | None = None) -> zenoh.Config:
     """A router listening on one endpoint, e.g. ``tcp/127.0.0.1:7447``."""
     cfg = _config("router", "listen/endpoints", [listen], extra)
     cfg.insert_json5("scouting/gossip/enabled", "false")
+    # Zenoh's default is 1000 client sessions; a shell's hosted agents each have one
+    cfg.insert_json5("transport/unicast/max_sessions", json.dumps(ROUTER_MAX_SESSIONS))
     return cfg
+
+
+ROUTER_MAX_SESSIONS = 20_000
 
 
 ENV_USER = "RINGMPC_ZENOH_USER"  # --secure: this node's Zenoh user (messages/security.py)
@@ -80,11 +89,25 @@ def client_config(connect: str, extra: dict | None = None) -> zenoh.Config:
     return _config("client", "connect/endpoints", [connect], base | (extra or {}))
 
 
+PUBLISHERS_KEPT = 4096  # a plant's sensing keys for thousands of satellites, an agent's few
+
+
 class Bus:
     """One node's view of the swarm: counted puts, queued subscriptions, liveliness."""
 
-    def __init__(self, session: zenoh.Session, events: queue.SimpleQueue | None = None):
-        """``events``: another bus's queue, to share its session's event loop (agents/host.py)."""
+    def __init__(
+        self,
+        session: zenoh.Session,
+        events: queue.SimpleQueue | None = None,
+        publishers: bool | None = None,
+    ):
+        """``events``: another bus's queue, to share its session's event loop
+        (agents/host_node.py). ``publishers``: put through declared publishers; None: unless
+        the session authenticates from the environment (``--secure``: under the access
+        list a declared publisher never learns of its subscribers and drops every put)."""
+        if publishers is None:
+            publishers = not (os.environ.get(ENV_USER) and os.environ.get(ENV_PASSWORD))
+        self.declared = publishers
         self.session = session
         self.events = queue.SimpleQueue() if events is None else events  # (tag, key, bytes)
         self.sent_messages = 0
@@ -92,6 +115,7 @@ class Bus:
         self.received_messages = 0
         self.rejected: dict[str, int] = {}
         self._keep = []  # declared entities, undeclared on close
+        self._publishers: dict[str, zenoh.Publisher] = {}  # by key, oldest first
         self.liveness = Liveness()  # token reports filtered through router restarts
         self._token_tags: set[str] = set()
         self._ready: list = []  # confirmed token losses waiting to be handed out
@@ -100,9 +124,28 @@ class Bus:
 
     def put(self, key: str, message) -> None:
         payload = codec.encode(message)
-        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        if self.declared:
+            self.publisher(key).put(payload)
+        else:
+            self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         self.sent_messages += 1
         self.sent_bytes += len(payload)
+
+    def publisher(self, key: str) -> zenoh.Publisher:
+        """A declared publisher per key, kept (the newest PUBLISHERS_KEPT): the router then
+        routes a declared resource from its cache instead of matching every put's key against
+        every subscription (measured: 1 ms of router CPU a message at 1500 agents;
+        docs/SCALING.md)."""
+        pub = self._publishers.pop(key, None)
+        if pub is None:
+            if len(self._publishers) >= PUBLISHERS_KEPT:
+                oldest = next(iter(self._publishers))
+                self._publishers.pop(oldest).undeclare()
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+        self._publishers[key] = pub  # last: the most recently used
+        return pub
 
     def subscribe(self, key: str, tag: str) -> None:
         """Samples on ``key`` arrive in ``events`` as (tag, key, bytes)."""
@@ -177,10 +220,9 @@ class Bus:
             self.rejected[tag] = self.rejected.get(tag, 0) + 1
             return None
 
-    def counters(self, rejected_by_protocol: dict | None = None) -> dict:
+    def counters(self, rejected_by_protocol: dict | None = None, usage: dict | None = None) -> dict:
         """What went through this bus; ``rejected_by_protocol``: the node's own refusals,
-        counted with the bus's decode failures."""
-        usage = resource.getrusage(resource.RUSAGE_SELF)
+        counted with the bus's decode failures; ``usage``: the process's, if already read."""
         rejected = dict(self.rejected)
         for tag, n in (rejected_by_protocol or {}).items():
             rejected[tag] = rejected.get(tag, 0) + n
@@ -190,21 +232,30 @@ class Bus:
             "messages_received": self.received_messages,
             "rejected": rejected,
             "link_events": self.link_events,  # router link losses and returns
-            "cpu_s": usage.ru_utime + usage.ru_stime,
-            "max_rss_mb": usage.ru_maxrss / 1024.0,  # Linux reports KiB
-            "pss_mb": pss_mb("self"),
+            **(usage or process_usage()),
         }
 
     def close(self, linger_s: float = 0.1) -> None:
         """Undeclare everything; first give the last puts time to leave (a session closed
         right after a put can lose it, measured: the plant's final truth, now and then)."""
         time.sleep(linger_s)
-        for entity in reversed(self._keep):
+        for entity in [*reversed(self._keep), *self._publishers.values()]:
             try:
                 entity.undeclare()
             except Exception:  # already gone with a closed session
                 pass
         self._keep.clear()
+        self._publishers.clear()
+
+
+def process_usage() -> dict:
+    """This process's CPU seconds, peak RSS and PSS (MiB)."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return {
+        "cpu_s": usage.ru_utime + usage.ru_stime,
+        "max_rss_mb": usage.ru_maxrss / 1024.0,  # Linux reports KiB
+        "pss_mb": pss_mb("self"),
+    }
 
 
 LINK = "__link__"

@@ -111,6 +111,9 @@ class PlantProtocol:
         self.missed = np.zeros(len(self.ids), dtype=int)  # deadline misses per satellite
         self.counts = {"late_commands": 0, "foreign_commands": 0, "unexpected_commands": 0}
         self.sent_to: set[int] = set()  # satellites sent this step's sensing (commands due)
+        # of those, the ones whose controller lives and whose command has not come: kept up
+        # to date per command and per liveness change, so a step costs O(N), not O(N^2)
+        self.outstanding: set[int] = set()
         self.step_puts: list[Put] = []  # this step's truth, sensing and notices (re-sent)
         self.rejoined_sats: list[int] = []  # restarted agents that answered at their step
         self.phase = "ready"  # ready | observers | restart | collect | done
@@ -123,9 +126,12 @@ class PlantProtocol:
     def on_presence(self, role: str, node: int, appeared: bool, alive: bool) -> None:
         """A liveness report: ``appeared`` for a token that came up, ``alive`` whether the
         node has any live token now."""
+        was = (role, node) in self.alive
         (self.alive.add if alive else self.alive.discard)((role, node))
         if appeared and role == Role.AGENT:
             self.token_step[node] = self.step
+        if was != alive and self.phase == "collect":
+            self.outstanding = (self.sent_to & self.awaited()) - set(self.commands)
 
     def on_command(self, msg: Command, key_sat: int | None) -> None:
         """A decoded command, as put on satellite ``key_sat``'s key."""
@@ -137,6 +143,7 @@ class PlantProtocol:
             self.counts["unexpected_commands"] += 1
         else:
             self.commands[msg.sat] = msg
+            self.outstanding.discard(msg.sat)
 
     def stop(self, status: str = "interrupted") -> None:
         """Stopped from outside (a signal, the orchestrator's death): the step in progress is
@@ -240,6 +247,7 @@ class PlantProtocol:
             self.step_puts.append(Put("sense", sensing, sat))
             if sat in due:
                 self.sent_to.add(sat)
+        self.outstanding = (self.sent_to & due) - set(self.commands)
         self.phase, self.until = "collect", now_s + self.deadline_s
         self.heard, self.asked = 0, now_s
         self.marks.append(self.timer())
@@ -252,7 +260,7 @@ class PlantProtocol:
 
     def _collect(self, now_s: float) -> list[Put]:
         """Wait for the commands of the satellites sent sensing whose agent still lives."""
-        if not (self.sent_to & self.awaited()) <= set(self.commands) and now_s < self.until:
+        if self.outstanding and now_s < self.until:
             if len(self.commands) > self.heard:
                 self.heard, self.asked = len(self.commands), now_s
             elif now_s - self.asked > min(ASK_AGAIN_S, self.deadline_s / 3):

@@ -182,7 +182,7 @@ class Swarm:
         t_start = time.perf_counter()
         self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
         session = self.open_session()
-        bus = Bus(session)
+        bus = Bus(session, publishers=False)  # it puts little, and may authenticate itself
         status = "failed"
         try:
             self.follower.subscribe(bus)
