@@ -84,7 +84,7 @@ def run_central(config: CentralNodeConfig, run: str, connect: str) -> int:
             node = CentralNode(bus, run, config.params, config.neighbors, config.planes)
             node.declare()
             node.serve(stop)
-            bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats())
+            bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats(), once=True)
         finally:
             bus.close()
     return 0

@@ -118,7 +118,9 @@ class AgentHost:
         stats = agent.stats(usage)  # the process's CPU and memory, shared with its other agents
         counters = stats.counters | {"agents_in_process": self.size}
         self.bus.put(
-            keys.stats(self.run, Role.AGENT, sat), dataclasses.replace(stats, counters=counters)
+            keys.stats(self.run, Role.AGENT, sat),
+            dataclasses.replace(stats, counters=counters),
+            once=True,
         )
         agent.bus.close(linger_s=0.0)
 

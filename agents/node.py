@@ -158,4 +158,4 @@ def serve_agent(bus: Bus, run: str, cfg: AgentConfig, stop: StopFlag) -> None:
     node = AgentNode(bus, run, cfg)
     node.declare()
     node.serve(stop)
-    bus.put(keys.stats(run, Role.AGENT, cfg.sat), node.stats())
+    bus.put(keys.stats(run, Role.AGENT, cfg.sat), node.stats(), once=True)

@@ -5,6 +5,8 @@ each controller run in-process by ``ringmpc run`` in a child process; the optimi
 per step and per satellite (the paper's Table 4 measure), the wall and the peak memory. A
 controller whose run outlasts ``--budget-s`` is stopped there and not tried at larger N.
 
+``joint``: CentMPC's joint QP through Clarabel at each N, against the local QP's.
+
 ``shell``: the 1584-satellite Walker shell (scenarios/walker-1584.toml) in-process (wall, per
 satellite-step beside the paper's 40-satellite ring, peak memory) and, with ``--swarm K``, as a
 swarm of K agents per process (wall, per-step median / p95, messages, the tree's memory, the
@@ -58,6 +60,12 @@ def ringmpc(args: list[str], timeout_s: float) -> tuple[dict | None, float, floa
 
 
 def rings(args) -> dict:
+    if args.plot_only:
+        docs = [json.loads(Path(p).read_text()) for p in args.plot_only]
+        rows = next(d for d in docs if d["benchmark"] == "scaling_rings")
+        joint_rows = next((d["rows"] for d in docs if d["benchmark"] == "scaling_joint_qp"), None)
+        figure(rows["rows"], args.figure, joint_rows)
+        return rows
     rows, gave_up = [], set()
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
@@ -95,30 +103,95 @@ def rings(args) -> dict:
             "rows": rows}  # fmt: skip
 
 
-def figure(rows: list[dict], path: str) -> None:
+def figure(rows: list[dict], path: str, joint_rows: list[dict] | None = None) -> None:
+    """Left: how long a step's decision takes where it is made (CentMPC: the station's joint
+    solve; FD-MPC, DMPC-IS: one satellite's own, all in parallel). Right: the computing all
+    satellites do per step together (the in-process sum)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for kind in CONTROLLERS:
         mine = [r for r in rows if r["controller"] == kind and "optimization_time_s" in r]
         if not mine:
             continue
         n = [r["satellites"] for r in mine]
-        axes[0].loglog(n, [r["optimization_per_step_ms"] for r in mine], "o-", label=kind)
-        axes[1].semilogx(
-            n, [r["optimization_per_satellite_step_us"] for r in mine], "o-", label=kind
-        )
-    axes[0].set(xlabel="satellites in the ring", ylabel="optimization time per step (ms)")
-    axes[1].set(xlabel="satellites in the ring", ylabel="per satellite and step (us)")
+        latency = [
+            r["optimization_per_step_ms"]
+            if kind == "centmpc"
+            else r["optimization_per_satellite_step_us"] / 1e3
+            for r in mine
+        ]
+        axes[0].loglog(n, latency, "o-", label=f"{kind} (run)")
+        axes[1].loglog(n, [r["optimization_per_step_ms"] for r in mine], "o-", label=kind)
+    if joint_rows:
+        n = [r["satellites"] for r in joint_rows]
+        axes[0].loglog(n, [r["joint_solve_ms"] for r in joint_rows], "s--",
+                       label="centmpc joint QP, Clarabel")  # fmt: skip
+        axes[0].loglog(n, [r["local_solve_ms_median"] for r in joint_rows], "s--",
+                       label="one local QP, Clarabel")  # fmt: skip
+    axes[0].set(xlabel="satellites in the ring", ylabel="decision time per step (ms)",
+                title="where the decision is made")  # fmt: skip
+    axes[1].set(xlabel="satellites in the ring", ylabel="optimization per step, all (ms)",
+                title="all satellites' computing together")  # fmt: skip
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-    fig.suptitle("One ring, 1/8 failed: centralized against distributed optimization time")
+        ax.legend(fontsize=8)
+    fig.suptitle("One ring, 1/8 failed, 400 steps: centralized against distributed")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def joint(args) -> dict:
+    """CentMPC's joint QP through Clarabel (the path a saturated step takes), one ring of N at
+    its first step, against one satellite's local QP through Clarabel: what the paper's claim
+    that the centralized problem outgrows the distributed ones is about. The runs above rarely
+    take this path at large N (1/8 failed at random leaves small gaps: the exact box-free
+    shortcut, a dense M x M solve, does the step)."""
+    import numpy as np
+
+    from agents.central import CentralController
+    from agents.qp import LocalQP, ScaledModel
+    from orchestrator.sim.runner import make_plant
+    from orchestrator.sim.scenario import Scenario
+
+    rows = []
+    for n in args.sizes:
+        scenario = Scenario().replace("ring", satellites=n, deorbit=n // 8)
+        plant = make_plant(scenario)
+        x0s, ids = plant.cylindrical(), plant.ids
+        ctrl = CentralController(scenario.mpc_params(), scenario.controller.neighbors)
+        chosen, d, c = ctrl.graph(ids, x0s[:, 1])
+        m = ctrl.model
+        s0 = m.to_scaled_many(x0s)
+        t0 = time.perf_counter()
+        sparse = ctrl._sparse_for(ids, chosen, d.T @ d)
+        sparse.solver  # noqa: B018  (made at its first use: built here, timed as the build)
+        build_s = time.perf_counter() - t0
+        offsets = sparse.theta_end_offset + sparse.block * np.arange(len(ids))
+        q = dict(zip(offsets.tolist(), -2.0 * m.w_theta * (d.T @ c), strict=True))
+        solves = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            v, status, _iters = sparse.solve(s0, q)
+            solves.append(time.perf_counter() - t0)
+        local = LocalQP(ScaledModel(scenario.mpc_params()))
+        local_s = []
+        for k in range(len(ids)):
+            t0 = time.perf_counter()
+            local.solve_clarabel(s0[k], float(c[k]))
+            local_s.append(time.perf_counter() - t0)
+        row = {
+            "satellites": n, "survivors": len(ids), "variables": sparse.block * len(ids),
+            "joint_build_s": build_s, "joint_solve_ms": min(solves) * 1e3, "status": status,
+            "local_solve_ms_median": float(np.median(local_s)) * 1e3,
+            "local_solves_all_ms": float(np.sum(local_s)) * 1e3,
+        }  # fmt: skip
+        rows.append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    return {"benchmark": "scaling_joint_qp", "rows": rows}
 
 
 def shell(args) -> dict:
@@ -183,6 +256,11 @@ def main() -> None:
     r.add_argument("--steps", type=int, default=400)
     r.add_argument("--budget-s", type=float, default=600.0)
     r.add_argument("--figure", help="write the figure here (PNG)")
+    r.add_argument("--plot-only", nargs="+", metavar="JSON",
+                   help="redraw --figure from this run's JSON (and the joint study's)")  # fmt: skip
+    j = sub.add_parser("joint")
+    j.add_argument("--sizes", type=lambda t: [int(x) for x in t.split(",")], default=RINGS)
+    j.add_argument("--repeats", type=int, default=3)
     s = sub.add_parser("shell")
     s.add_argument("--swarm", type=int, default=0, metavar="K", help="agents per process")
     s.add_argument("--hosts", type=int, default=1)
@@ -191,7 +269,7 @@ def main() -> None:
     s.add_argument("--skip-in-process", action="store_true")
     args = ap.parse_args()
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
-    emit(rings(args) if args.study == "rings" else shell(args))
+    emit({"rings": rings, "joint": joint, "shell": shell}[args.study](args))
 
 
 if __name__ == "__main__":

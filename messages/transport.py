@@ -122,9 +122,12 @@ class Bus:
         self.link_events = 0  # router link losses and returns seen
         self.incarnation = "i" + secrets.token_hex(6)  # this process, in its token keys
 
-    def put(self, key: str, message) -> None:
+    def put(self, key: str, message, once: bool = False) -> None:
+        """``once``: a key put on once or rarely (stats, controls): a plain put, not a
+        publisher declared for it (a publisher just declared may not know its subscribers
+        yet: measured, 1505 hosted agents' stats were half lost that way)."""
         payload = codec.encode(message)
-        if self.declared:
+        if self.declared and not once:
             self.publisher(key).put(payload)
         else:
             self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)

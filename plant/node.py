@@ -91,7 +91,7 @@ class PlantNode:
         elif put.kind == "sense":
             self.bus.put(keys.sense(self.run, put.to), put.message)
         else:
-            self.bus.put(keys.control(self.run), put.message)
+            self.bus.put(keys.control(self.run), put.message, once=True)
 
     def pump(self, timeout_s: float) -> None:
         event = next_event(self.bus, timeout_s)
@@ -126,9 +126,10 @@ class PlantNode:
         meta = protocol.meta() | {"counters": self.counters(), "publish_s": publish}
         save_traces(protocol.final_traces(), traces_path, meta)
         done, status = protocol.steps_done, protocol.status
-        self.bus.put(keys.control(self.run), RunControl(done, "stop", status))
+        self.bus.put(keys.control(self.run), RunControl(done, "stop", status), once=True)
         counters = meta["counters"] | {"deadline_misses": int(protocol.missed.sum())}
-        self.bus.put(keys.stats(self.run, Role.PLANT, 0), NodeStats(done, Role.PLANT, 0, counters))
+        stats = NodeStats(done, Role.PLANT, 0, counters)
+        self.bus.put(keys.stats(self.run, Role.PLANT, 0), stats, once=True)
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ class Rogue(threading.Thread):
         creds = self.swarm.credentials
         extra = client_auth(creds, "agent-3") if creds is not None else None
         with zenoh.open(client_config(self.swarm.endpoint, extra)) as session:
-            bus = Bus(session)
+            bus = Bus(session, publishers=creds is None)  # as a secured agent puts: plainly
             bogus = Command(
                 step=999_999, sat=4, accel_rtn_m_s2=np.full(3, 1e-3), setpoint_theta_rad=0.0,
                 solve_s=0.0, qp_path="clarabel",

@@ -164,6 +164,7 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
             bus.put(
                 keys.stats(run, Role.VIEWER, 0),
                 NodeStats(0, Role.VIEWER, 0, node.counts | bus.counters()),
+                once=True,
             )
         finally:
             bus.close()
