@@ -74,6 +74,7 @@ class AgentHost:
         self.life = Lifecycle(bus, run)  # the host's: the plant's token and the run's end
         self.dirty: set[int] = set()  # agents that got a message since their last poll
         self.polled_s = 0.0
+        self.controls_seen = False  # a control or the plant's token came since the last look
 
     def declare(self) -> None:
         self.life.declare()
@@ -97,6 +98,7 @@ class AgentHost:
             self.life.handle(tag, data)
             for agent in self.agents.values():
                 agent.life.handle(tag, data)
+            self.controls_seen = True
 
     def decide(self) -> None:
         now = time.monotonic()
@@ -108,8 +110,10 @@ class AgentHost:
             if sat in self.agents:
                 self.agents[sat].decide()
         self.dirty = set()
-        for sat in [s for s, a in self.agents.items() if a.life.stopping]:
-            self.leave(sat)  # deorbited (or told to stop)
+        if self.controls_seen:  # only a control can make an agent leave: look then
+            self.controls_seen = False
+            for sat in [s for s, a in self.agents.items() if a.life.stopping]:
+                self.leave(sat)  # deorbited (or told to stop)
 
     def leave(self, sat: int, usage: dict | None = None) -> None:
         """The agent reports and goes: its token and keys vanish, the others stay. ``usage``:

@@ -114,9 +114,9 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     one_blas_thread()
     config = read_config(args.config, AgentNodeConfig)
-    if args.sats is not None:  # python -m agents hands --sats to agents.host
+    if args.sats is not None:  # python -m agents hands --sats to agents.host_node
         print("agent: --sats is served by agents.host_node (python -m agents)", file=sys.stderr)
-        return 2
+        return Exit.USAGE
     return run_agent(config, args.run, args.connect, args.sat, args.from_step)
 
 

@@ -51,19 +51,27 @@ def common(tmp_path: Path, endpoint: str, steps: int) -> list[str]:
     return ["--scenario", str(scenario), "--run", "claims", "--connect", endpoint]
 
 
-def test_anonymous_agents_get_distinct_satellites(tmp_path):
+def fly(tmp_path: Path, steps: int, agents: list[list[str]]) -> list[Path]:
+    """A router, `ringmpc plant` and one `ringmpc agent` per entry of ``agents`` (its extra
+    flags), until the plant is done and every agent has exited; the agents' logs."""
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    args = common(tmp_path, endpoint, steps=4)
+    args = common(tmp_path, endpoint, steps=steps)
     procs = []
     with zenoh.open(router_config(endpoint)):
         try:
             procs.append(start(["plant", *args, "--out", str(tmp_path)], tmp_path / "plant.log"))
-            logs = [tmp_path / f"agent{i}.log" for i in range(6)]
-            procs += [start(["agent", *args], log) for log in logs]
+            logs = [tmp_path / f"agent{i}.log" for i in range(len(agents))]
+            procs += [start(["agent", *args, *a], log) for a, log in zip(agents, logs, strict=True)]
             assert procs[0].wait(120) == 0, (tmp_path / "plant.log").read_text()[-800:]
-            ids = [claimed(log) for log in logs]
+            for p in procs[1:]:
+                assert p.wait(60) == 0, "an agent exits by itself once the run is over"
         finally:
             stop_processes(procs)
+    return logs
+
+
+def test_anonymous_agents_get_distinct_satellites(tmp_path):
+    ids = [claimed(log) for log in fly(tmp_path, 4, [[]] * 6)]
     assert sorted(ids) == [0, 1, 2, 3, 4, 7], "every survivor claimed exactly once"
     _traces, meta = load_traces(tmp_path / "swarm_traces.npz")
     assert meta["status"] == "complete" and sum(meta["deadline_misses"]) == 0
@@ -107,19 +115,7 @@ def test_agent_hosts_claim_several_satellites_each_and_fly_the_in_process_run(tm
     from orchestrator.sim.runner import run_in_process
     from orchestrator.sim.scenario import load_scenario
 
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    args = common(tmp_path, endpoint, steps=6)
-    procs = []
-    with zenoh.open(router_config(endpoint)):
-        try:
-            procs.append(start(["plant", *args, "--out", str(tmp_path)], tmp_path / "plant.log"))
-            logs = [tmp_path / f"host{i}.log" for i in range(2)]
-            procs += [start(["agent", *args, "--agents", "4"], log) for log in logs]
-            assert procs[0].wait(120) == 0, (tmp_path / "plant.log").read_text()[-800:]
-            for p in procs[1:]:
-                assert p.wait(60) == 0, "a host exits by itself once the run is over"
-        finally:
-            stop_processes(procs)
+    logs = fly(tmp_path, 6, [["--agents", "4"]] * 2)
     ids = [sorted(int(i) for i in CLAIMED.findall(log.read_text())) for log in logs]
     assert all(1 <= len(i) <= 4 for i in ids), ids
     assert sorted(ids[0] + ids[1]) == [0, 1, 2, 3, 4, 7], "every survivor claimed exactly once"
