@@ -69,6 +69,11 @@ class PlaneRows:
 
     @cached_property
     def rows(self) -> tuple[np.ndarray, ...]:
-        planes = np.asarray(self.plane_of_row, dtype=int)
-        count = int(planes.max()) + 1 if planes.size else 0
-        return tuple(np.flatnonzero(planes == j) for j in range(count))
+        return rows_by_plane(self.plane_of_row)
+
+
+def rows_by_plane(planes) -> tuple[np.ndarray, ...]:
+    """Each plane's row indices, planes 0 .. the highest present (an absent one: empty)."""
+    planes = np.asarray(planes, dtype=int)
+    count = int(planes.max()) + 1 if planes.size else 0
+    return tuple(np.flatnonzero(planes == j) for j in range(count))

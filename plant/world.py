@@ -8,7 +8,7 @@ from plant.dynamics import DEFAULT_INTEGRATOR, IntegratorSettings, propagate
 from plant.frames import cylindrical_to_eci, eci_to_cylindrical
 from plant.orbit import ReferenceOrbit
 from plant.sensing import sensed_sets
-from plant.shell import PlaneRows, Shell
+from plant.shell import PlaneRows, Shell, rows_by_plane
 
 
 def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
@@ -41,9 +41,9 @@ def shell_initial_state(shell: Shell, ref: ReferenceOrbit, ids) -> np.ndarray:
         return ring_initial_state(shell.satellites, ref)[ids]
     out = np.empty((len(ids), 6))
     planes, angles = shell.plane_of(ids), shell.slot_angles_rad(ids)
-    for j in np.unique(planes).tolist():
-        rows = np.flatnonzero(planes == j)
-        out[rows] = circle_states(angles[rows], shell.plane_orbit(ref, j))
+    for j, rows in enumerate(rows_by_plane(planes)):
+        if rows.size:
+            out[rows] = circle_states(angles[rows], shell.plane_orbit(ref, j))
     return out
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from plant.shell import rows_by_plane
+
 
 def position_error_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: float) -> dict:
     """Mean and max |D_i - D_bar| in km at the end of a run.
@@ -33,10 +35,8 @@ def shell_position_error_km(
     """The shell's mean and max |D_i - D_bar| (every satellite against its own plane's
     ring), and each plane's; ``planes``: each row's plane index. A plane with fewer than
     two satellites left has no spacing: it is skipped (None in its row)."""
-    planes = np.asarray(planes)
     errors, rows = [], []
-    for j in range(int(planes.max()) + 1 if planes.size else 0):
-        mine = np.flatnonzero(planes == j)
+    for mine in rows_by_plane(planes):
         if mine.size < 2:
             rows.append(None)
             continue

@@ -17,6 +17,7 @@ from orchestrator.sim.metrics import (
     timing_stats,
 )  # fmt: skip
 from orchestrator.sim.runner import RunOutput
+from plant.shell import rows_by_plane
 
 TRACE_COLUMNS = (
     "step", "t_s", "sat",
@@ -88,8 +89,7 @@ def shell_section(s, tr, planes: np.ndarray, per_plane: list) -> dict:
     """The Walker shell's geometry and each plane's metrics (result.json "shell")."""
     w = s.shell
     rows = []
-    for j, error in enumerate(per_plane):
-        cols = np.flatnonzero(planes == j)
+    for j, (error, cols) in enumerate(zip(per_plane, rows_by_plane(planes), strict=False)):
         total, dv = input_totals(tr.accel_rtn_m_s2[:, cols], s.controller.dt_s)
         rows.append({
             "plane": j,

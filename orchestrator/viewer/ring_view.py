@@ -25,7 +25,7 @@ import rerun.blueprint as rrb
 from messages.names import QpPath
 from plant.frames import cylindrical_to_eci
 from plant.orbit import ReferenceOrbit
-from plant.shell import Shell
+from plant.shell import Shell, rows_by_plane
 
 KM = 1e-3
 SAT_SERIES = {
@@ -131,10 +131,10 @@ class RingLogger:
             return cylindrical_to_eci(cyl, t_s, self.ref)
         out = np.empty_like(cyl)
         t_s = np.broadcast_to(t_s, len(cyl))
-        for j, ref in enumerate(self._plane_orbits()):
-            rows = np.flatnonzero(np.asarray(planes) == j)
+        orbits = self._plane_orbits()
+        for j, rows in enumerate(rows_by_plane(planes)):
             if rows.size:
-                out[rows] = cylindrical_to_eci(cyl[rows], t_s[rows], ref)
+                out[rows] = cylindrical_to_eci(cyl[rows], t_s[rows], orbits[j])
         return out
 
     def _spacing_error_deg(self, theta: np.ndarray, on: np.ndarray) -> np.ndarray:
@@ -143,9 +143,10 @@ class RingLogger:
 
         out = np.full(len(on), np.nan)
         planes = self.planes if self.shell is not None else np.zeros(len(on), dtype=int)
-        for j in np.unique(planes[on]).tolist():
-            rows = np.flatnonzero(on & (planes == j))
-            out[rows] = np.degrees(equal_spacing_error_rad(theta[rows]))
+        for rows in rows_by_plane(planes):
+            rows = rows[on[rows]]
+            if rows.size:
+                out[rows] = np.degrees(equal_spacing_error_rad(theta[rows]))
         return out
 
     def _ring(self, active) -> np.ndarray:
