@@ -8,6 +8,7 @@ commands (`ringmpc plant|agent|viewer`) hand out the same.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 from agents.central_node import CentralNodeConfig
@@ -155,8 +156,12 @@ class SwarmNodes:
             return 0
         if s.shell.planes > 1:
             return int(s.walker().plane_of([sat])[0]) % hosts
-        ids = s.survivor_ids()
-        return ids.index(sat) * hosts // len(ids)
+        return self.ring_positions[sat] * hosts // len(self.ring_positions)
+
+    @cached_property
+    def ring_positions(self) -> dict[int, int]:
+        """Each survivor's place in id order, drawn once (not per satellite asked about)."""
+        return {sat: k for k, sat in enumerate(self.scenario.survivor_ids())}
 
     def endpoint_of(self, sat: int, default: str) -> str:
         return self.endpoints[self.host_of(sat)] if self.endpoints else default
