@@ -21,6 +21,7 @@ from orchestrator.experiments.report import (
     write_report,
 )
 from orchestrator.experiments.sweep import SweepParams, run_sweep
+from orchestrator.sim.scenario import scenario_from_dict
 
 PARAMS = SweepParams(
     scenarios=2, neighbors=(2, 4), controllers=("centmpc", "fd-mpc", "dmpc-is"),
@@ -207,3 +208,64 @@ def test_a_sweep_with_dmpc_coop_gets_a_fourth_column_and_panel(tmp_path):
         f"μ = {float(rows[0]['position_error_mean_km']):.3f}"
     )
     assert tables["Table 2"][1][1] == "-", "CentMPC did not run"
+
+
+def test_a_shell_sweep_reports_each_planes_metrics_over_scenarios(tmp_path):
+    base = scenario_from_dict({
+        "orbit": {"inclination_deg": 53.0},
+        "ring": {"satellites": 18, "deorbit": 3},
+        "shell": {"planes": 3, "phasing": 1, "failures": "shell"},  # planes differ
+    }).to_dict()  # fmt: skip
+    params = SweepParams(
+        scenarios=2, neighbors=(2,), controllers=("centmpc", "dmpc-is"),
+        satellites=18, deorbit=3, steps=5, seed=7, base=base,
+    )  # fmt: skip
+    run_sweep(params, tmp_path, jobs=2)
+    write_report(tmp_path)
+    text = (tmp_path / "report" / "tables.md").read_text()
+    assert "## Per plane: Walker shell 53: 18/3/1" in text
+    tables = per_plane_tables(text)
+    results = {
+        (r["controller"], int(r["scenario"])): json.loads(
+            (tmp_path / r["run_folder"] / "result.json").read_text()
+        )["shell"]["per_plane_metrics"]
+        for r in runs_csv(tmp_path)
+    }
+    report = json.loads((tmp_path / "report" / "report.json").read_text())["shell"]
+    assert report["walker"] == "53: 18/3/1" and len(report["cells"]) == 2 * 3
+    columns = {"CentMPC": "centmpc", "DMPC-IS": "dmpc-is"}
+    for title, key in [("position error", None), ("total input", "total_input"),
+                       ("delta-v", "delta_v_m_s")]:  # fmt: skip
+        table = next(t for name, t in tables.items() if name.startswith(title))
+        assert [row[0] for row in table[1:]] == ["0", "1", "2"]
+        for label, kind in columns.items():
+            col = table[0].index(label)
+            for plane in range(3):
+                values = [
+                    results[(kind, j)][plane]["position_error_km"]["mean"]
+                    if key is None
+                    else results[(kind, j)][plane][key]
+                    for j in range(2)
+                ]
+                mean, std = parse_cell(table[1 + plane][col])
+                assert mean == pytest.approx(statistics.mean(values), rel=2e-3, abs=1e-3)
+                assert std == pytest.approx(statistics.stdev(values), rel=2e-3, abs=1e-3)
+                cell = next(c for c in report["cells"]
+                            if (c["controller"], c["plane"]) == (kind, plane))  # fmt: skip
+                metric = cell["position_error_mean_km" if key is None else key]
+                assert metric["mean"] == pytest.approx(statistics.mean(values), rel=1e-12)
+                assert metric["n"] == 2
+
+
+def per_plane_tables(text: str) -> dict[str, list[list[str]]]:
+    """The per-plane tables of |N| = 2, by their titles' metric ("position error at ...")."""
+    tables, title = {}, None
+    for line in text.splitlines():
+        if line.startswith("### "):
+            title = line.split(", ", 1)[1]
+            tables[title] = []
+        elif line.startswith("## "):
+            title = None
+        elif title and line.startswith("|") and not line.startswith("|---"):
+            tables[title].append([c.strip() for c in line.strip().strip("|").split("|")])
+    return tables

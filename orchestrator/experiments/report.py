@@ -4,7 +4,9 @@
 Reads ``DIR/runs.csv`` (or, for a sweep that was stopped before writing it, the complete run
 folders listed by ``DIR/sweep.json``) and writes ``DIR/report/``. Cells with no runs (a partial
 sweep) show "-". Each cell is the mean and sample standard deviation (ddof = 1, MATLAB's
-``std``) over the sweep's scenarios.
+``std``) over the sweep's scenarios. A sweep over a Walker shell (``sweep --scenario`` with a
+``[shell]``) also gets each plane's error, input and delta-v, in tables.md and in report.json's
+``shell``.
 """
 
 from __future__ import annotations
@@ -101,11 +103,14 @@ def load_params(sweep_dir: Path) -> SweepParams | None:
 # Tables --------------------------------------------------------------------------------
 
 
-def cell_stats(rows: list[dict], metric: str) -> dict[tuple[int, str], tuple[float, float, int]]:
-    """(p, controller) -> (mean, sample std or nan, number of scenarios)."""
+def cell_stats(
+    rows: list[dict], metric: str, key: str = "neighbors"
+) -> dict[tuple[int, str], tuple[float, float, int]]:
+    """(row[key], controller) -> (mean, sample std or nan, number of scenarios); the key is
+    p for Tables 2-3, the plane for a shell's per-plane tables."""
     groups: dict[tuple[int, str], list[float]] = {}
     for row in rows:
-        groups.setdefault((row["neighbors"], row["controller"]), []).append(row[metric])
+        groups.setdefault((row[key], row["controller"]), []).append(row[metric])
     return {key: _mean_std(values) for key, values in groups.items()}
 
 
@@ -136,9 +141,13 @@ def neighbor_rows(rows: list[dict], params: SweepParams | None) -> list[int]:
     return sorted({row["neighbors"] for row in rows})
 
 
-def metric_table(rows: list[dict], metric: str, ps: list[int], full: int) -> list[str]:
-    stats, columns = cell_stats(rows, metric), shown(_ran(rows))
-    lines = ["| \\|N\\| | " + " | ".join(LABELS[c] for c in columns) + " |"]
+def metric_table(
+    rows: list[dict], metric: str, ps: list[int], full: int, key: str = "neighbors"
+) -> list[str]:
+    """One line per value of ``key`` (p, or a shell's plane), one column per controller."""
+    stats, columns = cell_stats(rows, metric, key), shown(_ran(rows))
+    header = "\\|N\\|" if key == "neighbors" else key
+    lines = [f"| {header} | " + " | ".join(LABELS[c] for c in columns) + " |"]
     lines.append("|---|" + "---|" * len(columns))
     for p in ps:
         cells = [format_cell(stats.get((p, c)), full) for c in columns]
@@ -178,6 +187,64 @@ def tables_md(rows: list[dict], params: SweepParams | None = None) -> str:
 
 def _count_scenarios(rows: list[dict]) -> int:
     return len({row["scenario"] for row in rows})
+
+
+# Walker shells: each plane's metrics ---------------------------------------------------
+
+PLANE_METRICS = {
+    "position_error_mean_km": "position error at the end of the run [km]",
+    "total_input": "total input, sum of |a|_1 [m/s^2]",
+    "delta_v_m_s": "delta-v [m/s]",
+}
+
+
+def plane_rows(sweep_dir: Path, rows: list[dict]) -> tuple[str | None, list[dict]]:
+    """For a sweep over a Walker shell: its ``i: T/P/F`` and one row per run and plane (the
+    run's row with that plane's metrics, from the run's result.json); (None, []) for rings."""
+    walker, out = None, []
+    for row in rows:
+        try:
+            shell = json.loads((sweep_dir / row["run_folder"] / "result.json").read_text())["shell"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # a ring's run, or a result gone since runs.csv was written
+        walker = shell["walker"]
+        for plane in shell["per_plane_metrics"]:
+            error = plane["position_error_km"]
+            out.append({
+                **row, "plane": plane["plane"], "survivors": plane["survivors"],
+                "position_error_mean_km": np.nan if error is None else error["mean"],
+                "total_input": plane["total_input"], "delta_v_m_s": plane["delta_v_m_s"],
+            })  # fmt: skip
+    return walker, out
+
+
+def shell_md(walker: str, rows: list[dict], ps: list[int], full: int) -> str:
+    """Per |N| and metric, a table of planes by controller (mean and std over scenarios)."""
+    planes = sorted({row["plane"] for row in rows})
+    parts = [f"## Per plane: Walker shell {walker}", ""]
+    for p in ps:
+        mine = [row for row in rows if row["neighbors"] == p]
+        for metric, title in PLANE_METRICS.items():
+            parts += [f"### \\|N\\| = {p}, {title}", ""]
+            parts += [*metric_table(mine, metric, planes, full, key="plane"), ""]
+    return "\n".join(parts)
+
+
+def shell_json(walker: str, rows: list[dict]) -> dict:
+    """report.json "shell": per (p, controller, plane) each metric's mean, std and n."""
+    stats = {
+        (p, metric): cell_stats([r for r in rows if r["neighbors"] == p], metric, "plane")
+        for p in sorted({r["neighbors"] for r in rows})
+        for metric in PLANE_METRICS
+    }
+    cells = {}
+    for (p, metric), table in stats.items():
+        for (plane, controller), (mean, std, n) in table.items():
+            cell = cells.setdefault((p, controller, plane), {
+                "neighbors": p, "controller": controller, "plane": plane,
+            })  # fmt: skip
+            cell[metric] = {"mean": mean, "std": None if np.isnan(std) else std, "n": n}
+    return {"walker": walker, "cells": [cells[k] for k in sorted(cells)]}
 
 
 # Figures -------------------------------------------------------------------------------
@@ -333,8 +400,14 @@ def write_report(sweep_dir: Path) -> list[Path]:
     out = sweep_dir / REPORT_DIR
     out.mkdir(exist_ok=True)
     written = [out / "tables.md", out / "report.json"]
-    written[0].write_text(tables_md(rows, params))
-    written[1].write_text(json.dumps(paper_comparison(rows), indent=1) + "\n")
+    comparison, tables = paper_comparison(rows), tables_md(rows, params)
+    walker, planes = plane_rows(sweep_dir, rows)
+    if planes:
+        full = params.scenarios if params else _count_scenarios(rows)
+        tables += "\n" + shell_md(walker, planes, neighbor_rows(rows, params), full)
+        comparison["shell"] = shell_json(walker, planes)
+    written[0].write_text(tables)
+    written[1].write_text(json.dumps(comparison, indent=1) + "\n")
     picks = showcase_runs(rows)
     traces = {c: read_traces(sweep_dir / r["run_folder"] / "traces.csv") for c, r in picks.items()}
     satellites = params.satellites if params else 1 + max(max(t["sat"]) for t in traces.values())
