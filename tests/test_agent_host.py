@@ -67,11 +67,31 @@ def test_a_hosted_agent_that_deorbits_leaves_alone(tmp_path):
     assert result["messaging"]["nodes"]["agent-4"]["steps"] == 6
 
 
+def test_agents_the_schedule_crashes_are_hosted_alone_and_the_rest_fly_on(tmp_path):
+    """With K = 4, satellite 3 crashes at step 4 and restarts at 8, satellite 6 crashes for
+    good at 5: each is a process of its own, SIGKILLed alone; the hosts of the others fly
+    on, and the run is the in-process one bit for bit."""
+    scenario = small("dmpc-is", steps=14).replace("faults", crashes=[[3, 4, 8], [6, 5]])
+    expected = run_in_process(scenario)
+    result = run_hosted(scenario, tmp_path / "swarm", 4)
+    assert result["complete"] is True
+    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    msg = result["messaging"]
+    # the router, the plant, hosts [0, 1, 4, 7] and [8], agents 3 and 6, 3's restart
+    assert msg["processes"] == 7
+    nodes = msg["nodes"]
+    assert nodes["agent-0"]["agents_in_process"] == 4 and nodes["agent-8"]["agents_in_process"] == 1
+    assert result["faults"]["total"]["crashes"] == 2 and result["faults"]["total"]["restarts"] == 1
+    for sat in (0, 1, 4, 7, 8):
+        assert nodes[f"agent-{sat}"]["steps"] == 14, "a neighbor's crash stops no host"
+
+
 @pytest.mark.parametrize(
     ("flags", "words"),
     [
         (["--controller", "centmpc"], "centmpc has no agents"),
-        (["--crash", "3@2"], "faults.crashes kill an agent's process"),
         (["--secure"], "--secure binds each agent's process"),
         (["--agents-per-process", "0"], "must be >= 1"),
     ],

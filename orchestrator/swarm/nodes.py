@@ -44,7 +44,8 @@ class SwarmOptions:
 
 def hosting_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
     """Why ``--agents-per-process`` above 1 cannot run this swarm, as a one-line error, or
-    None. A crash kills a process, and a secured agent is its process's Zenoh user."""
+    None. A secured agent is its process's Zenoh user. (A crash kills a process: the agents
+    the schedule crashes are hosted alone, see :meth:`SwarmNodes.agent_groups`.)"""
     if options.hosts > 1:
         if options.connect:
             return "--hosts: runs its own mesh of routers, drop --connect"
@@ -58,11 +59,6 @@ def hosting_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
         return None
     if scenario.controller.kind == CENTMPC:
         return "--agents-per-process: centmpc has no agents (one ground station), drop it"
-    if scenario.faults.crashes:
-        return (
-            "--agents-per-process: faults.crashes kill an agent's process; with several agents "
-            "in a process use 1"
-        )
     if options.secure:
         return "--agents-per-process: --secure binds each agent's process to its satellite; use 1"
     return None
@@ -135,10 +131,21 @@ class SwarmNodes:
             }
         out = {}
         if o.agents_per_process > 1:
+            crashing = {c.sat for c in s.events().crashes}
             for group in self.agent_groups():
+                where = self.endpoint_of(group[0], endpoint)
+                if group[0] in crashing:
+                    sat = group[0]  # alone, under the name the fault injector kills
+                    out[f"agent-{sat}"] = [
+                        "-m",
+                        "agents",
+                        "--sat",
+                        str(sat),
+                        *self.agent_args(where),
+                    ]
+                    continue
                 name = f"agents-{group[0]}-{group[-1]}"
                 sats = ",".join(map(str, group))
-                where = self.endpoint_of(group[0], endpoint)
                 out[name] = ["-m", "agents", "--sats", sats, *self.agent_args(where)]
                 self.hosted[name] = len(group)
             return out
@@ -168,12 +175,18 @@ class SwarmNodes:
 
     def agent_groups(self) -> list[list[int]]:
         """The survivors host by host, in id order within (plane by plane in a shell),
-        ``agents_per_process`` to a process; a host's last may have fewer."""
+        ``agents_per_process`` to a process; a host's last may have fewer. An agent the
+        schedule crashes has a process of its own, so that the SIGKILL kills it alone."""
         k = self.options.agents_per_process
+        crashing = {c.sat for c in self.scenario.events().crashes}
         by_host: dict[int, list[int]] = {}
         for sat in self.scenario.survivor_ids():
-            by_host.setdefault(self.host_of(sat), []).append(sat)
-        return [ids[i : i + k] for _, ids in sorted(by_host.items()) for i in range(0, len(ids), k)]
+            if sat not in crashing:
+                by_host.setdefault(self.host_of(sat), []).append(sat)
+        groups = [
+            ids[i : i + k] for _, ids in sorted(by_host.items()) for i in range(0, len(ids), k)
+        ]
+        return groups + [[sat] for sat in sorted(crashing)]
 
     def agent_args(self, endpoint: str) -> list[str]:
         """An agent's command line without --sat (a restarted agent claims its satellite)."""
