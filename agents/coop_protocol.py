@@ -123,7 +123,9 @@ class CoopProtocol(AgentProtocol):
         ids = tuple(values.copies)
         msg = CoopRound(
             step=k, sender=sat, round=rnd, terminal_rad=values.t, copy_ids=ids,
-            copies_rad=np.array([values.copies[j] for j in ids]), settled=values.settled,
+            copies_rad=np.array([values.copies[j] for j in ids]),
+            edge_z_rad=np.array([values.edges[j][0] for j in ids]),
+            edge_dual=np.array([values.edges[j][1] for j in ids]), settled=values.settled,
             final=values.final,
         )  # fmt: skip
         out = [Outgoing("round", tuple(sorted(set(to))), msg)] if to else []
@@ -150,7 +152,9 @@ class CoopProtocol(AgentProtocol):
 
 def _values(msg: CoopRound) -> RoundValues:
     copies = dict(zip(msg.copy_ids, msg.copies_rad.tolist(), strict=True))
-    return RoundValues(msg.terminal_rad, copies, msg.settled, msg.final)
+    pairs = zip(msg.edge_z_rad.tolist(), msg.edge_dual.tolist(), strict=True)
+    edges = dict(zip(msg.copy_ids, pairs, strict=True))
+    return RoundValues(msg.terminal_rad, copies, edges, msg.settled, msg.final)
 
 
 def agent_protocol(cfg, timer, model: ScaledModel | None = None) -> AgentProtocol:

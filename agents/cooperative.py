@@ -49,6 +49,13 @@ from agents.params import MpcParams
 from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP
 from messages.names import QpPath
 
+HOLDER = "holder"
+# How the two ends of an edge stay one: "holder", the end that holds the copy is the truth
+# and the copy's owner adopts its edge from each message it gets (no drift after a lost
+# round); "each-end", both ends update alone from what they got (the textbook form, which
+# drifts apart under loss: docs/COOPERATIVE.md)
+COOP_EDGES = (HOLDER, "each-end")
+
 
 @dataclass(frozen=True)
 class CoopSettings:
@@ -58,6 +65,7 @@ class CoopSettings:
     tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
     rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
     relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
+    edges: str = "holder"  # whose edge state counts: the holder's (its owner adopts it)
 
 
 @dataclass(frozen=True)
@@ -66,6 +74,9 @@ class RoundValues:
 
     t: float  # its terminal angle, rad, from its own current angle
     copies: Mapping[int, float]  # its copy of each neighbor's terminal angle (rad, theirs)
+    # each copy's edge as this update found it, (consensus value rad, dual): the copy's owner
+    # adopts it, so that a round one end missed does not leave the two ends apart
+    edges: Mapping[int, tuple[float, float]]
     settled: bool  # its residuals were within tolerance before this update
     final: bool  # its last update of the step: use these values from now on
 
@@ -167,6 +178,7 @@ class CoopAgent:
         st = self.step
         p = len(st.ids)
         w, rho = self.w, self.rho
+        edges = {j: (self.edges[j].z_copy, self.edges[j].u_copy) for j in st.ids}
         r = np.array([self.edges[j].z_copy - self.edges[j].u_copy for j in st.ids])
         q = np.array([self.edges[j].z_own - self.edges[j].u_own for j in st.ids])
         if p:
@@ -182,7 +194,7 @@ class CoopAgent:
             s = (t - target) / shrink
             st.copies = {j: float(r[k] + 2.0 * w * s / (rho * p)) for k, j in enumerate(st.ids)}
         st.done = st.finish or st.rounds >= self.settings.iterations
-        return RoundValues(t, dict(st.copies), st.settled, st.done)
+        return RoundValues(t, dict(st.copies), edges, st.settled, st.done)
 
     def _minimise(self, alpha: float, beta: float) -> tuple[np.ndarray, float]:
         """min f_i(v) + alpha/2 t^2 - beta t over the box, t = g.v + phi.s0."""
@@ -219,6 +231,11 @@ class CoopAgent:
             if got is None:
                 continue
             edge = self.edges[j]
+            if self.settings.edges == HOLDER and self.sat in got.edges:
+                # j holds the copy of our t: its edge is the truth, ours a replica (equal
+                # unless one of us missed a round: then the duals would drift apart for good)
+                edge.z_own, u_copy = got.edges[self.sat]
+                edge.u_own = -u_copy
             mine_there = got.copies.get(self.sat, st.t)  # its copy of our t
             primal = max(primal, abs(st.copies[j] - got.t), abs(st.t - mine_there))
             # over-relaxed (Boyd et al. 2011, sec. 3.4.3): both ends relax toward the same z

@@ -140,6 +140,8 @@ def _round(b):
         terminal_rad=_float(b, "terminal_rad"),
         copy_ids=ids,
         copies_rad=_array(b, "copies_rad", (len(ids),)),
+        edge_z_rad=_array(b, "edge_z_rad", (len(ids),)),
+        edge_dual=_array(b, "edge_dual", (len(ids),)),
         settled=_bool(b, "settled"),
         final=_bool(b, "final"),
     )

@@ -55,6 +55,10 @@ class CoopRound:
     terminal_rad: float
     copy_ids: tuple[int, ...]
     copies_rad: np.ndarray  # (len(copy_ids),)
+    # the sender's edge of each copy as it entered this update: consensus value (rad) and
+    # dual, which the copy's owner adopts (agents.cooperative: the holder's edge is the truth)
+    edge_z_rad: np.ndarray  # (len(copy_ids),)
+    edge_dual: np.ndarray  # (len(copy_ids),)
     settled: bool  # its residuals were within tolerance before this update
     final: bool  # its last update of the step
 

@@ -51,6 +51,7 @@ FOUND = [
     ("[faults]\nlink_delay_steps = 400\n", "faults.link_delay_steps"),
     ("[faults]\nlink_drop = nan\n", "faults.link_drop"),
     ("[plant]\nrtol = 0.5\n", "plant.rtol"),
+    ('[controller]\ncoop_edges = "both"\n', "controller.coop_edges: must be one of holder"),
 ]
 
 

@@ -122,3 +122,40 @@ def test_over_relaxation_reaches_the_same_optimum_in_fewer_exchanges(short):
         np.testing.assert_allclose(v, expected, rtol=0, atol=1e-6)
         rounds[relax] = max(a.step.rounds for a in agents.values())
     assert rounds[1.6] < 0.8 * rounds[1.0], rounds
+
+
+def lossy_rounds(params, p, x0s, settings, rounds, drop, seed=0):
+    """One step of a ring's agents over links that lose each round message with probability
+    ``drop``; yields, after each exchange, the pairs (holder, owner) whose messages both got
+    through in it, with the agents."""
+    rng = np.random.default_rng(seed)
+    agents = {i: CoopAgent(i, params, p, settings) for i in range(len(x0s))}
+    states = {i: x for i, x in enumerate(x0s)}
+    values = {i: a.begin(states[i], {j: x for j, x in states.items() if j != i})
+              for i, a in agents.items()}  # fmt: skip
+    for _ in range(rounds):
+        delivered = {(i, j) for i in agents for j in agents[i].step.ids if rng.random() >= drop}
+        for i, agent in agents.items():
+            agent.absorb({j: values[j] for j in agent.step.ids if (j, i) in delivered})
+        values = {i: a.update() for i, a in agents.items()}
+        yield {(i, j) for (i, j) in delivered if (j, i) in delivered}, agents
+
+
+@pytest.mark.parametrize("edges", ["holder", "each-end"])
+def test_under_loss_the_two_ends_of_an_edge_agree_whenever_a_round_got_through(short, edges):
+    """A copy's owner adopts its holder's edge with each message: where both of a round's
+    messages came, both ends hold the same consensus value and opposite duals (to rounding,
+    1e-17 measured), whatever was lost before. Each end on its own (the textbook form) drifts
+    apart after a one-sided loss (0.09 rad here)."""
+    thetas = np.linspace(0.0, 2 * np.pi, 8, endpoint=False) + [0, 0, 0.05, 0, 0, -0.04, 0, 0]
+    settings = CoopSettings(iterations=10_000, edges=edges)
+    x0s = ring_states(thetas, rho_m=30.0)
+    worst = 0.0
+    for both, agents in lossy_rounds(short, 2, x0s, settings, rounds=40, drop=0.3):
+        for holder, owner in both:
+            here, there = agents[holder].edges[owner], agents[owner].edges[holder]
+            worst = max(worst, abs(here.z_copy - there.z_own), abs(here.u_copy + there.u_own))
+    if edges == "holder":
+        assert worst < 1e-12, worst
+    else:
+        assert worst > 1e-6, "the textbook form drifts (what the holder's edge prevents)"

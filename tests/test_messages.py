@@ -98,6 +98,8 @@ def coop_rounds(draw) -> CoopRound:
         terminal_rad=draw(finite_floats),
         copy_ids=ids,
         copies_rad=draw(float_arrays((len(ids),))),
+        edge_z_rad=draw(float_arrays((len(ids),))),
+        edge_dual=draw(float_arrays((len(ids),))),
         settled=draw(st.booleans()),
         final=draw(st.booleans()),
     )
@@ -180,6 +182,8 @@ VALID = {
         terminal_rad=-0.01,
         copy_ids=(2, 4),
         copies_rad=np.array([0.02, -0.03]),
+        edge_z_rad=np.array([0.015, -0.025]),
+        edge_dual=np.array([1e-4, -2e-4]),
         settled=False,
         final=True,
     ),

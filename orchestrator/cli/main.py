@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from agents.controllers import CONTROLLERS
+from agents.cooperative import COOP_EDGES
 from agents.plans import STALE_PLANS
 from messages.links import LOSS_MODELS
 from messages.names import Exit, ViewerMode
@@ -75,6 +76,10 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
         help="faults.max_plan_age: steps a late plan is still used, default 3",
     )  # fmt: skip
     p.add_argument(
+        "--coop-edges", choices=COOP_EDGES,
+        help="dmpc-coop: an edge's state is its holder's (default) or each end's own",
+    )  # fmt: skip
+    p.add_argument(
         "--stale-plans", choices=STALE_PLANS,
         help="dmpc-is: a late plan held (the paper, default) or extrapolated (docs/LINKS.md)",
     )  # fmt: skip
@@ -116,6 +121,7 @@ FIELD_OF_FLAG = {
     "--tolerance": "controller.tolerance",
     "--coop-rho": "controller.rho",
     "--coop-relax": "controller.relax",
+    "--coop-edges": "controller.coop_edges",
     "--stale-plans": "controller.stale_plans",
     "--steps": "run.steps",
     "--link-drop": "faults.link_drop",

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.controllers import CONTROLLERS
-from agents.cooperative import CoopSettings
+from agents.cooperative import COOP_EDGES, CoopSettings
 from agents.params import MpcParams
 from agents.plans import STALE_PLANS
 from agents.protocol import AgentNodeConfig
@@ -100,6 +100,7 @@ class ControllerConfig:
     tolerance: float = 0.0  # 0: always ``iterations`` exchanges
     rho: float = 0.0
     relax: float = 1.8  # 1: plain ADMM
+    coop_edges: str = "holder"  # whose edge state counts (agents/cooperative.py COOP_EDGES)
     rho_scale_m: float = 1000.0
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
@@ -282,7 +283,7 @@ class Scenario:
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
             max_plan_age=self.faults.max_plan_age, stale_plans=c.stale_plans,
-            coop=CoopSettings(c.iterations, c.tolerance, c.rho, c.relax),
+            coop=CoopSettings(c.iterations, c.tolerance, c.rho, c.relax, c.coop_edges),
         )  # fmt: skip
 
     def link_faults(self) -> LinkFaults:
@@ -499,6 +500,10 @@ def validate(s: Scenario) -> None:
     _require(
         c.model in MODELS,
         f"controller.model: must be one of {', '.join(MODELS)}, got {c.model!r}",
+    )
+    _require(
+        c.coop_edges in COOP_EDGES,
+        f"controller.coop_edges: must be one of {', '.join(COOP_EDGES)}, got {c.coop_edges!r}",
     )
     _require(
         c.stale_plans in STALE_PLANS,
