@@ -1,7 +1,9 @@
 """dmpc-coop against CentMPC and DMPC-IS on one scenario (the paper's by default), in process.
 
 For each K (exchanges per step) and penalty rho, at one over-relaxation: the closed-loop mean
-position error, total input and delta-v, their gaps to CentMPC's, and the wall time.
+position error, total input and delta-v, their gaps to CentMPC's, and the wall time. With
+``--link-drop P ...``: the same for each independent drop rate, beside DMPC-IS's at that rate
+(CentMPC's ground links are not modelled, so its no-drop run stays the reference).
 One JSON document; docs/COOPERATIVE.md quotes it.
 """
 
@@ -38,21 +40,25 @@ def main() -> None:
     ap.add_argument("--relax", type=float, default=1.8, help="over-relaxation, in (0, 2)")
     ap.add_argument("--neighbors", type=int, default=2)
     ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--link-drop", type=float, nargs="+", default=[0.0], help="drop rates")
     args = ap.parse_args()
     base = Scenario().replace("run", steps=args.steps)
     base = base.replace("controller", neighbors=args.neighbors)
     central = run(base.replace("controller", kind="centmpc"))
-    rows = {"centmpc": central, "dmpc-is": run(base.replace("controller", kind="dmpc-is"))}
-    coop = []
-    for rho in args.rho:
-        for k in args.iterations:
-            s = base.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
-            s = s.replace("controller", relax=args.relax)
-            row = run(s) | {"iterations": k, "rho": rho, "relax": args.relax}
-            for name in ("position_error_km", "total_input", "delta_v_m_s"):
-                row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
-            coop.append(row)
-            print(f"K={k} rho={rho:g}: {row['position_error_km']:.3f} km", file=sys.stderr)
+    rows, coop = {"centmpc": central}, []
+    for drop in args.link_drop:
+        lossy = base.replace("faults", link_drop=drop)
+        rows[f"dmpc-is, drop {drop:g}"] = run(lossy.replace("controller", kind="dmpc-is"))
+        for rho in args.rho:
+            for k in args.iterations:
+                s = lossy.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
+                s = s.replace("controller", relax=args.relax)
+                row = run(s) | {"iterations": k, "rho": rho, "relax": args.relax, "drop": drop}
+                for name in ("position_error_km", "total_input", "delta_v_m_s"):
+                    row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
+                coop.append(row)
+                print(f"drop={drop:g} K={k} rho={rho:g}: {row['position_error_km']:.3f} km",
+                      file=sys.stderr)  # fmt: skip
     emit({"benchmark": "coop_vs_centmpc", "neighbors": args.neighbors, "steps": args.steps,
           "baselines": rows, "dmpc_coop": coop})  # fmt: skip
 

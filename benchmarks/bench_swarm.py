@@ -42,9 +42,12 @@ def main() -> None:
     ap.add_argument("--controller", default="dmpc-is")
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--viewer", default="save", help="none | save (the default of ringmpc swarm)")
+    ap.add_argument("--iterations", type=int, default=10, help="dmpc-coop: exchanges per step")
     args = ap.parse_args()
     scenario = (
-        Scenario().replace("controller", kind=args.controller).replace("run", steps=args.steps)
+        Scenario()
+        .replace("controller", kind=args.controller, iterations=args.iterations)
+        .replace("run", steps=args.steps)
     )
     inproc = run_in_process(scenario)
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,6 +79,7 @@ def main() -> None:
         {
             "benchmark": "swarm_vs_in_process",
             "controller": args.controller,
+            "iterations": args.iterations if args.controller == "dmpc-coop" else None,
             "viewer": args.viewer,
             "satellites": len(inproc.traces.ids),
             "steps": args.steps,
