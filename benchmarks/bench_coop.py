@@ -4,6 +4,11 @@ For each K (exchanges per step) and penalty rho, at one over-relaxation: the clo
 position error, total input and delta-v, their gaps to CentMPC's, and the wall time. With
 ``--link-drop P ...``: the same for each independent drop rate, beside DMPC-IS's at that rate
 (CentMPC's ground links are not modelled, so its no-drop run stays the reference).
+
+Per step, every ``--gap-every`` steps of each dmpc-coop run: the joint problem's objective
+(paper eq. optProblemRingCent, scaled) at the agents' inputs against its optimum on the same
+states (CentMPC's joint QP), as the relative suboptimality (J - J*) / (J(0) - J*), where J(0)
+is the objective with no thrust. Its median and max over the sampled steps.
 One JSON document; docs/COOPERATIVE.md quotes it.
 """
 
@@ -14,23 +19,65 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
+from agents.central import CentralController  # noqa: E402
 from orchestrator.sim.results import summarize  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
 
 
-def run(scenario: Scenario) -> dict:
+def run(scenario: Scenario, gap_every: int = 0) -> dict:
+    gaps = ObjectiveGap(scenario, gap_every) if gap_every else None
     t0 = time.perf_counter()
-    s = summarize(run_in_process(scenario))
-    return {
+    s = summarize(run_in_process(scenario, observe=gaps))
+    out = {
         "position_error_km": s["position_error_km"]["mean"],
         "total_input": s["total_input"],
         "delta_v_m_s": s["delta_v_m_s"],
         "wall_s": time.perf_counter() - t0,
     }
+    return out | (gaps.summary() if gaps else {})
+
+
+class ObjectiveGap:
+    """The joint objective at the agents' inputs against CentMPC's optimum, sampled."""
+
+    def __init__(self, scenario: Scenario, every: int):
+        self.every, self.gaps = every, []
+        self.central = CentralController(scenario.mpc_params(), scenario.controller.neighbors)
+        self.m = self.central.model
+
+    def __call__(self, k: int, traces, decided) -> None:
+        if k % self.every or not decided:
+            return
+        ids = sorted(decided)
+        states = {i: traces.cyl[k][traces.ids.index(i)] for i in ids}
+        best = self.central.decide_all(states)
+        v_got = np.array([decided[i].qp.v.ravel() for i in ids])
+        v_best = np.array([best[i].qp.v.ravel() for i in ids])
+        j_got, j_best, j_zero = (
+            self.objective(ids, states, v) for v in (v_got, v_best, np.zeros_like(v_got))
+        )
+        self.gaps.append((j_got - j_best) / (j_zero - j_best))
+
+    def objective(self, ids, states, v) -> float:
+        """Each satellite's own cost (up to its constant) plus w ||D t - c||^2, scaled."""
+        m, w = self.m, self.m.w_theta
+        x0s = np.array([states[i] for i in ids])
+        s0 = m.to_scaled_many(x0s)
+        _, d, c = self.central.graph(ids, x0s[:, 1])
+        own = 0.5 * np.einsum("ij,jk,ik->", v, m.h0, v) + np.einsum("ij,kj,ik->", s0, m.q0_x, v)
+        t = v @ m.g_theta + s0 @ m.phi_theta_end
+        return float(own + w * np.sum((d @ t - c) ** 2))
+
+    def summary(self) -> dict:
+        g = np.asarray(self.gaps)
+        summary = {"median": float(np.median(g)), "max": float(g.max()), "steps": int(g.size)}
+        return {"objective_gap": summary | {"every": self.every}}
 
 
 def main() -> None:
@@ -41,6 +88,7 @@ def main() -> None:
     ap.add_argument("--neighbors", type=int, default=2)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--link-drop", type=float, nargs="+", default=[0.0], help="drop rates")
+    ap.add_argument("--gap-every", type=int, default=10, help="objective gap: sample; 0: off")
     args = ap.parse_args()
     base = Scenario().replace("run", steps=args.steps)
     base = base.replace("controller", neighbors=args.neighbors)
@@ -53,7 +101,8 @@ def main() -> None:
             for k in args.iterations:
                 s = lossy.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
                 s = s.replace("controller", relax=args.relax)
-                row = run(s) | {"iterations": k, "rho": rho, "relax": args.relax, "drop": drop}
+                row = run(s, args.gap_every)
+                row |= {"iterations": k, "rho": rho, "relax": args.relax, "drop": drop}
                 for name in ("position_error_km", "total_input", "delta_v_m_s"):
                     row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
                 coop.append(row)

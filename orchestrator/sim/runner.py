@@ -231,17 +231,19 @@ class LockstepStalled(RuntimeError):
     """The plant did not advance although every command it could get was given."""
 
 
-def run_in_process(scenario: Scenario, progress=None, view=None) -> RunOutput:
+def run_in_process(scenario: Scenario, progress=None, view=None, observe=None) -> RunOutput:
     """Run the whole scenario in this process; ``progress`` is called with each finished step.
 
     ``view`` (an :class:`orchestrator.viewer.ring_view.RingLogger`, optional) is shown every step.
+    ``observe(k, traces, decided)`` (benchmarks) sees each step's decisions (sat -> Decision;
+    CentMPC: its commands) with the traces, step k's states recorded.
     BLAS runs on one thread meanwhile, as in every node of a swarm (messages/blas.py).
     """
     with one_blas_thread():
-        return _run_in_process(scenario, progress, view)
+        return _run_in_process(scenario, progress, view, observe)
 
 
-def _run_in_process(scenario: Scenario, progress, view) -> RunOutput:
+def _run_in_process(scenario: Scenario, progress, view, observe=None) -> RunOutput:
     t_start = time.perf_counter()
     spec = WorldSpec(**world_spec(scenario))
     plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)
@@ -264,6 +266,8 @@ def _run_in_process(scenario: Scenario, progress, view) -> RunOutput:
             raise LockstepStalled(f"step {k}: the plant waits for {plant.phase}")
         if view is not None:
             show_step(view, k, plant.traces, brain.decided, brain.plans())
+        if observe is not None:
+            observe(k, plant.traces, brain.decided)
         if progress is not None:
             progress(k)
     traces = plant.traces
