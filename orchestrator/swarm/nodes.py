@@ -130,30 +130,29 @@ class SwarmNodes:
                 Role.CENTRAL: ["-m", "agents", "--central", *self.node_args(endpoint, Role.CENTRAL)]
             }
         out = {}
-        if o.agents_per_process > 1:
-            crashing = {c.sat for c in s.events().crashes}
-            for group in self.agent_groups():
-                where = self.endpoint_of(group[0], endpoint)
-                if group[0] in crashing:
-                    sat = group[0]  # alone, under the name the fault injector kills
-                    out[f"agent-{sat}"] = [
-                        "-m",
-                        "agents",
-                        "--sat",
-                        str(sat),
-                        *self.agent_args(where),
-                    ]
-                    continue
-                name = f"agents-{group[0]}-{group[-1]}"
-                sats = ",".join(map(str, group))
-                out[name] = ["-m", "agents", "--sats", sats, *self.agent_args(where)]
-                self.hosted[name] = len(group)
+        if o.agents_per_process == 1:
+            for sat in s.survivor_ids():
+                out[f"agent-{sat}"] = self._one_agent(sat, endpoint)
             return out
-        for sat in s.survivor_ids():
-            program = o.agent_program.get(sat, ["-m", "agents"])
-            where = self.endpoint_of(sat, endpoint)
-            out[f"agent-{sat}"] = [*program, "--sat", str(sat), *self.agent_args(where)]
+        for group in self.agent_groups():
+            if group[0] in self.crashing:  # alone, under the name the fault injector kills
+                out[f"agent-{group[0]}"] = self._one_agent(group[0], endpoint)
+                continue
+            name = f"agents-{group[0]}-{group[-1]}"
+            sats = ",".join(map(str, group))
+            where = self.endpoint_of(group[0], endpoint)
+            out[name] = ["-m", "agents", "--sats", sats, *self.agent_args(where)]
+            self.hosted[name] = len(group)
         return out
+
+    def _one_agent(self, sat: int, endpoint: str) -> list[str]:
+        program = self.options.agent_program.get(sat, ["-m", "agents"])
+        return [*program, "--sat", str(sat), *self.agent_args(self.endpoint_of(sat, endpoint))]
+
+    @cached_property
+    def crashing(self) -> frozenset[int]:
+        """The satellites whose agent the schedule crashes."""
+        return frozenset(c.sat for c in self.scenario.events().crashes)
 
     def host_of(self, sat: int) -> int:
         """The simulated host (router) of satellite ``sat``'s agent: a shell's planes in turn,
@@ -178,15 +177,14 @@ class SwarmNodes:
         ``agents_per_process`` to a process; a host's last may have fewer. An agent the
         schedule crashes has a process of its own, so that the SIGKILL kills it alone."""
         k = self.options.agents_per_process
-        crashing = {c.sat for c in self.scenario.events().crashes}
         by_host: dict[int, list[int]] = {}
         for sat in self.scenario.survivor_ids():
-            if sat not in crashing:
+            if sat not in self.crashing:
                 by_host.setdefault(self.host_of(sat), []).append(sat)
         groups = [
             ids[i : i + k] for _, ids in sorted(by_host.items()) for i in range(0, len(ids), k)
         ]
-        return groups + [[sat] for sat in sorted(crashing)]
+        return groups + [[sat] for sat in sorted(self.crashing)]
 
     def agent_args(self, endpoint: str) -> list[str]:
         """An agent's command line without --sat (a restarted agent claims its satellite)."""
