@@ -15,6 +15,7 @@ One JSON document; docs/COOPERATIVE.md quotes it.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -89,7 +90,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--link-drop", type=float, nargs="+", default=[0.0], help="drop rates")
     ap.add_argument("--gap-every", type=int, default=10, help="objective gap: sample; 0: off")
+    ap.add_argument("--figure", metavar="PNG", help="draw the gaps against K into PNG")
+    ap.add_argument("--plot-only", metavar="JSON", help="draw --figure from an earlier output")
     args = ap.parse_args()
+    if args.plot_only:
+        plot(json.loads(Path(args.plot_only).read_text()), args.figure or "coop.png")
+        return
     base = Scenario().replace("run", steps=args.steps)
     base = base.replace("controller", neighbors=args.neighbors)
     central = run(base.replace("controller", kind="centmpc"))
@@ -108,8 +114,56 @@ def main() -> None:
                 coop.append(row)
                 print(f"drop={drop:g} K={k} rho={rho:g}: {row['position_error_km']:.3f} km",
                       file=sys.stderr)  # fmt: skip
-    emit({"benchmark": "coop_vs_centmpc", "neighbors": args.neighbors, "steps": args.steps,
-          "baselines": rows, "dmpc_coop": coop})  # fmt: skip
+    out = {"benchmark": "coop_vs_centmpc", "neighbors": args.neighbors, "steps": args.steps,
+           "baselines": rows, "dmpc_coop": coop}  # fmt: skip
+    emit(out)
+    if args.figure:
+        plot(json.loads(json.dumps(out)), args.figure)
+
+
+def plot(result: dict, path: str) -> None:
+    """The gaps to CentMPC against K, one line per drop rate: the final position error's, the
+    total input's (left, percent) and the per-step objective gap's median (right, log)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    rows = result["dmpc_coop"]
+    central = result["baselines"]["centmpc"]
+    for n, drop in enumerate(sorted({r["drop"] for r in rows})):
+        mine = sorted((r for r in rows if r["drop"] == drop), key=lambda r: r["iterations"])
+        ks = [r["iterations"] for r in mine]
+        color = f"C{n}"
+        err = [100 * r["position_error_km_vs_centmpc"] for r in mine]
+        inp = [100 * r["total_input_vs_centmpc"] for r in mine]
+        left.plot(ks, err, "o-", color=color, label=f"position error, drop {drop:g}")
+        left.plot(ks, inp, "s--", color=color, label=f"total input, drop {drop:g}")
+        if all("objective_gap" in r for r in mine):
+            gap = [r["objective_gap"]["median"] for r in mine]
+            right.plot(ks, gap, "o-", color=color, label=f"drop {drop:g}")
+        dmpc = result["baselines"].get(f"dmpc-is, drop {drop:g}")
+        if dmpc:
+            left.axhline(100 * (dmpc["position_error_km"] / central["position_error_km"] - 1),
+                         color=color, lw=0.8, ls=":")  # fmt: skip
+    left.axhspan(-5, 5, color="0.9", zorder=0, label="within 5 % (the target)")
+    left.set_xscale("log")
+    left.set_yscale("symlog", linthresh=10)
+    left.set_xlabel("K, exchanges per step")
+    left.set_ylabel("gap to CentMPC [%] (dotted: DMPC-IS's error)")
+    left.legend(fontsize=7)
+    right.set_xscale("log")
+    right.set_yscale("log")
+    right.set_xlabel("K, exchanges per step")
+    right.set_ylabel("per-step objective gap (J - J*) / (J(0) - J*), median")
+    right.legend(fontsize=7)
+    ks = sorted({r["iterations"] for r in rows})
+    for ax in (left, right):
+        ax.grid(alpha=0.3, which="both")
+        ax.set_xticks(ks, [str(k) for k in ks])
+        ax.minorticks_off()
+    fig.suptitle(f"dmpc-coop against CentMPC, paper scenario, p = {result['neighbors']}")
+    fig.savefig(path, dpi=90)
+    print(f"wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":
