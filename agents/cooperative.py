@@ -65,7 +65,7 @@ class CoopSettings:
     tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
     rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
     relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
-    edges: str = "holder"  # whose edge state counts: the holder's (its owner adopts it)
+    edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)
 
 
 @dataclass(frozen=True)

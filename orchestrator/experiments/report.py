@@ -401,7 +401,8 @@ def write_report(sweep_dir: Path) -> list[Path]:
     out.mkdir(exist_ok=True)
     written = [out / "tables.md", out / "report.json"]
     comparison, tables = paper_comparison(rows), tables_md(rows, params)
-    walker, planes = plane_rows(sweep_dir, rows)
+    shell = params is None or params.base_scenario().shell.planes > 1  # else no run has planes
+    walker, planes = plane_rows(sweep_dir, rows) if shell else (None, [])
     if planes:
         full = params.scenarios if params else _count_scenarios(rows)
         tables += "\n" + shell_md(walker, planes, neighbor_rows(rows, params), full)

@@ -243,7 +243,7 @@ def run_in_process(scenario: Scenario, progress=None, view=None, observe=None) -
         return _run_in_process(scenario, progress, view, observe)
 
 
-def _run_in_process(scenario: Scenario, progress, view, observe=None) -> RunOutput:
+def _run_in_process(scenario: Scenario, progress, view, observe) -> RunOutput:
     t_start = time.perf_counter()
     spec = WorldSpec(**world_spec(scenario))
     plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)
