@@ -60,20 +60,25 @@ class ObjectiveGap:
         best = self.central.decide_all(states)
         v_got = np.array([decided[i].qp.v.ravel() for i in ids])
         v_best = np.array([best[i].qp.v.ravel() for i in ids])
-        j_got, j_best, j_zero = (
-            self.objective(ids, states, v) for v in (v_got, v_best, np.zeros_like(v_got))
-        )
+        objective = self.objective_at(ids, np.array([states[i] for i in ids]))
+        j_got, j_best, j_zero = (objective(v) for v in (v_got, v_best, np.zeros_like(v_got)))
         self.gaps.append((j_got - j_best) / (j_zero - j_best))
 
-    def objective(self, ids, states, v) -> float:
-        """Each satellite's own cost (up to its constant) plus w ||D t - c||^2, scaled."""
+    def objective_at(self, ids, x0s):
+        """The joint objective on these states, as a function of every satellite's inputs:
+        each one's own cost (up to its constant) plus w ||D t - c||^2, scaled."""
         m, w = self.m, self.m.w_theta
-        x0s = np.array([states[i] for i in ids])
         s0 = m.to_scaled_many(x0s)
         _, d, c = self.central.graph(ids, x0s[:, 1])
-        own = 0.5 * np.einsum("ij,jk,ik->", v, m.h0, v) + np.einsum("ij,kj,ik->", s0, m.q0_x, v)
-        t = v @ m.g_theta + s0 @ m.phi_theta_end
-        return float(own + w * np.sum((d @ t - c) ** 2))
+        q = s0 @ m.q0_x.T  # each satellite's linear term
+        t_free = s0 @ m.phi_theta_end
+
+        def objective(v) -> float:
+            own = 0.5 * np.einsum("ij,jk,ik->", v, m.h0, v) + np.sum(q * v)
+            t = v @ m.g_theta + t_free
+            return float(own + w * np.sum((d @ t - c) ** 2))
+
+        return objective
 
     def summary(self) -> dict:
         g = np.asarray(self.gaps)
@@ -118,7 +123,7 @@ def main() -> None:
            "baselines": rows, "dmpc_coop": coop}  # fmt: skip
     emit(out)
     if args.figure:
-        plot(json.loads(json.dumps(out)), args.figure)
+        plot(out, args.figure)
 
 
 def plot(result: dict, path: str) -> None:
