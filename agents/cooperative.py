@@ -66,6 +66,11 @@ class CoopSettings:
     rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
     relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
     edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)
+    # warm start: the fraction of each consensus value's predicted drift over a step that a
+    # step starts with (0: off), and the weight of the newest step's change in that
+    # prediction (an exponential filter: it keeps the ADMM's own oscillations out of it)
+    drift: float = 0.0
+    drift_filter: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,11 @@ class _Edge:
     z_own: float = 0.0
     u_own: float = 0.0
     theta: float = math.nan  # the neighbor's sensed angle when z_copy was last set (rad)
+    # the drift prediction (CoopSettings.drift): z_copy and z_own at the end of the last
+    # step, each in its frame then, and their filtered change per step (rad)
+    z_ends: tuple[float, float] | None = None
+    drift_copy: float = 0.0
+    drift_own: float = 0.0
 
 
 @dataclass
@@ -158,19 +168,45 @@ class CoopAgent:
 
     def _carry_over(self, theta: float, sensed_theta: dict, ids: tuple) -> None:
         """Keep the edges of neighbors still chosen, their z moved to this step's frames
-        (a terminal angle is measured from its owner's current angle, which moved)."""
+        (a terminal angle is measured from its owner's current angle, which moved), and on
+        by their predicted drift when ``settings.drift`` is set."""
         own_moved = float(wrap_angle(theta - self.own_theta)) if self.edges else 0.0
+        # a step whose update hit the thrust box says nothing of the box-free optimum's drift
+        saturated = self.step is not None and self.step.path != QpPath.UNCONSTRAINED
         kept = {}
         for j in ids:
             edge = self.edges.get(j)
             if edge is None:
                 edge = _Edge()
             else:
-                edge.z_copy -= float(wrap_angle(sensed_theta[j] - edge.theta))
+                moved = float(wrap_angle(sensed_theta[j] - edge.theta))
+                edge.z_copy -= moved
                 edge.z_own -= own_moved
+                if self.settings.drift:
+                    self._predict(edge, moved, own_moved, saturated)
             edge.theta = sensed_theta[j]
             kept[j] = edge
         self.edges, self.own_theta = kept, theta
+
+    def _predict(self, edge: _Edge, moved: float, own_moved: float, saturated: bool) -> None:
+        """Prediction-correction (as in time-varying optimisation): the optimum drifts from
+        step to step as the ring closes its gaps, and K exchanges only follow it with a lag,
+        longest for the slow ring-wide modes. So each consensus value starts the step moved
+        on by a share of its drift, an exponentially filtered change of its end-of-step value.
+        Only the consensus values: moving the duals too was measured worse (docs/
+        COOPERATIVE.md). Both ends of an edge predict alike from the same values."""
+        ends = (edge.z_copy, edge.z_own)
+        if edge.z_ends is None or saturated:
+            edge.drift_copy = edge.drift_own = 0.0
+        else:
+            eta, gain = self.settings.drift_filter, self.settings.drift
+            change_copy = edge.z_copy - (edge.z_ends[0] - moved)
+            change_own = edge.z_own - (edge.z_ends[1] - own_moved)
+            edge.drift_copy += eta * (change_copy - edge.drift_copy)
+            edge.drift_own += eta * (change_own - edge.drift_own)
+            edge.z_copy += gain * edge.drift_copy
+            edge.z_own += gain * edge.drift_own
+        edge.z_ends = ends
 
     def update(self) -> RoundValues:
         """The local minimisation with the edges as they are: the step's last when the

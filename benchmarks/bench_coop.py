@@ -15,6 +15,7 @@ One JSON document; docs/COOPERATIVE.md quotes it.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -91,6 +92,9 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, nargs="+", default=[1, 3, 10, 30])
     ap.add_argument("--rho", type=float, nargs="+", default=[0.0], help="0: sqrt(w / gamma)")
     ap.add_argument("--relax", type=float, default=1.8, help="over-relaxation, in (0, 2)")
+    ap.add_argument("--drift", type=float, nargs="+", default=[0.0],
+                    help="the warm start's share of the predicted drift (0: off)")  # fmt: skip
+    ap.add_argument("--drift-filter", type=float, default=0.2, help="that prediction's filter")
     ap.add_argument("--neighbors", type=int, default=2)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--link-drop", type=float, nargs="+", default=[0.0], help="drop rates")
@@ -108,17 +112,19 @@ def main() -> None:
     for drop in args.link_drop:
         lossy = base.replace("faults", link_drop=drop)
         rows[f"dmpc-is, drop {drop:g}"] = run(lossy.replace("controller", kind="dmpc-is"))
-        for rho in args.rho:
-            for k in args.iterations:
-                s = lossy.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
-                s = s.replace("controller", relax=args.relax)
-                row = run(s, args.gap_every)
-                row |= {"iterations": k, "rho": rho, "relax": args.relax, "drop": drop}
-                for name in ("position_error_km", "total_input", "delta_v_m_s"):
-                    row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
-                coop.append(row)
-                print(f"drop={drop:g} K={k} rho={rho:g}: {row['position_error_km']:.3f} km",
-                      file=sys.stderr)  # fmt: skip
+        for rho, drift, k in itertools.product(args.rho, args.drift, args.iterations):
+            s = lossy.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
+            s = s.replace("controller", relax=args.relax, coop_drift=drift,
+                          coop_drift_filter=args.drift_filter)  # fmt: skip
+            row = run(s, args.gap_every)
+            row |= {"iterations": k, "rho": rho, "relax": args.relax, "drop": drop,
+                    "drift": drift, "drift_filter": args.drift_filter}  # fmt: skip
+            for name in ("position_error_km", "total_input", "delta_v_m_s"):
+                row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
+            coop.append(row)
+            print(f"drop={drop:g} K={k} rho={rho:g} drift={drift:g}: "
+                  f"{row['position_error_km']:.3f} km",
+                  file=sys.stderr)  # fmt: skip
     out = {"benchmark": "coop_vs_centmpc", "neighbors": args.neighbors, "steps": args.steps,
            "baselines": rows, "dmpc_coop": coop}  # fmt: skip
     emit(out)
@@ -127,25 +133,30 @@ def main() -> None:
 
 
 def plot(result: dict, path: str) -> None:
-    """The gaps to CentMPC against K, one line per drop rate: the final position error's, the
-    total input's (left, percent) and the per-step objective gap's median (right, log)."""
+    """The gaps to CentMPC against K, one line per drop rate (and drift share, when several
+    were run): the final position error's, the total input's (left, percent) and the
+    per-step objective gap's median (right, log)."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10, 4), layout="constrained")
     left, right = fig.subplots(1, 2)
     rows = result["dmpc_coop"]
     central = result["baselines"]["centmpc"]
-    for n, drop in enumerate(sorted({r["drop"] for r in rows})):
-        mine = sorted((r for r in rows if r["drop"] == drop), key=lambda r: r["iterations"])
+    drifts = sorted({r.get("drift", 0.0) for r in rows})
+    lines = sorted({(r["drop"], r.get("drift", 0.0)) for r in rows})
+    for n, (drop, drift) in enumerate(lines):
+        mine = sorted((r for r in rows if (r["drop"], r.get("drift", 0.0)) == (drop, drift)),
+                      key=lambda r: r["iterations"])  # fmt: skip
         ks = [r["iterations"] for r in mine]
         color = f"C{n}"
+        name = f"{drop:g}, drift {drift:g}" if len(drifts) > 1 else f"{drop:g}"
         err = [100 * r["position_error_km_vs_centmpc"] for r in mine]
         inp = [100 * r["total_input_vs_centmpc"] for r in mine]
-        left.plot(ks, err, "o-", color=color, label=f"position error, drop {drop:g}")
-        left.plot(ks, inp, "s--", color=color, label=f"total input, drop {drop:g}")
+        left.plot(ks, err, "o-", color=color, label=f"position error, drop {name}")
+        left.plot(ks, inp, "s--", color=color, label=f"total input, drop {name}")
         if all("objective_gap" in r for r in mine):
             gap = [r["objective_gap"]["median"] for r in mine]
-            right.plot(ks, gap, "o-", color=color, label=f"drop {drop:g}")
+            right.plot(ks, gap, "o-", color=color, label=f"drop {name}")
         dmpc = result["baselines"].get(f"dmpc-is, drop {drop:g}")
         if dmpc:
             left.axhline(100 * (dmpc["position_error_km"] / central["position_error_km"] - 1),

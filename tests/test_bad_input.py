@@ -52,6 +52,12 @@ FOUND = [
     ("[faults]\nlink_drop = nan\n", "faults.link_drop"),
     ("[plant]\nrtol = 0.5\n", "plant.rtol"),
     ('[controller]\ncoop_edges = "both"\n', "controller.coop_edges: must be one of holder"),
+    ("[controller]\ncoop_drift = 1.5\n", "controller.coop_drift: must lie in [0, 1]"),
+    ("[controller]\ncoop_drift_filter = 0\n", "controller.coop_drift_filter"),
+    (
+        '[controller]\ncoop_drift = 0.5\ncoop_edges = "each-end"\n',
+        "controller.coop_drift: must be 0 unless controller.coop_edges is 'holder'",
+    ),
 ]
 
 

@@ -159,3 +159,42 @@ def test_under_loss_the_two_ends_of_an_edge_agree_whenever_a_round_got_through(s
         assert worst < 1e-12, worst
     else:
         assert worst > 1e-6, "the textbook form drifts (what the holder's edge prevents)"
+
+
+def drifting_ring(params, settings, steps=80, count=20, decay=0.97, amplitude_rad=1e-4):
+    """Each step's inputs against CentMPC's on the same states, for a ring whose slow
+    ring-wide spacing mode decays ``decay`` a step (angles and rates consistent, box-free):
+    per step, the relative distance and the largest difference (scaled: of u_max)."""
+    central = CentralController(params, 2)
+    agents = {i: CoopAgent(i, params, 2, settings) for i in range(count)}
+    phase = np.sin(2 * np.pi * np.arange(count) / count)
+    distances, largest = [], []
+    for k in range(steps):
+        x0s = ring_states(2 * np.pi * np.arange(count) / count + amplitude_rad * decay**k * phase)
+        x0s[:, 4] = amplitude_rad * np.log(decay) / params.dt_s * decay**k * phase
+        states = dict(enumerate(x0s))
+        got, best = solve_together(agents, states), central.decide_all(states)
+        v = np.concatenate([got[i].qp.v.ravel() for i in range(count)])
+        v_best = np.concatenate([best[i].qp.v.ravel() for i in range(count)])
+        distances.append(np.linalg.norm(v - v_best) / np.linalg.norm(v_best))
+        largest.append(np.abs(v - v_best).max())
+    assert {a.step.path for a in agents.values()} == {QpPath.UNCONSTRAINED}
+    return np.array(distances), np.array(largest)
+
+
+def test_the_drift_prediction_follows_a_drifting_optimum_closer(short):
+    """Three exchanges a step lag a slowly drifting optimum (the ring-wide mode that ends a
+    closed loop, docs/COOPERATIVE.md); starting each step moved on by the filtered drift
+    follows it about 10x closer once the filter has seen the drift (0.44 -> 0.04 measured)."""
+    plain, _ = drifting_ring(short, CoopSettings(iterations=3))
+    predicted, _ = drifting_ring(short, CoopSettings(iterations=3, drift=0.6))
+    late = slice(40, None)
+    assert np.max(predicted[late]) < 0.2 * np.min(plain[late]), (plain[late], predicted[late])
+
+
+def test_the_drift_prediction_moves_the_warm_start_not_the_optimum(short):
+    """Iterated to tight tolerance every step, the inputs are CentMPC's to 1e-6 with the
+    prediction at work (from the third step) as without it."""
+    tight = dataclasses.replace(TIGHT, drift=0.6, drift_filter=0.5)
+    _, largest = drifting_ring(short, tight, steps=8, amplitude_rad=1e-3)
+    assert largest.max() < 1e-6, largest

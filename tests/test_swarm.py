@@ -118,6 +118,9 @@ def port_open(port: int) -> bool:
 @pytest.mark.parametrize("kind", ["dmpc-is", "fd-mpc", "centmpc", "dmpc-coop"])
 def test_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind)
+    if kind == "dmpc-coop":  # with the drift prediction (at work from step 2 here); the
+        # default warm start flies in tests/test_agent_host.py and tests/test_secure_swarm.py
+        scenario = scenario.replace("controller", coop_drift=0.6)
     expected = run_in_process(scenario)
     # one controller with the viewer attached (an observer changes nothing), two without
     viewer = "save" if kind == "dmpc-is" else "none"

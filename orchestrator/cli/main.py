@@ -51,6 +51,15 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
         "--coop-relax", type=number, metavar="A",
         help="dmpc-coop: over-relaxation of the ADMM edge updates, in (0, 2), default 1.8",
     )  # fmt: skip
+    p.add_argument(
+        "--coop-drift", type=number, metavar="G",
+        help="dmpc-coop: share of each edge's predicted drift a step starts with, 0..1, "
+        "default 0 (off; docs/COOPERATIVE.md)",
+    )  # fmt: skip
+    p.add_argument(
+        "--coop-drift-filter", type=number, metavar="ETA",
+        help="dmpc-coop: weight of the newest step's change in that prediction, default 0.2",
+    )  # fmt: skip
     p.add_argument("--sats", type=at_least(2), metavar="N", help="default 40")
     group = p.add_mutually_exclusive_group()
     group.add_argument(
@@ -122,6 +131,8 @@ FIELD_OF_FLAG = {
     "--coop-rho": "controller.rho",
     "--coop-relax": "controller.relax",
     "--coop-edges": "controller.coop_edges",
+    "--coop-drift": "controller.coop_drift",
+    "--coop-drift-filter": "controller.coop_drift_filter",
     "--stale-plans": "controller.stale_plans",
     "--steps": "run.steps",
     "--link-drop": "faults.link_drop",

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.controllers import CONTROLLERS
-from agents.cooperative import COOP_EDGES, CoopSettings
+from agents.cooperative import COOP_EDGES, HOLDER, CoopSettings
 from agents.params import MpcParams
 from agents.plans import STALE_PLANS
 from agents.protocol import AgentNodeConfig
@@ -101,6 +101,10 @@ class ControllerConfig:
     rho: float = 0.0
     relax: float = 1.8  # 1: plain ADMM
     coop_edges: str = "holder"  # whose edge state counts (agents/cooperative.py COOP_EDGES)
+    # the warm start's share of each edge's predicted drift (0: off), and that prediction's
+    # filter weight (agents/cooperative.py, docs/COOPERATIVE.md)
+    coop_drift: float = 0.0
+    coop_drift_filter: float = 0.2
     rho_scale_m: float = 1000.0
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
@@ -283,7 +287,10 @@ class Scenario:
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
             max_plan_age=self.faults.max_plan_age, stale_plans=c.stale_plans,
-            coop=CoopSettings(c.iterations, c.tolerance, c.rho, c.relax, c.coop_edges),
+            coop=CoopSettings(
+                c.iterations, c.tolerance, c.rho, c.relax, c.coop_edges, c.coop_drift,
+                c.coop_drift_filter,
+            ),
         )  # fmt: skip
 
     def link_faults(self) -> LinkFaults:
@@ -434,6 +441,8 @@ LIMITS = {
     "controller.tolerance": (0.0, 1.0),
     "controller.rho": (0.0, 1e15),
     "controller.relax": (0.01, 1.99),  # ADMM converges for any value in (0, 2)
+    "controller.coop_drift": (0.0, 1.0),
+    "controller.coop_drift_filter": (0.01, 1.0),
     "run.steps": (1, 100_000),
     "plant.rtol": (1e-14, 1e-1),
     "plant.atol": (1e-14, 1e3),
@@ -504,6 +513,13 @@ def validate(s: Scenario) -> None:
     _require(
         c.coop_edges in COOP_EDGES,
         f"controller.coop_edges: must be one of {', '.join(COOP_EDGES)}, got {c.coop_edges!r}",
+    )
+    # each end predicts its own replica of an edge, and a step that saturated one end only
+    # skips the prediction there: only the holder's edge brings the two back together
+    _require(
+        c.coop_drift == 0.0 or c.coop_edges == HOLDER,
+        f"controller.coop_drift: must be 0 unless controller.coop_edges is {HOLDER!r}, got "
+        f"{c.coop_drift!r} with {c.coop_edges!r}",
     )
     _require(
         c.stale_plans in STALE_PLANS,
