@@ -70,7 +70,7 @@ class CoopSettings:
     # step starts with (0: off), and the weight of the newest step's change in that
     # prediction (an exponential filter: it keeps the ADMM's own oscillations out of it)
     drift: float = 0.0
-    drift_filter: float = 0.2
+    drift_filter: float = 0.1
 
 
 @dataclass(frozen=True)

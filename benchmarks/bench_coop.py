@@ -94,7 +94,7 @@ def main() -> None:
     ap.add_argument("--relax", type=float, default=1.8, help="over-relaxation, in (0, 2)")
     ap.add_argument("--drift", type=float, nargs="+", default=[0.0],
                     help="the warm start's share of the predicted drift (0: off)")  # fmt: skip
-    ap.add_argument("--drift-filter", type=float, default=0.2, help="that prediction's filter")
+    ap.add_argument("--drift-filter", type=float, default=0.1, help="that prediction's filter")
     ap.add_argument("--neighbors", type=int, default=2)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--link-drop", type=float, nargs="+", default=[0.0], help="drop rates")

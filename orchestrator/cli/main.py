@@ -58,7 +58,7 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument(
         "--coop-drift-filter", type=number, metavar="ETA",
-        help="dmpc-coop: weight of the newest step's change in that prediction, default 0.2",
+        help="dmpc-coop: weight of the newest step's change in that prediction, default 0.1",
     )  # fmt: skip
     p.add_argument("--sats", type=at_least(2), metavar="N", help="default 40")
     group = p.add_mutually_exclusive_group()

@@ -104,7 +104,7 @@ class ControllerConfig:
     # the warm start's share of each edge's predicted drift (0: off), and that prediction's
     # filter weight (agents/cooperative.py, docs/COOPERATIVE.md)
     coop_drift: float = 0.0
-    coop_drift_filter: float = 0.2
+    coop_drift_filter: float = 0.1
     rho_scale_m: float = 1000.0
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
