@@ -3,6 +3,7 @@ their options and errors, the closed loop under loss, run == swarm, and the link
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -274,6 +275,17 @@ def test_the_study_grid_runs_fd_mpc_once_and_each_link_variant_per_model_and_dro
     s = spec.scenario()
     assert (s.controller.stale_plans, s.faults.max_plan_age) == ("extrapolate", 30)
     assert (s.faults.link_loss, s.faults.link_drop, s.ring.seed) == ("gilbert-elliott", 0.3, 1)
+
+
+def test_the_cooperative_variants_differ_by_the_drift_prediction_alone():
+    params = dataclasses.replace(TINY_STUDY, variants=("dmpc-coop", "dmpc-coop+drift"))
+    specs = {s.variant: s for s in expand(params) if s.name.endswith("-iid-d30-s0")}
+    plain, drift = (specs[v].scenario() for v in ("dmpc-coop", "dmpc-coop+drift"))
+    assert (plain.controller.coop_drift, drift.controller.coop_drift) == (0.0, 0.6)
+    assert drift.replace("controller", coop_drift=0.0) == plain
+    # a run of one is never taken for a run of the other when a study resumes
+    assert not specs["dmpc-coop+drift"].matches({"scenario": plain.to_dict()})
+    assert specs["dmpc-coop+drift"].matches({"scenario": drift.to_dict()})
 
 
 def test_the_study_runs_resumes_and_reports_what_its_runs_say(tmp_path):
