@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as la
 
+from agents.active_set import BoundSetShortcut
 from agents.controllers import Decision, PlanPredictor
 from agents.model import THETA
 from agents.neighbors import neighbor_offsets, select_neighbors, wrap_angle
@@ -111,6 +112,8 @@ class _Step:
     s0: np.ndarray
     v0: np.ndarray  # box-free minimiser of f_i alone
     t0: float  # its terminal angle
+    q_s0: np.ndarray  # f_i's linear term in v, q0_x @ s0
+    t_free: float  # the terminal angle with no thrust, phi . s0 (rad)
     c: float  # mean neighbor offset now (rad)
     ids: tuple[int, ...]
     neighbors: object
@@ -148,7 +151,7 @@ class CoopAgent:
         self.edges: dict[int, _Edge] = {}
         self.own_theta = math.nan  # own angle at the last step (rad)
         self.step: _Step | None = None
-        self._sparse: dict[float, SparseQP] = {}
+        self._sparse: dict[float, tuple[SparseQP, BoundSetShortcut]] = {}
 
     # A step ------------------------------------------------------------------------------
     def begin(self, own_state: np.ndarray, sensed: Mapping[int, np.ndarray]) -> RoundValues:
@@ -163,7 +166,8 @@ class CoopAgent:
         v0 = self.k0 @ s0
         t0 = float(v0 @ self.model.g_theta + s0 @ self.model.phi_theta_end)
         self._carry_over(theta, sensed_theta, chosen.ids)
-        self.step = _Step(own_state, s0, v0, t0, c, chosen.ids, chosen)
+        q_s0, t_free = self.model.q0_x @ s0, float(s0 @ self.model.phi_theta_end)
+        self.step = _Step(own_state, s0, v0, t0, q_s0, t_free, c, chosen.ids, chosen)
         return self.update()
 
     def _carry_over(self, theta: float, sensed_theta: dict, ids: tuple) -> None:
@@ -240,7 +244,11 @@ class CoopAgent:
         if np.max(np.abs(v)) <= 1.0 + BOX_TOL:
             st.path, st.status = QpPath.UNCONSTRAINED, "box-free"
             return v, t
-        sparse = self._sparse_for(alpha)
+        sparse, bounds = self._solvers_for(alpha)
+        z = bounds.solve(st.q_s0 + (alpha * st.t_free - beta) * m.g_theta)
+        if z is not None:  # the bounds of the last answer are this one's: exact, no Clarabel
+            st.path, st.status = QpPath.BOUND_SET, "bound set"
+            return z, float(z @ m.g_theta + st.t_free)
         z, status, iters = sparse.solve(st.s0, {sparse.theta_end_offset: -beta})
         st.iterations += iters
         if z is None:
@@ -248,11 +256,16 @@ class CoopAgent:
             v = np.clip(v, -1.0, 1.0)
         else:
             st.path, st.status, v = QpPath.CLARABEL, status, z
-        return v, float(v @ m.g_theta + st.s0 @ m.phi_theta_end)
+            bounds.remember(z)
+        return v, float(v @ m.g_theta + st.t_free)
 
-    def _sparse_for(self, alpha: float) -> SparseQP:
+    def _solvers_for(self, alpha: float) -> tuple[SparseQP, BoundSetShortcut]:
         if alpha not in self._sparse:  # one per neighbor count: built once
-            self._sparse[alpha] = SparseQP(self.model, coupling=np.array([[alpha]]))
+            coupling = np.array([[alpha]])
+            self._sparse[alpha] = (
+                SparseQP(self.model, coupling=coupling),
+                BoundSetShortcut(self.model.h0, self.model.g_theta, alpha),
+            )
         return self._sparse[alpha]
 
     def absorb(self, values: Mapping[int, RoundValues], settled=frozenset()) -> None:

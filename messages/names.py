@@ -30,9 +30,12 @@ class QpPath(StrEnum):
     CLARABEL = "clarabel"  # the constrained QP, solved
     FALLBACK = "fallback"  # the solver failed: the clipped box-free optimum
     MISSING = "missing"  # no command reached the plant in time (zero thrust); traces only
+    # dmpc-coop: the last answer's bounds, kept, gave the optimum (KKT checked; no Clarabel)
+    BOUND_SET = "bound-set"
 
 
-QP_PATHS = (QpPath.UNCONSTRAINED, QpPath.CLARABEL, QpPath.FALLBACK)  # what a command may say
+# what a command may say
+QP_PATHS = (QpPath.UNCONSTRAINED, QpPath.CLARABEL, QpPath.FALLBACK, QpPath.BOUND_SET)
 PATH_CODES = {path: code for code, path in enumerate(QpPath)}  # traces store the code
 PATH_NAMES = {code: str(path) for path, code in PATH_CODES.items()}
 

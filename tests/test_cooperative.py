@@ -64,7 +64,8 @@ def test_with_saturated_inputs_it_reaches_the_joint_optimum_daqp_finds(short, th
     params = short
     x0s = ring_states(np.array(thetas), rho_m=np.linspace(-300, 300, len(thetas)))
     got, _ = together(params, p, x0s, CoopSettings(iterations=20_000, tolerance=1e-10))
-    assert QpPath.CLARABEL in {d.qp.path for d in got.values()}
+    saturated = {QpPath.CLARABEL, QpPath.BOUND_SET}  # the last update: Clarabel's bounds kept
+    assert {d.qp.path for d in got.values()} & saturated
     v = np.concatenate([got[i].qp.v.ravel() for i in range(len(thetas))])
     h, f = central_problem(params, x0s, p)
     expected = solve_box_qp(h, f)
