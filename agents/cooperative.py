@@ -17,12 +17,14 @@ update minimises
 
 over v in the thrust box and y free. y is eliminated in closed form, which leaves one more
 quadratic in the scalar t: the same QP as DMPC-IS's with another terminal weight, solved by the
-exact box-free shortcut when it stays in the box, by Clarabel otherwise.
+exact box-free shortcut when it stays in the box; otherwise by holding the bounds of the last
+saturated answer (agents/active_set.py, KKT-checked), and by Clarabel when that fails.
 
 The penalty defaults to rho = sqrt(w / gamma), the geometric mean of the coupling's curvature
 and that of the local cost in t (gamma = g' H0^-1 g); measured fastest on the paper's scenario
 (docs/COOPERATIVE.md). z and the duals carry over from step to step (the z shifted by the
-sensed change of each angle), so a step starts where the last one ended.
+sensed change of each angle), so a step starts where the last one ended; with ``drift`` set,
+each z also moves on by a share of its predicted drift (``CoopAgent._predict``).
 
 A satellite stops iterating after ``iterations`` exchanges, or, with a ``tolerance`` set,
 earlier once its residuals (the disagreement of its copies with the owners' values and the
@@ -151,7 +153,7 @@ class CoopAgent:
         self.edges: dict[int, _Edge] = {}
         self.own_theta = math.nan  # own angle at the last step (rad)
         self.step: _Step | None = None
-        self._sparse: dict[float, tuple[SparseQP, BoundSetShortcut]] = {}
+        self._solvers: dict[float, tuple[SparseQP, BoundSetShortcut]] = {}
 
     # A step ------------------------------------------------------------------------------
     def begin(self, own_state: np.ndarray, sensed: Mapping[int, np.ndarray]) -> RoundValues:
@@ -260,13 +262,13 @@ class CoopAgent:
         return v, float(v @ m.g_theta + st.t_free)
 
     def _solvers_for(self, alpha: float) -> tuple[SparseQP, BoundSetShortcut]:
-        if alpha not in self._sparse:  # one per neighbor count: built once
+        if alpha not in self._solvers:  # one per neighbor count: built once
             coupling = np.array([[alpha]])
-            self._sparse[alpha] = (
+            self._solvers[alpha] = (
                 SparseQP(self.model, coupling=coupling),
                 BoundSetShortcut(self.model.h0, self.model.g_theta, alpha),
             )
-        return self._sparse[alpha]
+        return self._solvers[alpha]
 
     def absorb(self, values: Mapping[int, RoundValues], settled=frozenset()) -> None:
         """The neighbors' values of the exchange after our last update (a neighbor missing
