@@ -7,9 +7,9 @@ dmpc-coop's local update (agents/cooperative.py) is one box QP per exchange,
 where only the scalar c changes from one exchange to the next and the set of inputs that
 sit on their bounds seldom changes much. So the bounds the last answer sat on are tried
 first: with them fixed, the rest is one linear solve (a Cholesky factor of H0's free block,
-kept per bound set, with the rank-one term by Sherman-Morrison). The answer is taken only if
-it is the optimum, that is if the KKT conditions hold: the free inputs are inside the box and
-every fixed input's multiplier has the sign that keeps it on its bound. If not, a few
+kept per set of free inputs, with the rank-one term by Sherman-Morrison). The answer is taken
+only if it is the optimum, that is if the KKT conditions hold: the free inputs are inside the
+box and every fixed input's multiplier has the sign that keeps it on its bound. If not, a few
 primal-dual active-set steps amend the bounds; when they do not end at the optimum either,
 the caller solves with Clarabel and hands its answer's bounds back for the next time.
 """
@@ -23,7 +23,7 @@ KKT_TOL = 1e-9  # a free input this far outside the box, or a multiplier this fa
 
 
 class BoundSetShortcut:
-    """One QP family's (H0, g, alpha) shortcut; holds the factors of the bound sets tried."""
+    """One QP family's (H0, g, alpha) shortcut; holds the factors of the free sets tried."""
 
     def __init__(self, h0: np.ndarray, g: np.ndarray, alpha: float, keep=8, tries=4):
         self.h0, self.g, self.alpha, self.keep, self.tries = h0, g, alpha, keep, tries
@@ -61,7 +61,7 @@ class BoundSetShortcut:
         objective's gradient there."""
         free = signs == 0
         fixed = signs.astype(float)
-        chol, g_free, h_free_fixed = self._factor(signs, free)
+        chol, g_free, h_free_fixed = self._factor(free)
         # H_FF v_F = -(q_F + H_FA v_A), H = H0 + alpha g g' (Sherman-Morrison on the g term)
         g_fixed = float(self.g[~free] @ fixed[~free])
         v = fixed
@@ -72,8 +72,10 @@ class BoundSetShortcut:
         gradient = self.h0 @ v + q + self.alpha * (self.g @ v) * self.g
         return v, gradient
 
-    def _factor(self, signs: np.ndarray, free: np.ndarray):
-        key = signs.tobytes()
+    def _factor(self, free: np.ndarray):
+        """The free block's factors: they depend on which inputs are free, not on which
+        bound the others sit on."""
+        key = free.tobytes()
         found = self._factors.get(key)
         if found is None:
             if len(self._factors) >= self.keep:
