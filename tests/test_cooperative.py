@@ -186,11 +186,13 @@ def drifting_ring(params, settings, steps=80, count=20, decay=0.97, amplitude_ra
 def test_the_drift_prediction_follows_a_drifting_optimum_closer(short):
     """Three exchanges a step lag a slowly drifting optimum (the ring-wide mode that ends a
     closed loop, docs/COOPERATIVE.md); starting each step moved on by the filtered drift
-    follows it about 10x closer once the filter has seen the drift (0.44 -> 0.04 measured)."""
+    follows it closer once the filter has settled (the last 20 of 80 steps: 0.050 falling to
+    0.012, median 0.021, against 0.44 measured, at the default filter)."""
     plain, _ = drifting_ring(short, CoopSettings(iterations=3))
     predicted, _ = drifting_ring(short, CoopSettings(iterations=3, drift=0.6))
-    late = slice(40, None)
-    assert np.max(predicted[late]) < 0.2 * np.min(plain[late]), (plain[late], predicted[late])
+    late, worst_plain = slice(60, None), np.min(plain[60:])
+    assert np.median(predicted[late]) < 0.1 * worst_plain, (plain[late], predicted[late])
+    assert np.max(predicted[late]) < 0.2 * worst_plain
 
 
 def test_the_drift_prediction_moves_the_warm_start_not_the_optimum(short):
