@@ -166,9 +166,9 @@ class CoopAgent:
         c = float(np.mean(offsets)) if chosen.ids else 0.0
         s0 = self.model.to_scaled(own_state)
         v0 = self.k0 @ s0
-        t0 = float(v0 @ self.model.g_theta + s0 @ self.model.phi_theta_end)
-        self._carry_over(theta, sensed_theta, chosen.ids)
         q_s0, t_free = self.model.q0_x @ s0, float(s0 @ self.model.phi_theta_end)
+        t0 = float(v0 @ self.model.g_theta + t_free)
+        self._carry_over(theta, sensed_theta, chosen.ids)
         self.step = _Step(own_state, s0, v0, t0, q_s0, t_free, c, chosen.ids, chosen)
         return self.update()
 
