@@ -194,7 +194,11 @@ def test_a_frozen_agent_costs_only_its_own_steps_and_rejoins_when_it_thaws(
     traces = read_traces(out / "traces.csv")
     late = (traces["sat"] == 3) & (traces["qp_path"] == "missing")
     missed_steps = traces["step"][late]
-    assert missed_steps.min() >= stopped and missed_steps.max() <= thawed + 3, (
+    # Rejoining takes wall time, not steps: past the lease the agent's session is gone and
+    # it reconnects (retry period up to 0.2 s) and subscribes again, while each step it
+    # misses costs the 0.5 s deadline. Within 3 steps in every run but one, which took 4
+    # under CI's load; 6 steps (3 s) still tells a rejoin from an agent that never comes back.
+    assert missed_steps.min() >= stopped and missed_steps.max() <= thawed + 6, (
         f"frozen over steps {stopped}..{thawed}, missed {sorted(set(missed_steps))}"
     )
     _, meta = load_traces(out / "swarm_traces.npz")
