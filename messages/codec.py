@@ -7,6 +7,7 @@ travel as raw little-endian bytes with their shape implied by the schema (and ch
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import fields
 
 import msgpack
@@ -34,6 +35,9 @@ class DecodeError(ValueError):
     """A rejected message; ``str()`` says why in one line."""
 
 
+_FIELD_NAMES = {kind: tuple(f.name for f in fields(kind)) for kind in TYPE_TAGS}
+
+
 def _pack_value(value):
     if isinstance(value, np.ndarray):
         return np.ascontiguousarray(value, dtype="<f8").tobytes()
@@ -43,9 +47,10 @@ def _pack_value(value):
 
 
 def encode(message) -> bytes:
-    body = {"v": SCHEMA_VERSION, "t": TYPE_TAGS[type(message)]}
-    for f in fields(message):
-        body[f.name] = _pack_value(getattr(message, f.name))
+    kind = type(message)
+    body = {"v": SCHEMA_VERSION, "t": TYPE_TAGS[kind]}
+    for name in _FIELD_NAMES[kind]:
+        body[name] = _pack_value(getattr(message, name))
     return msgpack.packb(body, use_bin_type=True)
 
 
@@ -97,18 +102,29 @@ def _array(body, name, shape):
     raw = body.get(name)
     if not isinstance(raw, bytes) or len(raw) % 8:
         raise DecodeError(f"{name}: expected float64 bytes")
-    arr = np.frombuffer(raw, dtype="<f8")
+    size = len(raw) // 8
     tail = math.prod(shape[1:])  # of a tuple: 1 us, np.prod 20-30 us
     rows = shape[0]
     if rows is None:
-        if arr.size % tail or arr.size // tail > MAX_ROWS:
-            raise DecodeError(f"{name}: {arr.size} values do not fit rows of {shape[1:]}")
-        rows = arr.size // tail
-    if arr.size != rows * tail:
-        raise DecodeError(f"{name}: expected shape {(rows, *shape[1:])}, got {arr.size} values")
-    if not np.isfinite(arr).all():
-        raise DecodeError(f"{name}: non-finite values")
-    return (arr.reshape((rows, *shape[1:])) if len(shape) > 1 else arr).copy()  # writable
+        if size % tail or size // tail > MAX_ROWS:
+            raise DecodeError(f"{name}: {size} values do not fit rows of {shape[1:]}")
+        rows = size // tail
+    if size != rows * tail:
+        raise DecodeError(f"{name}: expected shape {(rows, *shape[1:])}, got {size} values")
+    if size <= SMALL_ARRAY:  # a round's or a command's few values: 2.7 us against numpy's 6.5
+        values = struct.unpack(f"<{size}d", raw)
+        if not all(map(math.isfinite, values)):
+            raise DecodeError(f"{name}: non-finite values")
+        arr = np.array(values, dtype=np.float64)
+    else:
+        arr = np.frombuffer(raw, dtype="<f8")
+        if not np.isfinite(arr).all():
+            raise DecodeError(f"{name}: non-finite values")
+        arr = arr.copy()  # writable
+    return arr.reshape((rows, *shape[1:])) if len(shape) > 1 else arr
+
+
+SMALL_ARRAY = 32  # values; measured break-even of the two paths near 40
 
 
 # Per-type decoders --------------------------------------------------------------------

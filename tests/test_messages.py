@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from messages import keys
-from messages.codec import MAX_ROWS, DecodeError, decode, encode
+from messages.codec import MAX_ROWS, SMALL_ARRAY, DecodeError, decode, encode
 from messages.names import NODE_ROLES, QP_PATHS
 from messages.schemas import (
     CONTROL_ACTIONS,
@@ -528,6 +528,25 @@ SIGNALLING_NAN = np.frombuffer(bytes.fromhex("010000000000f07f"), dtype="<f8")[0
 @pytest.mark.parametrize("index", [0, -1], ids=["first", "last"])
 def test_non_finite_values_inside_arrays_are_rejected(cls, name, bad, index):
     assert_rejected(with_array_value(cls, name, index, bad))
+
+
+@pytest.mark.parametrize("rows", [1, 5, 6, 60], ids=lambda r: f"{6 * r}values")
+@pytest.mark.parametrize(
+    "bad", [None, *NON_FINITE, SIGNALLING_NAN], ids=["finite", "nan", "inf", "-inf", "snan"]
+)
+def test_small_and_large_arrays_decode_alike(rows, bad):
+    """The decoder checks a few values in Python and many with numpy (codec.SMALL_ARRAY):
+    both paths give the same exact, writable values and refuse the same non-finite ones."""
+    assert 6 * 5 <= SMALL_ARRAY < 6 * 6  # 5 rows take the Python path, 6 numpy's
+    states = np.random.default_rng(rows).normal(scale=1e7, size=(rows, 6))
+    states[0, 0], states[-1, -1] = -sys.float_info.max, sys.float_info.min
+    if bad is not None:
+        states[rows // 2, 3] = bad
+        assert_rejected(encode(NeighborPlan(step=1, sender=2, states=states)))
+        return
+    got = decode(encode(NeighborPlan(step=1, sender=2, states=states))).states
+    assert got.dtype == np.float64 and got.flags.writeable and got.shape == (rows, 6)
+    assert got.tobytes() == states.tobytes()
 
 
 @pytest.mark.parametrize(("cls", "name"), ARRAY_FIELDS)
