@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as la
@@ -76,9 +77,9 @@ class CoopSettings:
     drift_filter: float = 0.1
 
 
-@dataclass(frozen=True)
-class RoundValues:
-    """What a satellite tells its neighbors after one local update."""
+class RoundValues(NamedTuple):
+    """What a satellite tells its neighbors after one local update (a named tuple: one is
+    made per update and per neighbor's message; 1.3 us against a frozen dataclass's 3.3)."""
 
     t: float  # its terminal angle, rad, from its own current angle
     copies: Mapping[int, float]  # its copy of each neighbor's terminal angle (rad, theirs)
@@ -220,21 +221,23 @@ class CoopAgent:
         st = self.step
         p = len(st.ids)
         w, rho = self.w, self.rho
-        edges = {j: (self.edges[j].z_copy, self.edges[j].u_copy) for j in st.ids}
-        r = np.array([self.edges[j].z_copy - self.edges[j].u_copy for j in st.ids])
-        q = np.array([self.edges[j].z_own - self.edges[j].u_own for j in st.ids])
+        around = [self.edges[j] for j in st.ids]
+        edges = {j: (e.z_copy, e.u_copy) for j, e in zip(st.ids, around, strict=True)}
+        r = [e.z_copy - e.u_copy for e in around]
+        q = [e.z_own - e.u_own for e in around]
         if p:
             shrink = 1.0 + 2.0 * w / (rho * p)
-            w_eff, target = w / shrink, st.c + float(r.mean())
+            w_eff, target = w / shrink, st.c + numpy_sum(r) / p
             alpha = 2.0 * w_eff + rho * p  # (alpha/2) t^2 - beta t is all the edges add
-            beta = 2.0 * w_eff * target + rho * float(q.sum())
+            beta = 2.0 * w_eff * target + rho * numpy_sum(q)
         else:  # alone: CentMPC's term is w t^2 (no neighbors, no offset)
             alpha, beta, target, shrink = 2.0 * w, 0.0, 0.0, 1.0
         v, t = self._minimise(alpha, beta)
         st.v, st.t, st.rounds = v, t, st.rounds + 1
         if p:
             s = (t - target) / shrink
-            st.copies = {j: float(r[k] + 2.0 * w * s / (rho * p)) for k, j in enumerate(st.ids)}
+            moved = float(2.0 * w * s / (rho * p))
+            st.copies = {j: r_j + moved for j, r_j in zip(st.ids, r, strict=True)}
         st.done = st.finish or st.rounds >= self.settings.iterations
         return RoundValues(t, dict(st.copies), edges, st.settled, st.done)
 
@@ -243,7 +246,7 @@ class CoopAgent:
         st, m = self.step, self.model
         t = (st.t0 + beta * self.gamma) / (1.0 + alpha * self.gamma)
         v = st.v0 - (alpha * t - beta) * self.kappa
-        if np.max(np.abs(v)) <= 1.0 + BOX_TOL:
+        if np.abs(v).max() <= 1.0 + BOX_TOL:
             st.path, st.status = QpPath.UNCONSTRAINED, "box-free"
             return v, t
         sparse, bounds = self._solvers_for(alpha)
@@ -313,6 +316,13 @@ class CoopAgent:
             neighbors=st.neighbors,
             qp=QpSolution(vi, st.path, st.status, st.iterations),
         )
+
+
+def numpy_sum(values: list[float]) -> float:
+    """``np.sum`` of a few floats, bit for bit: numpy adds fewer than 8 values one after the
+    other from 0 (tested), so Python's sum is the same and 10x cheaper than converting the
+    list; more go to numpy, whose 8-way pairwise order Python's sum would not repeat."""
+    return sum(values, 0.0) if len(values) < 8 else float(np.add.reduce(values))
 
 
 def _coop_terms(m: ScaledModel):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from agents.central import CentralController
-from agents.cooperative import CoopAgent, CoopSettings, solve_together
+from agents.cooperative import CoopAgent, CoopSettings, numpy_sum, solve_together
 from messages.names import PATH_CODES, QpPath
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
@@ -201,3 +201,13 @@ def test_the_drift_prediction_moves_the_warm_start_not_the_optimum(short):
     tight = dataclasses.replace(TIGHT, drift=0.6, drift_filter=0.5)
     _, largest = drifting_ring(short, tight, steps=8, amplitude_rad=1e-3)
     assert largest.max() < 1e-6, largest
+
+
+def test_numpy_sum_is_numpys_sum_bit_for_bit():
+    """The update's sums of a few edge values skip numpy where its order is plain addition:
+    a numpy that changed its order would change the closed loop, and this would say so."""
+    rng = np.random.default_rng(7)
+    for n in range(0, 13):
+        for _ in range(300):
+            values = (rng.uniform(-1, 1, n) * 10.0 ** rng.integers(-6, 6, n)).tolist()
+            assert numpy_sum(values) == float(np.sum(np.array(values))), (n, values)
