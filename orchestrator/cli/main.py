@@ -54,7 +54,7 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--coop-drift", type=number, metavar="G",
         help="dmpc-coop: share of each edge's predicted drift a step starts with, 0..1, "
-        "default 0 (off; docs/COOPERATIVE.md)",
+        "default 0 (off); 0.6 pays at p = 2 only (docs/COOPERATIVE.md)",
     )  # fmt: skip
     p.add_argument(
         "--coop-drift-filter", type=number, metavar="ETA",
