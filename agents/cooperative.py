@@ -320,8 +320,9 @@ class CoopAgent:
 
 def numpy_sum(values: list[float]) -> float:
     """``np.sum`` of a few floats, bit for bit: numpy adds fewer than 8 values one after the
-    other from 0 (tested), so Python's sum is the same and 10x cheaper than converting the
-    list; more go to numpy, whose 8-way pairwise order Python's sum would not repeat."""
+    other from 0 (tested), so Python's sum is the same, and over 10x cheaper than numpy on a
+    list (0.5 against 6 us for two, measured under load); more go to numpy, whose 8-way
+    pairwise order Python's sum would not repeat."""
     return sum(values, 0.0) if len(values) < 8 else float(np.add.reduce(values))
 
 
