@@ -3,7 +3,8 @@
 Runs the paper's scenario as a swarm (one process per spacecraft, the default) with each
 controller in turn, ``--pairs`` times, the order swapped from pair to pair so that a drift in
 the machine's speed does not favour one. Per run: the step wall median and p95, messages
-published and delivered per step, and the agents' CPU per agent and step; per pair the
+published and delivered per step, and the agents' CPU per agent and step (start-up
+included: about 0.1 s an agent, a few per cent of a 400-step run's); per pair the
 ratio of the step medians, and their median over the pairs, against the target (at most 3x
 with K = 10). One JSON document; docs/COOPERATIVE.md quotes it.
 
