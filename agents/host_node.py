@@ -3,9 +3,11 @@
 Each hosted agent is the agent node of one satellite: its own protocol (plan memory, link
 faults, counters), its own keys, its own liveliness token and its own message counts. The
 process shares what is not an agent's: the event loop, the read-only QP data (one
-agents.qp.ScaledModel) and the watch on the plant and the peers' tokens; each agent has its
-own Zenoh session. The
-results are the one-agent-per-process swarm's, bit for bit (tests/test_agent_host.py).
+agents.qp.ScaledModel), the watch on the plant and the peers' tokens, and one Zenoh session
+per AGENTS_PER_SESSION agents in the order given (the orchestrator hands a host consecutive
+satellites, so mostly neighbors): a message between two agents of one session is delivered
+inside the process, not through the router. The results are the one-agent-per-process
+swarm's, bit for bit (tests/test_agent_host.py).
 
 The loop decides only for agents that got a message (and, every POLL_S, those still waiting
 for plans): with hundreds of agents per process, a step costs each of them one poll, not one
@@ -39,25 +41,25 @@ from messages.transport import (
 
 SEP = "@"  # a hosted agent's event tags: "<tag>@<sat>"
 
+# Hosted agents share a Zenoh session in groups of this many. Sharing delivers a message
+# between agents of one session inside the process (dmpc-coop's step 272 -> 151 ms with 7
+# agents a process, docs/COOPERATIVE.md; the 1584-satellite shell's 2.3 -> 1.4 s, groups of
+# 1 -> 32, docs/SCALING.md); but a session matches every message against each of its
+# subscriptions, so one session for all of 753 agents took 1 s to take in a step's plans.
+AGENTS_PER_SESSION = 32
+
 
 class AgentPort(Bus):
-    """One hosted agent's bus: its own Zenoh session, subscriptions (their events tagged
-    with its satellite, into the host's queue), token and counts.
+    """One hosted agent's bus: its subscriptions (their events tagged with its satellite,
+    into the host's queue), token, publishers and counts, on a session the host gives it and
+    closes (shared with the other agents of its group)."""
 
-    Its own session, not the host's: a session matches every message against each of its
-    subscriptions, so one session for K agents costs O(K) per message (measured: 753 agents
-    in one session took 1 s to take in a step's 1506 plans, in their own sessions 0.12 s)."""
-
-    def __init__(self, host: Bus, sat: int, connect: str):
-        super().__init__(zenoh.open(client_config(connect)), host.events)
+    def __init__(self, host: Bus, sat: int, session: zenoh.Session):
+        super().__init__(session, host.events)
         self.sat = sat
 
     def subscribe(self, key: str, tag: str) -> None:
         super().subscribe(key, f"{tag}{SEP}{self.sat}")
-
-    def close(self, linger_s: float = 0.1) -> None:
-        super().close(linger_s)
-        self.session.close()
 
 
 class AgentHost:
@@ -66,9 +68,17 @@ class AgentHost:
     def __init__(self, bus: Bus, run: str, configs: list[AgentConfig], connect: str):
         self.bus, self.run = bus, run
         model = ScaledModel(configs[0].params)  # every agent's is the same (one scenario)
-        self.agents = {
-            c.sat: AgentNode(AgentPort(bus, c.sat, connect), run, c, model) for c in configs
-        }  # fmt: skip
+        # the first group on the host's own session, each further group on one opened here
+        self.sessions = [
+            zenoh.open(client_config(connect))
+            for _ in range(AGENTS_PER_SESSION, len(configs), AGENTS_PER_SESSION)
+        ]
+        groups = [bus.session, *self.sessions]
+        self.session_count = len(groups)
+        self.agents = {}
+        for i, c in enumerate(configs):
+            port = AgentPort(bus, c.sat, groups[i // AGENTS_PER_SESSION])
+            self.agents[c.sat] = AgentNode(port, run, c, model)
         self.size = len(self.agents)
         self.presence = Presence()
         self.life = Lifecycle(bus, run)  # the host's: the plant's token and the run's end
@@ -120,13 +130,25 @@ class AgentHost:
         the process's CPU and memory, read once for agents leaving together."""
         agent = self.agents.pop(sat)
         stats = agent.stats(usage)  # the process's CPU and memory, shared with its other agents
-        counters = stats.counters | {"agents_in_process": self.size}
+        counters = stats.counters | {
+            "agents_in_process": self.size,
+            "sessions_in_process": self.session_count,
+        }
         self.bus.put(
             keys.stats(self.run, Role.AGENT, sat),
             dataclasses.replace(stats, counters=counters),
             once=True,
         )
         agent.bus.close(linger_s=0.0)
+
+    def close(self) -> None:
+        """Every agent's entities undeclared (stopped early: some are left), then the
+        sessions this host opened; its own is the caller's."""
+        for sat in list(self.agents):
+            self.agents.pop(sat).bus.close(linger_s=0.0)
+        for session in self.sessions:
+            session.close()
+        self.sessions = []
 
     def serve(self, stop: StopFlag) -> None:
         while self.agents and not (stop.stopped or self.life.stopping):
@@ -167,8 +189,7 @@ def run_host(
                 host.declare()
                 host.serve(stop)
             finally:
-                for sat in list(host.agents):  # stopped early: each session still closed
-                    host.agents.pop(sat).bus.close(linger_s=0.0)
+                host.close()
         finally:
             bus.close()
     return 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.host_node import AGENTS_PER_SESSION
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
@@ -50,6 +51,31 @@ def test_hosted_agents_fly_the_in_process_run(tmp_path, kind, k):
     groups = [survivors[i : i + k] for i in range(0, 7, k)]
     for group in groups:  # in id order, k to a process
         assert all(agents[f"agent-{sat}"]["agents_in_process"] == len(group) for sat in group)
+        assert all(agents[f"agent-{sat}"]["sessions_in_process"] == 1 for sat in group)
+    assert msg["deadline_misses"] == 0 and msg["rejected"] == 0
+
+
+def test_a_host_of_more_agents_than_a_session_takes_splits_them_and_flies_the_run(tmp_path):
+    """34 agents in one process: a session for the first AGENTS_PER_SESSION, one for the
+    rest, so round messages go both inside a session and through the router between two."""
+    scenario = (
+        Scenario()
+        .replace("ring", satellites=36, deorbit_ids=[3, 20], deorbit=2)
+        .replace("controller", kind="dmpc-coop")
+        .replace("run", steps=8)
+    )
+    expected = run_in_process(scenario).traces
+    result = run_hosted(scenario, tmp_path / "swarm", 34)
+    assert result["complete"] is True
+    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    msg = result["messaging"]
+    agents = {n: c for n, c in msg["nodes"].items() if n.startswith("agent")}
+    assert len(agents) == 34 and msg["processes"] == 3
+    sessions = -(-34 // AGENTS_PER_SESSION)
+    assert sessions == 2, "the test needs a host of more than one session"
+    assert all(c["sessions_in_process"] == sessions for c in agents.values())
     assert msg["deadline_misses"] == 0 and msg["rejected"] == 0
 
 
