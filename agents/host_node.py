@@ -74,7 +74,6 @@ class AgentHost:
             for _ in range(AGENTS_PER_SESSION, len(configs), AGENTS_PER_SESSION)
         ]
         groups = [bus.session, *self.sessions]
-        self.session_count = len(groups)
         self.agents = {}
         for i, c in enumerate(configs):
             port = AgentPort(bus, c.sat, groups[i // AGENTS_PER_SESSION])
@@ -132,7 +131,7 @@ class AgentHost:
         stats = agent.stats(usage)  # the process's CPU and memory, shared with its other agents
         counters = stats.counters | {
             "agents_in_process": self.size,
-            "sessions_in_process": self.session_count,
+            "sessions_in_process": 1 + len(self.sessions),
         }
         self.bus.put(
             keys.stats(self.run, Role.AGENT, sat),

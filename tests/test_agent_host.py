@@ -31,15 +31,21 @@ def run_hosted(scenario: Scenario, out, k: int) -> dict:
     return result
 
 
+def fly_hosted_as_in_process(scenario: Scenario, out, k: int) -> dict:
+    """The hosted swarm's result, after checking that it flew the in-process run bit for bit."""
+    expected = run_in_process(scenario).traces
+    result = run_hosted(scenario, out, k)
+    assert result["complete"] is True
+    got, _ = load_traces(out / "swarm_traces.npz")
+    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    return result
+
+
 @pytest.mark.parametrize(("kind", "k"), [("dmpc-is", 3), ("dmpc-is", 4), ("dmpc-coop", 4)])
 def test_hosted_agents_fly_the_in_process_run(tmp_path, kind, k):
     scenario = small(kind)
-    expected = run_in_process(scenario).traces
-    result = run_hosted(scenario, tmp_path / "swarm", k)
-    assert result["complete"] is True
-    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    result = fly_hosted_as_in_process(scenario, tmp_path / "swarm", k)
     msg = result["messaging"]
     hosts = -(-7 // k)  # 7 survivors, k to a process
     assert msg["processes"] == 2 + hosts, "the router, the plant and the hosts"
@@ -64,12 +70,7 @@ def test_a_host_of_more_agents_than_a_session_takes_splits_them_and_flies_the_ru
         .replace("controller", kind="dmpc-coop")
         .replace("run", steps=8)
     )
-    expected = run_in_process(scenario).traces
-    result = run_hosted(scenario, tmp_path / "swarm", 34)
-    assert result["complete"] is True
-    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    result = fly_hosted_as_in_process(scenario, tmp_path / "swarm", 34)
     msg = result["messaging"]
     agents = {n: c for n, c in msg["nodes"].items() if n.startswith("agent")}
     assert len(agents) == 34 and msg["processes"] == 3
@@ -82,12 +83,7 @@ def test_a_host_of_more_agents_than_a_session_takes_splits_them_and_flies_the_ru
 def test_a_hosted_agent_that_deorbits_leaves_alone(tmp_path):
     """Satellite 4 leaves at step 6 under lossy links; its host's other agents fly on."""
     scenario = small("dmpc-is", steps=14).replace("faults", deorbits=[[4, 6]], link_drop=0.2)
-    expected = run_in_process(scenario).traces
-    result = run_hosted(scenario, tmp_path / "swarm", 4)
-    assert result["complete"] is True
-    got, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    result = fly_hosted_as_in_process(scenario, tmp_path / "swarm", 4)
     assert result["messaging"]["deadline_misses"] == 0, "nobody waits for the one that left"
     assert result["faults"]["total"]["dropped"] > 0
     assert result["messaging"]["nodes"]["agent-4"]["steps"] == 6
