@@ -13,7 +13,9 @@ How the shifted plan's missing tail is filled (``stale``, docs/LINKS.md):
 - ``"extrapolate"`` (time-aligned): the held angles move on at the neighbor's terminal-angle
   trend, measured over its last plans received at least two steps apart (two steps, so the
   period-2 mode of the neighbors' exchange cancels out of the trend). With no fault the plan
-  made at k - 1 is used unshifted, so both give the paper's behaviour.
+  made at k - 1 is used unshifted, so both give the paper's behaviour. ``limit`` > 0: at most
+  that many steps past the plan's end move on, the later ones are held (a trend predicts a
+  long-silent neighbor worse than holding does; docs/LINKS.md).
 """
 
 from __future__ import annotations
@@ -35,23 +37,31 @@ def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
     return np.vstack([states[by:], np.repeat(states[-1:], by, axis=0)])
 
 
-def extrapolate_plan(states: np.ndarray, by: int, trend_rad_per_step: float) -> np.ndarray:
+def extrapolate_plan(
+    states: np.ndarray, by: int, trend_rad_per_step: float, limit: int = 0
+) -> np.ndarray:
     """``shift_plan``, with each held angle moved on by ``trend`` per step past the plan's
-    end (row r of the result stands for the plan's step r + by)."""
+    end (row r of the result stands for the plan's step r + by), for at most ``limit`` steps
+    past it (0: no limit)."""
     shifted = shift_plan(states, by)
     if trend_rad_per_step == 0.0:
         return shifted
-    past_end = np.arange(len(states)) + by - (len(states) - 1)
+    past_end = np.maximum(np.arange(len(states)) + by - (len(states) - 1), 0)
+    if limit > 0:
+        past_end = np.minimum(past_end, limit)
     shifted = shifted.copy()
-    shifted[:, THETA] += trend_rad_per_step * np.maximum(past_end, 0)
+    shifted[:, THETA] += trend_rad_per_step * past_end
     return shifted
 
 
 class PlanMemory:
-    def __init__(self, max_age: int, delay_steps: int = 0, stale: str = "hold"):
+    def __init__(
+        self, max_age: int, delay_steps: int = 0, stale: str = "hold", extrapolate_steps: int = 0
+    ):
         if stale not in STALE_PLANS:
             raise ValueError(f"stale must be one of {', '.join(STALE_PLANS)}; got {stale!r}")
         self.max_age, self.delay, self.stale = max_age, delay_steps, stale
+        self.extrapolate_steps = extrapolate_steps  # see extrapolate_plan's limit
         # Terminal angles kept per sender: the plans made after the one due (at most
         # ``delay``) and four up to it, so a baseline two steps behind it is always there.
         self.terminals_kept = delay_steps + 4
@@ -91,7 +101,9 @@ class PlanMemory:
             if lateness > self.max_age:
                 continue
             if self.stale == "extrapolate" and k - 1 - s > 0:
-                out[j] = extrapolate_plan(self.plans[j][s], k - 1 - s, self.trend(j, s))
+                out[j] = extrapolate_plan(
+                    self.plans[j][s], k - 1 - s, self.trend(j, s), self.extrapolate_steps
+                )
             else:
                 out[j] = shift_plan(self.plans[j][s], k - 1 - s)
             if lateness > 0:

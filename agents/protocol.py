@@ -43,6 +43,7 @@ class AgentConfig:
     faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
     max_plan_age: int = 3  # see agents.plans.PlanMemory
     stale_plans: str = "hold"  # how a shifted plan's tail is filled (agents.plans)
+    extrapolate_steps: int = 0  # stale_plans "extrapolate": steps moved on at most (0: all)
     coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
 
 
@@ -58,13 +59,15 @@ class AgentNodeConfig:
     faults: LinkFaults = NO_FAULTS
     max_plan_age: int = 3
     stale_plans: str = "hold"
+    extrapolate_steps: int = 0
     coop: CoopSettings = CoopSettings()
 
     def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
         return AgentConfig(
             sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
             plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
-            max_plan_age=self.max_plan_age, stale_plans=self.stale_plans, coop=self.coop,
+            max_plan_age=self.max_plan_age, stale_plans=self.stale_plans,
+            extrapolate_steps=self.extrapolate_steps, coop=self.coop,
         )  # fmt: skip
 
 
@@ -105,7 +108,9 @@ class AgentProtocol:
     ):
         self.cfg, self.timer = cfg, timer
         self.controller = self.make_controller(model)
-        self.memory = PlanMemory(cfg.max_plan_age, cfg.faults.delay_steps, cfg.stale_plans)
+        self.memory = PlanMemory(
+            cfg.max_plan_age, cfg.faults.delay_steps, cfg.stale_plans, cfg.extrapolate_steps
+        )
         self.faults = fault_counters()
         self.rejected: dict[str, int] = {}
         self.pending: Sensing | None = None

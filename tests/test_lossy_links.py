@@ -127,6 +127,21 @@ def test_extrapolate_plan_keeps_the_shape_and_caps_the_shift_like_shift_plan():
     np.testing.assert_allclose(far[:, THETA], 0.01 * (50 - HORIZON + 1 + np.arange(HORIZON)))
 
 
+def test_a_limit_moves_on_only_that_many_steps_past_the_plan_then_holds():
+    plan = plan_with_terminal(0.0, 0)
+    far = extrapolate_plan(plan, 50, 0.01, limit=10)
+    np.testing.assert_array_equal(far[:, THETA], np.full(HORIZON, 0.1))  # 10 steps, then held
+    near = extrapolate_plan(plan, 3, 0.01, limit=10)  # within the limit: no difference
+    np.testing.assert_array_equal(near, extrapolate_plan(plan, 3, 0.01))
+    memory = PlanMemory(30, stale="extrapolate", extrapolate_steps=4)
+    for s, terminal in ((2, 0.10), (4, 0.16)):
+        memory.receive(8, s, plan_with_terminal(terminal, s))
+    plans, _ = memory.usable(15, [8])  # made at 4, used at 15: ten steps late
+    assert plans[8][-1, THETA] == pytest.approx(0.16 + 4 * 0.03)
+    np.testing.assert_array_equal(np.delete(plans[8], THETA, 1), np.delete(shift_plan(
+        plan_with_terminal(0.16, 4), 10), THETA, 1))  # fmt: skip
+
+
 def test_plan_memory_refuses_an_unknown_mode():
     with pytest.raises(ValueError, match="hold, extrapolate"):
         PlanMemory(3, stale="guess")
@@ -203,6 +218,12 @@ def test_an_unreachable_mean_for_the_bursts_is_refused():
     ("section", "change", "named"),
     [
         ("controller", {"stale_plans": "guess"}, "controller.stale_plans"),
+        ("controller", {"extrapolate_steps": 5}, "controller.extrapolate_steps"),  # with hold
+        (
+            "controller",
+            {"stale_plans": "extrapolate", "extrapolate_steps": -1},
+            "controller.extrapolate_steps",
+        ),  # fmt: skip
         ("faults", {"link_loss": "bursty"}, "faults.link_loss"),
         ("faults", {"link_burst_steps": 0.5}, "faults.link_burst_steps"),
         ("faults", {"link_burst_loss": 0.0}, "faults.link_burst_loss"),
@@ -219,6 +240,10 @@ def test_the_command_line_names_the_flag_of_a_bad_burst(tmp_path):
     args = ["--link-loss", "gilbert-elliott", "--link-drop", "0.9", "--link-burst", "1"]
     assert_refused(ringmpc("run", *args, "--out", str(out)), "--link-drop", out)
     assert_refused(ringmpc("run", "--stale-plans", "x", "--out", str(out)), "--stale-plans", out)
+    late = ["--stale-plans", "extrapolate", "--extrapolate-steps", "-2"]
+    assert_refused(ringmpc("run", *late, "--out", str(out)), "--extrapolate-steps", out)
+    held = ["--extrapolate-steps", "10"]  # the limit of an extrapolation that is not asked for
+    assert_refused(ringmpc("run", *held, "--out", str(out)), "--extrapolate-steps", out)
 
 
 # The closed loop -----------------------------------------------------------------------------
@@ -339,7 +364,7 @@ def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path
         Scenario()
         .replace("ring", satellites=8, deorbit_ids=[2, 5], deorbit=2)
         .replace("run", steps=20)
-        .replace("controller", stale_plans="extrapolate")
+        .replace("controller", stale_plans="extrapolate", extrapolate_steps=2)
         .replace(
             "faults",
             link_drop=0.4,
@@ -351,3 +376,7 @@ def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path
     )
     totals = swarm_equals_run(scenario, tmp_path)
     assert totals["dropped"] > 0 and totals["plan_shifted"] > 0
+    # the limit of two steps is in play: without it the run differs
+    limited = run_in_process(scenario).traces.accel_rtn_m_s2
+    unlimited = run_in_process(scenario.replace("controller", extrapolate_steps=0))
+    assert not np.array_equal(limited, unlimited.traces.accel_rtn_m_s2)

@@ -292,6 +292,7 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         "faults",
         "max_plan_age",
         "stale_plans",
+        "extrapolate_steps",
         "coop",
     }
     assert set(config["params"]) == set(MpcParams.__dataclass_fields__)

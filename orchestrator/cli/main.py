@@ -93,6 +93,11 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
         help="dmpc-is: a late plan held (the paper, default) or extrapolated (docs/LINKS.md)",
     )  # fmt: skip
     p.add_argument(
+        "--extrapolate-steps", type=at_least(0), metavar="STEPS",
+        help="--stale-plans extrapolate: steps past a plan's end moved on at most, then held "
+        "(default 0: no limit; 10 under bursty loss, docs/LINKS.md)",
+    )  # fmt: skip
+    p.add_argument(
         "--link-cut", type=int_tuple("4", "SENDER,RECEIVER,FIRST,LAST"), action="append",
         metavar="S,R,FIRST,LAST", help="faults.link_cuts: S -> R is cut in those steps",
     )  # fmt: skip
@@ -134,6 +139,7 @@ FIELD_OF_FLAG = {
     "--coop-drift": "controller.coop_drift",
     "--coop-drift-filter": "controller.coop_drift_filter",
     "--stale-plans": "controller.stale_plans",
+    "--extrapolate-steps": "controller.extrapolate_steps",
     "--steps": "run.steps",
     "--link-drop": "faults.link_drop",
     "--link-loss": "faults.link_loss",

@@ -38,7 +38,7 @@ from orchestrator.sim.scenario import Scenario, link_drop_ok, neighbors_ok
 STUDY_FILE = "links.json"
 IDENTITY = {  # what a run of the study is: these fields of its scenario
     "ring": ("satellites", "deorbit_ids", "seed"),
-    "controller": ("kind", "neighbors", "stale_plans", "coop_drift"),
+    "controller": ("kind", "neighbors", "stale_plans", "extrapolate_steps", "coop_drift"),
     "run": ("steps",),
     "faults": ("seed", "link_drop", "link_loss", "link_burst_steps", "max_plan_age"),
 }
@@ -51,6 +51,7 @@ class Variant:
 
     controller: str
     stale_plans: str = "hold"
+    extrapolate_steps: int = 0  # "extrapolate": steps moved on at most (agents/plans.py)
     max_plan_age: int = 3
     uses_links: bool = True
     coop_drift: float = 0.0  # dmpc-coop: the drift prediction's share (docs/COOPERATIVE.md)
@@ -62,6 +63,9 @@ VARIANTS = {
     "dmpc-is+age30": Variant("dmpc-is", max_plan_age=30),
     "dmpc-is+extrapolate": Variant("dmpc-is", stale_plans="extrapolate"),
     "dmpc-is+extrapolate+age30": Variant("dmpc-is", stale_plans="extrapolate", max_plan_age=30),
+    "dmpc-is+extrapolate10+age30": Variant(
+        "dmpc-is", stale_plans="extrapolate", extrapolate_steps=10, max_plan_age=30
+    ),
     "dmpc-coop": Variant("dmpc-coop"),
     "dmpc-coop+drift": Variant("dmpc-coop", coop_drift=0.6),
 }
@@ -110,7 +114,10 @@ class LinkRunSpec:
             "ring", satellites=p.satellites, deorbit=len(ids), deorbit_ids=ids, seed=self.seed
         )
         s = s.replace("controller", kind=v.controller, neighbors=p.neighbors)
-        s = s.replace("controller", stale_plans=v.stale_plans, coop_drift=v.coop_drift)
+        s = s.replace(
+            "controller", stale_plans=v.stale_plans, extrapolate_steps=v.extrapolate_steps,
+            coop_drift=v.coop_drift,
+        )  # fmt: skip
         s = s.replace("run", steps=p.steps)
         faults = {"seed": self.seed, "link_drop": self.drop, "max_plan_age": v.max_plan_age}
         if self.model == "gilbert-elliott":

@@ -108,6 +108,7 @@ class ControllerConfig:
     rho_scale_m: float = 1000.0
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
+    extrapolate_steps: int = 0  # "extrapolate": steps past a plan's end moved on (0: no limit)
     # the prediction model: "hcw" (the paper) or "schweighart-sedwick" (HCW's form with J2's
     # mean radial pull, docs/FIDELITY.md); identical to HCW without zonal forces
     model: str = "hcw"
@@ -287,6 +288,7 @@ class Scenario:
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
             max_plan_age=self.faults.max_plan_age, stale_plans=c.stale_plans,
+            extrapolate_steps=c.extrapolate_steps,
             coop=CoopSettings(
                 c.iterations, c.tolerance, c.rho, c.relax, c.coop_edges, c.coop_drift,
                 c.coop_drift_filter,
@@ -524,6 +526,15 @@ def validate(s: Scenario) -> None:
     _require(
         c.stale_plans in STALE_PLANS,
         f"controller.stale_plans: must be one of {', '.join(STALE_PLANS)}, got {c.stale_plans!r}",
+    )
+    _require(
+        0 <= c.extrapolate_steps <= 100_000,
+        f"controller.extrapolate_steps: must lie in 0..100000, got {c.extrapolate_steps}",
+    )
+    _require(
+        c.extrapolate_steps == 0 or c.stale_plans == "extrapolate",
+        f"controller.extrapolate_steps: must be 0 unless controller.stale_plans is "
+        f"'extrapolate', got {c.extrapolate_steps!r} with {c.stale_plans!r}",
     )
     _validate_faults(s.faults, r.satellites, s.run.steps)
     _validate_events(s)
