@@ -24,6 +24,7 @@ from orchestrator.experiments.sweep import SweepError
 from orchestrator.sim.results import summarize
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario, ScenarioError
+from plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_bad_input import assert_refused
 
@@ -376,7 +377,8 @@ def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path
     )
     totals = swarm_equals_run(scenario, tmp_path)
     assert totals["dropped"] > 0 and totals["plan_shifted"] > 0
-    # the limit of two steps is in play: without it the run differs
-    limited = run_in_process(scenario).traces.accel_rtn_m_s2
+    # the limit of two steps is in play: without it the run differs from the swarm's (which
+    # is the limited run's, checked above)
+    limited, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     unlimited = run_in_process(scenario.replace("controller", extrapolate_steps=0))
-    assert not np.array_equal(limited, unlimited.traces.accel_rtn_m_s2)
+    assert not np.array_equal(limited.accel_rtn_m_s2, unlimited.traces.accel_rtn_m_s2)
