@@ -33,6 +33,10 @@ class Decision:
     neighbors: Neighbors
     qp: QpSolution
     plans_missing: int = 0  # chosen neighbors with no plan, so their sensed angle was used
+    rounds: int = 0  # dmpc-coop: the neighbor exchanges of this step (0: not iterative)
+    # dmpc-coop: the residual its last update saw, the larger of the primal one (copies
+    # against the owners' values) and the change of the consensus values (rad)
+    residual_rad: float = 0.0
 
 
 class PlanPredictor:

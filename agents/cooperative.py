@@ -121,6 +121,7 @@ class _Step:
     ids: tuple[int, ...]
     neighbors: object
     rounds: int = 0  # local updates so far
+    residual: float = 0.0  # rad: the last absorbed exchange's, max(primal, change)
     settled: bool = False  # residuals within tolerance after the last exchange
     finish: bool = False  # the next update is the last (everyone around has settled)
     done: bool = False  # the last update is made: decide
@@ -302,6 +303,8 @@ class CoopAgent:
             edge.u_copy += copy - z_copy
             edge.u_own += ours - z_own
             everyone &= got.settled
+        if values:
+            st.residual = max(primal, change)
         tol = self.settings.tolerance
         st.settled = tol > 0.0 and primal <= tol and change <= tol
         st.finish = st.settled and everyone
@@ -315,6 +318,8 @@ class CoopAgent:
             setpoint_theta_rad=float(st.own_state[THETA] + st.c),
             neighbors=st.neighbors,
             qp=QpSolution(vi, st.path, st.status, st.iterations),
+            rounds=st.rounds,
+            residual_rad=st.residual,
         )
 
 

@@ -92,6 +92,8 @@ def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
         solve_s=solve_s,
         qp_path=decision.qp.path,
         plans_missing=decision.plans_missing,
+        rounds=decision.rounds,
+        residual_rad=decision.residual_rad,
     )
     return Outgoing("cmd", sat, command)
 

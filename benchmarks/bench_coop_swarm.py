@@ -1,5 +1,8 @@
 """Issue 15's swarm target, side by side: the dmpc-coop swarm's step against DMPC-IS's.
 
+With ``--tolerance`` (and ``--coop-drift``) dmpc-coop ends a step's exchanges once the
+residuals are within it, so the steps' mean is reported beside the median.
+
 Runs the paper's scenario as a swarm (one process per spacecraft, the default) with each
 controller in turn, ``--pairs`` times, the order swapped from pair to pair so that a drift in
 the machine's speed does not favour one. Per run: the step wall median and p95, messages
@@ -38,12 +41,25 @@ def one_swarm(scenario: Scenario, viewer: str, agents_per_process: int) -> dict:
     received = sum(u.get("messages_received", 0) for u in msg["nodes"].values())
     return {
         "complete": bool(result["complete"]),
-        "step_wall_ms": msg["step_wall_ms"],
+        "step_wall_ms": msg["step_wall_ms"] | {"mean": 1e3 * msg["stepping_s"] / steps},
         "messages_per_step": msg["messages_per_step"],
         "deliveries_per_step": received / steps,
         "agent_cpu_ms_per_step": 1e3 * statistics.mean(u["cpu_s"] for u in agents) / steps,
         "deadline_misses": msg["deadline_misses"],
         "position_error_km": result["position_error_km"]["mean"],
+    } | _rounds(agents)
+
+
+def _rounds(agents: list[dict]) -> dict:
+    """dmpc-coop: exchanges per step, the median over the agents of each one's median."""
+    per_agent = [u["rounds_per_step"] for u in agents if "rounds_per_step" in u]
+    if not per_agent:
+        return {}
+    return {
+        "rounds_per_step": {
+            "median": statistics.median(r["median"] for r in per_agent),
+            "max": max(r["max"] for r in per_agent),
+        }
     }
 
 
@@ -53,13 +69,20 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--iterations", type=int, default=10, help="dmpc-coop: exchanges per step")
     ap.add_argument("--coop-drift", type=float, default=0.0, help="dmpc-coop: the prediction")
+    ap.add_argument(
+        "--tolerance", type=float, default=0.0, help="dmpc-coop: residual that ends a step early"
+    )
     ap.add_argument("--viewer", default="none", help="none | save")
     ap.add_argument("--agents-per-process", type=int, default=1)
     args = ap.parse_args()
     base = Scenario().replace("run", steps=args.steps)
     scenarios = {
         "dmpc-coop": base.replace(
-            "controller", kind="dmpc-coop", iterations=args.iterations, coop_drift=args.coop_drift
+            "controller",
+            kind="dmpc-coop",
+            iterations=args.iterations,
+            coop_drift=args.coop_drift,
+            tolerance=args.tolerance,
         ),
         "dmpc-is": base.replace("controller", kind="dmpc-is"),
     }
@@ -70,21 +93,27 @@ def main() -> None:
         for kind in order:
             print(f"pair {i + 1}/{args.pairs}: {kind}", file=sys.stderr, flush=True)
             runs[kind] = one_swarm(scenarios[kind], args.viewer, args.agents_per_process)
-        step = {k: r["step_wall_ms"]["median"] for k, r in runs.items()}
-        ratio = step["dmpc-coop"] / step["dmpc-is"]
-        pairs.append({"first": order[0], "runs": runs, "ratio": ratio})
+        step = {k: r["step_wall_ms"] for k, r in runs.items()}
+        ratio = step["dmpc-coop"]["median"] / step["dmpc-is"]["median"]
+        mean_ratio = step["dmpc-coop"]["mean"] / step["dmpc-is"]["mean"]
+        pairs.append({"first": order[0], "runs": runs, "ratio": ratio, "mean_ratio": mean_ratio})
     ratios = [p["ratio"] for p in pairs]
+    mean_ratios = [p["mean_ratio"] for p in pairs]
     emit(
         {
             "benchmark": "coop_swarm_vs_dmpc_is_swarm",
             "iterations": args.iterations,
             "coop_drift": args.coop_drift,
+            "tolerance": args.tolerance,
             "steps": args.steps,
             "viewer": args.viewer,
             "agents_per_process": args.agents_per_process,
             "pairs": pairs,
             "step_ratio": {"median": statistics.median(ratios), "min": min(ratios),
                            "max": max(ratios)},
+            # the steps' mean: a tolerance that ends most steps early leaves a long tail
+            "mean_step_ratio": {"median": statistics.median(mean_ratios),
+                                "min": min(mean_ratios), "max": max(mean_ratios)},
             "target_ratio": TARGET_RATIO,
             "met": statistics.median(ratios) <= TARGET_RATIO,
         }

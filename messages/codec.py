@@ -172,6 +172,8 @@ def _cmd(b):
         solve_s=_float(b, "solve_s"),
         qp_path=_str(b, "qp_path", QP_PATHS),
         plans_missing=_int(b, "plans_missing"),
+        rounds=_int(b, "rounds"),
+        residual_rad=_float(b, "residual_rad"),
     )
 
 

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SCHEMA_VERSION = 2  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names)
+SCHEMA_VERSION = 3  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
+# 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step)
 MAX_AHEAD = 100  # lockstep window: a node refuses a message further ahead of it than this
 
 
@@ -74,6 +75,8 @@ class Command:
     solve_s: float  # controller time for this decision (CentMPC: the joint solve)
     qp_path: str  # unconstrained | clarabel | fallback
     plans_missing: int = 0
+    rounds: int = 0  # dmpc-coop: neighbor exchanges this step took (0: not iterative)
+    residual_rad: float = 0.0  # dmpc-coop: the residual the last of them saw
 
 
 @dataclass(frozen=True)

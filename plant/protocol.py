@@ -288,10 +288,7 @@ class PlantProtocol:
                 # zero thrust: the row stays zero, path "missing"; a miss if it was due
                 self.missed[col] += self.plant.active[col] and self.events.controlled(sat, k)
                 continue
-            self.traces.record_command(
-                k, col, cmd.accel_rtn_m_s2, cmd.setpoint_theta_rad, cmd.solve_s, cmd.qp_path,
-                cmd.plans_missing,
-            )  # fmt: skip
+            self.traces.record_command(k, col, cmd)
             step_time = max(step_time, cmd.solve_s) if central else step_time + cmd.solve_s
         self.traces.step_solve_s[k] = step_time
         self.plant.advance(self.traces.accel_rtn_m_s2[k])

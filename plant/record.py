@@ -10,7 +10,7 @@ from messages.names import PATH_CODES, QpPath
 
 ARRAYS = (
     "cyl", "eci_m", "accel_rtn_m_s2", "setpoint", "solve_s", "qp_path", "plans_missing",
-    "step_solve_s", "active",
+    "rounds", "residual_rad", "step_solve_s", "active",
 )  # fmt: skip
 
 
@@ -27,6 +27,8 @@ class Traces:
     solve_s: np.ndarray = field(init=False)  # (steps, M) controller time per satellite
     qp_path: np.ndarray = field(init=False)  # (steps, M) PATH_CODES
     plans_missing: np.ndarray = field(init=False)  # (steps, M)
+    rounds: np.ndarray = field(init=False)  # (steps, M) dmpc-coop: exchanges (0: not iterative)
+    residual_rad: np.ndarray = field(init=False)  # (steps, M) dmpc-coop: the last one's residual
     step_solve_s: np.ndarray = field(init=False)  # (steps,) QP time of the step (CentMPC: joint)
     active: np.ndarray = field(init=False)  # (steps + 1, M) bool: in the ring (not deorbited)
     plans: list = field(default_factory=list)  # optional: per step {id: (Np, 6)}
@@ -40,6 +42,8 @@ class Traces:
         self.solve_s = np.zeros((s, m))
         self.qp_path = np.full((s, m), PATH_CODES[QpPath.MISSING], dtype=int)
         self.plans_missing = np.zeros((s, m), dtype=int)
+        self.rounds = np.zeros((s, m), dtype=int)
+        self.residual_rad = np.zeros((s, m))
         self.step_solve_s = np.zeros(s)
         self.active = np.ones((s + 1, m), dtype=bool)
 
@@ -52,12 +56,15 @@ class Traces:
         """The satellites in the ring at step k (all but the ones deorbited by then)."""
         return [sat for sat, on in zip(self.ids, self.active[k], strict=True) if on]
 
-    def record_command(self, k, col, accel, setpoint, solve_s, path, plans_missing=0) -> None:
-        self.accel_rtn_m_s2[k, col] = accel
-        self.setpoint[k, col] = setpoint
-        self.solve_s[k, col] = solve_s
-        self.qp_path[k, col] = PATH_CODES[path]
-        self.plans_missing[k, col] = plans_missing
+    def record_command(self, k: int, col: int, cmd) -> None:
+        """Step k's command (messages.schemas.Command) of the satellite in column col."""
+        self.accel_rtn_m_s2[k, col] = cmd.accel_rtn_m_s2
+        self.setpoint[k, col] = cmd.setpoint_theta_rad
+        self.solve_s[k, col] = cmd.solve_s
+        self.qp_path[k, col] = PATH_CODES[cmd.qp_path]
+        self.plans_missing[k, col] = cmd.plans_missing
+        self.rounds[k, col] = cmd.rounds
+        self.residual_rad[k, col] = cmd.residual_rad
 
     def truncated(self, steps: int) -> Traces:
         """The first ``steps`` steps (a run stopped early)."""

@@ -32,6 +32,33 @@ def test_run_writes_the_result_contract_and_traces(tmp_path):
     assert tuple(traces) == TRACE_COLUMNS
     assert len(traces["step"]) == 6 * (5 + 1)
     assert sorted(set(traces["sat"])) == [0, 1, 3, 4, 6, 7]
+    assert (traces["rounds"] == 0).all() and "coop" not in result, "DMPC-IS does not iterate"
+
+
+def test_a_coop_run_reports_each_step_s_exchanges_and_residual(tmp_path):
+    """With a tolerance, the satellites far from the gap stop after 3 exchanges in the first
+    step (their residuals within it), the ones near it use all 10; traces.csv has both per
+    satellite and step, result.json sums them up."""
+    out = tmp_path / "run"
+    proc = ringmpc(
+        "run", "--controller", "dmpc-coop", "--tolerance", "1e-4", "--iterations", "10",
+        "--sats", "16", "--deorbit-ids", "2", "--steps", "2", "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads((out / "result.json").read_text())
+    traces = read_traces(out / "traces.csv")
+    decided = (traces["step"] < 2) & (traces["sat"] != 2)
+    rounds, residual = traces["rounds"][decided], traces["residual_rad"][decided]
+    early = rounds < 10
+    assert early.any() and (~early).any() and rounds.min() == 3
+    assert (residual[early] <= 1e-4).all(), "stopped early only within the tolerance"
+    assert (residual[~early] > 1e-4).any()
+    coop = result["coop"]
+    assert coop["iterations"] == 10 and coop["tolerance"] == 1e-4
+    assert coop["rounds_per_step"]["mean"] == pytest.approx(rounds.mean(), rel=1e-12)
+    assert coop["rounds_per_step"]["max"] == 10
+    assert coop["stopped_early"] == pytest.approx(early.mean(), rel=1e-12)
+    assert coop["residual_rad"]["max"] == pytest.approx(residual.max(), rel=1e-12)
 
 
 def test_scenario_file_values_are_used_and_flags_override_them(tmp_path):

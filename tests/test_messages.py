@@ -115,6 +115,8 @@ def commands(draw) -> Command:
         solve_s=draw(finite_floats),
         qp_path=draw(st.sampled_from([str(p) for p in QP_PATHS])),
         plans_missing=draw(st.integers(0, UINT64_MAX)),
+        rounds=draw(st.integers(0, UINT64_MAX)),
+        residual_rad=draw(finite_floats),
     )
 
 
@@ -195,6 +197,8 @@ VALID = {
         solve_s=2.5e-3,
         qp_path="clarabel",
         plans_missing=1,
+        rounds=4,
+        residual_rad=3e-5,
     ),
     Truth: Truth(
         step=12,
@@ -412,7 +416,7 @@ def test_trailing_bytes_after_a_valid_payload_are_rejected(cls):
 
 @TYPES
 @pytest.mark.parametrize(
-    "version", [0, 1, -1, SCHEMA_VERSION + 1, "1", b"\x01", None, 1.5, [1]], ids=repr
+    "version", [0, 1, 2, -1, SCHEMA_VERSION + 1, "1", b"\x01", None, 1.5, [1]], ids=repr
 )
 def test_a_wrong_schema_version_is_rejected(cls, version):
     assert_rejected(mutated(VALID[cls], v=version))

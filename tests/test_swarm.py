@@ -118,9 +118,13 @@ def port_open(port: int) -> bool:
 @pytest.mark.parametrize("kind", ["dmpc-is", "fd-mpc", "centmpc", "dmpc-coop"])
 def test_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind)
-    if kind == "dmpc-coop":  # with the drift prediction (at work from step 2 here); the
-        # default warm start flies in tests/test_agent_host.py and tests/test_secure_swarm.py
-        scenario = scenario.replace("controller", coop_drift=0.6)
+    if kind == "dmpc-coop":  # with the drift prediction (at work from step 2 here) and a
+        # tolerance that ends the first two steps' exchanges after 3 for the satellites far
+        # from the gap, the rest after 10: agents that stop at different rounds in one step.
+        # The default (10 exchanges, no prediction) flies in tests/test_agent_host.py and
+        # tests/test_secure_swarm.py
+        scenario = small(kind, steps=12, sats=16, ids=(2,))
+        scenario = scenario.replace("controller", coop_drift=0.6, tolerance=1e-4)
     expected = run_in_process(scenario)
     # one controller with the viewer attached (an observer changes nothing), two without
     viewer = "save" if kind == "dmpc-is" else "none"
@@ -155,10 +159,18 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         agents = [v for k, v in msg["nodes"].items() if k.startswith("agent")]
         if kind == "fd-mpc":  # no inter-satellite links: only sensing, commands, truth
             assert all(a["messages_sent"] == scenario.run.steps for a in agents)
-        if kind == "dmpc-coop":  # a command and K round publications a step
-            k = scenario.controller.iterations
-            assert all(a["messages_sent"] == (1 + k) * scenario.run.steps for a in agents)
-            assert all(a["rounds_per_step"] == {"median": k, "max": k} for a in agents)
+        if kind == "dmpc-coop":  # a command and a round publication an exchange
+            k, rounds = scenario.controller.iterations, got.rounds
+            np.testing.assert_array_equal(rounds, expected.traces.rounds)
+            np.testing.assert_array_equal(got.residual_rad, expected.traces.residual_rad)
+            assert rounds[:2].min() == 3 and rounds.max() == k, "stopped early, and not"
+            assert result["coop"] == ref["coop"]
+            for col, sat in enumerate(got.ids):
+                if sat in scenario.deorbited_ids():
+                    continue
+                stats = msg["nodes"][f"agent-{sat}"]
+                assert stats["messages_sent"] == scenario.run.steps + rounds[:, col].sum()
+                assert stats["rounds_per_step"]["max"] == rounds[:, col].max()
             assert all(a["round_messages_missing"] == 0 for a in agents)
         if kind == "dmpc-is":  # one command and one plan publication a step, whatever p is
             assert all(a["messages_sent"] == 2 * scenario.run.steps for a in agents)
@@ -184,6 +196,7 @@ def _metrics(out):
         "pe": s["position_error_km"],
         "total_input": s["total_input"],
         "delta_v": s["delta_v_m_s"],
+        "coop": s.get("coop"),
     }
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.controllers import DMPC_COOP
 from messages.names import PATH_CODES, PATH_NAMES, QpPath
 from orchestrator.sim.metrics import (
     input_totals,
@@ -24,7 +25,7 @@ TRACE_COLUMNS = (
     "rho_m", "theta_rad", "z_m", "rho_dot_m_s", "theta_dot_rad_s", "z_dot_m_s",
     "x_eci_m", "y_eci_m", "z_eci_m", "vx_eci_m_s", "vy_eci_m_s", "vz_eci_m_s",
     "a_rho_m_s2", "a_t_m_s2", "a_z_m_s2", "setpoint_theta_rad", "solve_ms", "qp_path",
-    "plans_missing",
+    "plans_missing", "rounds", "residual_rad",
 )  # fmt: skip
 
 
@@ -70,9 +71,37 @@ def summarize(out: RunOutput) -> dict:
         "plant_rhs_evaluations": out.rhs_evaluations,
         "scenario": s.to_dict(),
     }
+    if kind == DMPC_COOP:
+        result["coop"] = coop_section(s, tr)
     if planes is not None:
         result["shell"] = shell_section(s, tr, planes, per_plane)
     return result
+
+
+def coop_section(s, tr) -> dict:
+    """dmpc-coop: the exchanges each satellite took a step (at most ``iterations``, fewer
+    when the tolerance ended them) and the residual its last update saw, over the commands
+    the plant got."""
+    given = tr.rounds > 0  # a missing command, or a deorbited satellite, took no exchange
+    rounds, residual = tr.rounds[given], tr.residual_rad[given]
+    if not rounds.size:
+        return {"iterations": s.controller.iterations, "tolerance": s.controller.tolerance}
+    return {
+        "iterations": s.controller.iterations,
+        "tolerance": s.controller.tolerance,
+        "rounds_per_step": {
+            "mean": float(rounds.mean()),
+            "median": float(np.median(rounds)),
+            "p95": float(np.percentile(rounds, 95)),
+            "max": int(rounds.max()),
+        },
+        "stopped_early": float(np.mean(rounds < s.controller.iterations)),
+        "residual_rad": {
+            "median": float(np.median(residual)),
+            "p95": float(np.percentile(residual, 95)),
+            "max": float(residual.max()),
+        },
+    }
 
 
 def spacing_error(tr, k: int, radius_m: float, planes) -> tuple[dict, list | None]:
@@ -148,13 +177,15 @@ def write_traces(path: Path, out: RunOutput) -> None:
             for col, sat in enumerate(tr.ids):
                 cmd = nan3 if last else tr.accel_rtn_m_s2[k, col].tolist()
                 extra = (
-                    [float("nan"), float("nan"), "", 0]
+                    [float("nan"), float("nan"), "", 0, 0, float("nan")]
                     if last
                     else [
                         tr.setpoint[k, col],
                         tr.solve_s[k, col] * 1e3,
                         PATH_NAMES[int(tr.qp_path[k, col])],
                         int(tr.plans_missing[k, col]),
+                        int(tr.rounds[k, col]),
+                        tr.residual_rad[k, col],
                     ]
                 )
                 w.writerow(
@@ -180,7 +211,7 @@ def read_traces(path) -> dict[str, np.ndarray]:
         values = [r[k] for r in body]
         if name == "qp_path":
             cols[name] = np.array(values)
-        elif name in ("step", "sat", "plans_missing"):
+        elif name in ("step", "sat", "plans_missing", "rounds"):
             cols[name] = np.array(values, dtype=int)
         else:
             cols[name] = np.array(values, dtype=float)
