@@ -1,5 +1,8 @@
 """dmpc-coop against CentMPC and DMPC-IS on one scenario (the paper's by default), in process.
 
+``--seed J`` draws the deorbited satellites from seed J instead: scenario j of ``ringmpc
+sweep`` (its default seed 0) is ``--seed j``.
+
 For each K (exchanges per step) and penalty rho, at one over-relaxation: the closed-loop mean
 position error, total input and delta-v, their gaps to CentMPC's, and the wall time. With
 ``--link-drop P ...``: the same for each independent drop rate, beside DMPC-IS's at that rate
@@ -95,6 +98,9 @@ def main() -> None:
     ap.add_argument("--drift", type=float, nargs="+", default=[0.0],
                     help="the warm start's share of the predicted drift (0: off)")  # fmt: skip
     ap.add_argument("--drift-filter", type=float, default=0.1, help="that prediction's filter")
+    ap.add_argument("--tolerance", type=float, default=0.0,
+                    help="rad: residual that ends a step's exchanges early (0: off)")  # fmt: skip
+    ap.add_argument("--seed", type=int, default=None, help="draw the deorbited set from it")
     ap.add_argument("--neighbors", type=int, default=2)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--link-drop", type=float, nargs="+", default=[0.0], help="drop rates")
@@ -106,6 +112,8 @@ def main() -> None:
         plot(json.loads(Path(args.plot_only).read_text()), args.figure or "coop.png")
         return
     base = Scenario().replace("run", steps=args.steps)
+    if args.seed is not None:
+        base = base.replace("ring", seed=args.seed)
     base = base.replace("controller", neighbors=args.neighbors)
     central = run(base.replace("controller", kind="centmpc"))
     rows, coop = {"centmpc": central}, []
@@ -116,9 +124,11 @@ def main() -> None:
             s = lossy.replace("controller", kind="dmpc-coop", iterations=k, rho=rho)
             s = s.replace("controller", relax=args.relax, coop_drift=drift,
                           coop_drift_filter=args.drift_filter)  # fmt: skip
+            s = s.replace("controller", tolerance=args.tolerance)
             row = run(s, args.gap_every)
             row |= {"iterations": k, "rho": rho, "relax": args.relax, "drop": drop,
-                    "drift": drift, "drift_filter": args.drift_filter}  # fmt: skip
+                    "drift": drift, "drift_filter": args.drift_filter,
+                    "tolerance": args.tolerance}  # fmt: skip
             for name in ("position_error_km", "total_input", "delta_v_m_s"):
                 row[f"{name}_vs_centmpc"] = row[name] / central[name] - 1.0
             coop.append(row)
@@ -126,6 +136,7 @@ def main() -> None:
                   f"{row['position_error_km']:.3f} km",
                   file=sys.stderr)  # fmt: skip
     out = {"benchmark": "coop_vs_centmpc", "neighbors": args.neighbors, "steps": args.steps,
+           "seed": base.ring.seed, "deorbited": base.deorbited_ids(),
            "baselines": rows, "dmpc_coop": coop}  # fmt: skip
     emit(out)
     if args.figure:
