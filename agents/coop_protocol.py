@@ -7,7 +7,9 @@ neighbors' messages of the round before (a neighbor whose link the model drops, 
 dead, or that said its last update was final is not waited for; a message that does not come
 in ``plan_wait_s`` leaves that edge as it was, counted), takes them in and updates again. The
 update that ends the step (``coop.iterations`` reached, or every residual around within
-``coop.tolerance``) goes out with the command.
+``coop.tolerance``) goes out with the command. An update that the tolerance would end the step
+with, but whose message a neighbor still iterating loses, is not the last: that neighbor
+would wait for our next round, so there is one (counted, ``finals_reopened``).
 
 The in-process run and the swarm's agents drive this same object (agents/protocol.py says
 how): nothing here knows a transport, a clock or the number of satellites.
@@ -34,7 +36,9 @@ class CoopProtocol(AgentProtocol):
         self.solve_s = 0.0  # the pending step's controller time, over its rounds
         self.carry: tuple[int, int, tuple[int, ...]] | None = None  # last step, round, ids
         self.finished: set[int] = set()  # neighbors whose update of this step was final
-        self.counts_coop = {"rounds": 0, "round_messages_missing": 0, "steps_settled": 0}
+        self.counts_coop = {
+            "rounds": 0, "round_messages_missing": 0, "steps_settled": 0, "finals_reopened": 0
+        }  # fmt: skip
         self.step_rounds: list[int] = []
 
     def make_controller(self, model: ScaledModel | None) -> CoopAgent:
@@ -58,6 +62,10 @@ class CoopProtocol(AgentProtocol):
         if j not in self.alive_peers or j in self.finished:
             return False
         return not self.cfg.faults.dropped(j, self.cfg.sat, step, rnd)
+
+    def expects_final(self, j: int) -> bool:
+        """Does neighbor j still iterate this step, so that it waits for our rounds?"""
+        return j in self.alive_peers and j not in self.finished
 
     # Deciding --------------------------------------------------------------------------
     def poll(self, now_s: float) -> list[Outgoing]:
@@ -120,6 +128,11 @@ class CoopProtocol(AgentProtocol):
                 self.faults["dropped"] += 1
             else:
                 to.append(j)
+        if values.final and st.rounds < self.cfg.coop.iterations:
+            unheard = [j for j in st.ids if j not in to and self.expects_final(j)]
+            if unheard:  # it would wait for our next round, which would never come
+                values = self.controller.reopen(values)
+                self.counts_coop["finals_reopened"] += 1
         ids = tuple(values.copies)
         msg = CoopRound(
             step=k, sender=sat, round=rnd, terminal_rad=values.t, copy_ids=ids,

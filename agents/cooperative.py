@@ -242,6 +242,13 @@ class CoopAgent:
         st.done = st.finish or st.rounds >= self.settings.iterations
         return RoundValues(t, dict(st.copies), edges, st.settled, st.done)
 
+    def reopen(self, values: RoundValues) -> RoundValues:
+        """The last update was to be final, but a neighbor still iterating will not hear of
+        it (the link lost it), and would wait for our next round: iterate one more."""
+        st = self.step
+        st.done = st.finish = False
+        return values._replace(final=False)
+
     def _minimise(self, alpha: float, beta: float) -> tuple[np.ndarray, float]:
         """min f_i(v) + alpha/2 t^2 - beta t over the box, t = g.v + phi.s0."""
         st, m = self.step, self.model

@@ -107,6 +107,42 @@ def test_dmpc_coop_rounds_under_link_faults_are_the_same_in_run_and_swarm(tmp_pa
     assert not np.array_equal(clean.traces.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
 
 
+def early_stopping_under_loss(sats: int, seed: int) -> Scenario:
+    """dmpc-coop with a loose tolerance on a ring at rest under 50 % loss: most agents settle
+    after a few exchanges, and their last updates are often lost."""
+    ring = faulty(kind="dmpc-coop", steps=12, sats=sats, ids=(), link_drop=0.5, seed=seed)
+    return ring.replace("controller", coop_drift=0.6, tolerance=1e-3)
+
+
+def test_a_last_update_a_neighbor_would_not_hear_is_not_the_last(tmp_path):
+    """A satellite the tolerance lets stop, whose last message a neighbor still iterating
+    loses, goes on one more round: else that neighbor would wait for a round that never
+    comes (the swarm for its plan wait, 10 s a time). The run and the swarm agree, and the
+    swarm waits for nothing."""
+    scenario = early_stopping_under_loss(8, seed=0)
+    expected = run_in_process(scenario)
+    result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
+    kill_all(processes_with(result["messaging"]["run_id"]))
+    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    np.testing.assert_array_equal(got.rounds, expected.traces.rounds)
+    msg = result["messaging"]
+    agents = [c for name, c in msg["nodes"].items() if name.startswith("agent")]
+    assert sum(a["finals_reopened"] for a in agents) > 0
+    assert all(a["round_messages_missing"] == 0 for a in agents), "a round was waited for"
+    assert msg["deadline_misses"] == 0
+    assert (expected.traces.rounds < 10).mean() > 0.5, "most decisions stopped early"
+
+
+@pytest.mark.parametrize("sats, seed", [(8, 5), (6, 7)])
+def test_a_round_whose_messages_are_all_lost_does_not_end_the_in_process_step(sats, seed):
+    """The last satellite still iterating loses both of a round's messages: it published
+    nothing, but the in-process run still lets it finish the step (these two once stalled)."""
+    out = run_in_process(early_stopping_under_loss(sats, seed))
+    decided = out.traces.rounds[:, out.traces.active[:-1].all(axis=0)]
+    assert out.traces.steps == 12 and (decided >= 3).all() and (decided <= 10).all()
+
+
 def test_dmpc_is_with_30_percent_link_drop_completes_and_converges(tmp_path):
     scenario = faulty(steps=48, sats=16, ids=(5,), link_drop=0.3)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))

@@ -162,9 +162,13 @@ class LocalSwarm:
     def poll(self) -> list:
         """Every agent with a pending step decides; then the plans are delivered. dmpc-coop:
         its rounds go on, each delivered once every agent has published it, until all have
-        decided."""
+        decided. A pass in which no round goes out does not mean that: an agent whose links
+        all drop a round publishes nothing and goes on (with a tolerance, it may be the last
+        one still iterating)."""
         commands, self.decided = [], {}
-        while True:
+        # one pass begins a step, one more per exchange; a step beyond them stalls the plant
+        passes = 2 + self.scenario.controller.iterations
+        for _ in range(passes):
             published = []
             for sat, agent in self.agents.items():
                 # in one process every message that can come has come: nothing to wait for
@@ -179,8 +183,9 @@ class LocalSwarm:
                         agent = self.agents[to]
                         deliver = agent.on_plan if o.kind == "plan" else agent.on_round
                         deliver(o.message, o.message.sender)
-            if not any(o.kind == "round" for o in published):
-                return commands
+            if all(agent.pending is None for agent in self.agents.values()):
+                break
+        return commands
 
     def plans(self) -> dict | None:
         if self.scenario.controller.kind != DMPC_IS:
