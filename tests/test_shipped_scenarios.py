@@ -38,6 +38,13 @@ def test_the_paper_file_is_table_1():
     assert load_scenario(ROOT / "scenarios" / "paper.toml") == Scenario()
 
 
+def test_the_coop_file_is_the_paper_s_scenario_with_dmpc_coop_s_measured_settings():
+    coop = load_scenario(ROOT / "scenarios" / "coop-p2.toml")
+    assert coop == Scenario().replace(
+        "controller", kind="dmpc-coop", tolerance=5e-5, coop_drift=0.6, coop_drift_filter=0.1
+    )
+
+
 def test_the_calibrated_file_changes_only_a_convention_the_paper_leaves_open():
     calibrated = load_scenario(ROOT / "scenarios" / "paper-calibrated.toml")
     assert calibrated == Scenario().replace("conventions", input_weight_unit="newton")
