@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from orchestrator.experiments.links import (
 from orchestrator.experiments.sweep import SweepError
 from orchestrator.sim.results import summarize
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario, ScenarioError
+from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 from plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_bad_input import assert_refused
@@ -312,6 +313,15 @@ def test_the_cooperative_variants_differ_by_the_drift_prediction_alone():
     # a run of one is never taken for a run of the other when a study resumes
     assert not specs["dmpc-coop+drift"].matches({"scenario": plain.to_dict()})
     assert specs["dmpc-coop+drift"].matches({"scenario": drift.to_dict()})
+
+
+def test_the_early_stopping_variant_is_the_shipped_coop_scenario_under_loss():
+    params = dataclasses.replace(TINY_STUDY, variants=("dmpc-coop+drift+tol",))
+    spec = next(s for s in expand(params) if s.name.endswith("-iid-d30-s0"))
+    shipped = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "coop-p2.toml")
+    assert spec.scenario().controller == dataclasses.replace(
+        shipped.controller, neighbors=spec.scenario().controller.neighbors
+    )
 
 
 def test_the_study_runs_resumes_and_reports_what_its_runs_say(tmp_path):

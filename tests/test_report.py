@@ -114,7 +114,8 @@ def test_table_4_is_the_mean_optimization_time_per_run_of_each_controller(sweep_
     rows = runs_csv(sweep_dir)
     for line, kind in zip(body, KINDS, strict=True):
         mine = [float(r["optimization_time_s"]) for r in rows if r["controller"] == kind]
-        assert line[1] == f"{statistics.mean(mine):.2f}" and line[3] == str(len(mine))
+        assert line[1] == f"{statistics.mean(mine):.2f}" and line[4] == str(len(mine))
+        assert line[3] == "-", "the paper's controllers do not iterate"
 
 
 def test_report_json_sets_each_cell_beside_the_papers(sweep_dir, written):
@@ -158,7 +159,7 @@ def test_a_partial_sweep_shows_missing_cells_as_dashes(sweep_dir, tmp_path):
     _, p2, p4 = tables["Table 2"]
     assert p2[3] == "-" and p4[2] == "-" and p4[3] == "-"
     assert p2[1].startswith("μ = ") and p2[2].startswith("μ = ")
-    assert tables["Table 4"][3] == ["DMPC-IS", "-", "-", "0"]
+    assert tables["Table 4"][3] == ["DMPC-IS", "-", "-", "-", "0"]
     for name in FIGURES:
         assert png_size(partial / "report" / name)[0] >= 400
 
@@ -208,6 +209,11 @@ def test_a_sweep_with_dmpc_coop_gets_a_fourth_column_and_panel(tmp_path):
         f"μ = {float(rows[0]['position_error_mean_km']):.3f}"
     )
     assert tables["Table 2"][1][1] == "-", "CentMPC did not run"
+    # Table 4 has its exchanges per step: K = 10 every step here (no tolerance)
+    coop_time = next(line for line in tables["Table 4"] if line[0] == "DMPC-coop")
+    result = json.loads((tmp_path / rows[0]["run_folder"] / "result.json").read_text())
+    assert result["coop"]["rounds_per_step"]["mean"] == 10.0
+    assert float(rows[0]["exchanges_per_step"]) == 10.0 and coop_time[3] == "10.00"
 
 
 def test_a_shell_sweep_reports_each_planes_metrics_over_scenarios(tmp_path):

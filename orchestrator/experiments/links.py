@@ -38,7 +38,14 @@ from orchestrator.sim.scenario import Scenario, link_drop_ok, neighbors_ok
 STUDY_FILE = "links.json"
 IDENTITY = {  # what a run of the study is: these fields of its scenario
     "ring": ("satellites", "deorbit_ids", "seed"),
-    "controller": ("kind", "neighbors", "stale_plans", "extrapolate_steps", "coop_drift"),
+    "controller": (
+        "kind",
+        "neighbors",
+        "stale_plans",
+        "extrapolate_steps",
+        "coop_drift",
+        "tolerance",
+    ),  # fmt: skip
     "run": ("steps",),
     "faults": ("seed", "link_drop", "link_loss", "link_burst_steps", "max_plan_age"),
 }
@@ -55,6 +62,7 @@ class Variant:
     max_plan_age: int = 3
     uses_links: bool = True
     coop_drift: float = 0.0  # dmpc-coop: the drift prediction's share (docs/COOPERATIVE.md)
+    tolerance: float = 0.0  # dmpc-coop: the residual that ends a step's exchanges (rad)
 
 
 VARIANTS = {
@@ -68,6 +76,8 @@ VARIANTS = {
     ),
     "dmpc-coop": Variant("dmpc-coop"),
     "dmpc-coop+drift": Variant("dmpc-coop", coop_drift=0.6),
+    # scenarios/coop-p2.toml's settings: the drift prediction and early stopping
+    "dmpc-coop+drift+tol": Variant("dmpc-coop", coop_drift=0.6, tolerance=5e-5),
 }
 DEFAULT_VARIANTS = ("fd-mpc", "dmpc-is", "dmpc-is+age30", "dmpc-is+extrapolate+age30")
 NO_LOSS = "no-loss"  # the model of a variant's no-drop run, shared by both loss models
@@ -116,7 +126,7 @@ class LinkRunSpec:
         s = s.replace("controller", kind=v.controller, neighbors=p.neighbors)
         s = s.replace(
             "controller", stale_plans=v.stale_plans, extrapolate_steps=v.extrapolate_steps,
-            coop_drift=v.coop_drift,
+            coop_drift=v.coop_drift, tolerance=v.tolerance,
         )  # fmt: skip
         s = s.replace("run", steps=p.steps)
         faults = {"seed": self.seed, "link_drop": self.drop, "max_plan_age": v.max_plan_age}

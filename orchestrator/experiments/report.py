@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
+from agents.controllers import CONTROLLERS, DMPC_COOP, PAPER_CONTROLLERS
 from agents.neighbors import wrap_angle
 from orchestrator.experiments.paper_tables import PAPER, TABLE_METRICS
 from orchestrator.experiments.sweep import (
@@ -156,16 +156,23 @@ def metric_table(
 
 
 def time_table(rows: list[dict]) -> list[str]:
-    lines = ["| Controller | optimization time per run [s] | wall time per run [s] | runs |"]
-    lines.append("|---|---|---|---|")
+    """Table 4, and for dmpc-coop the neighbor exchanges per satellite and step it took (mean
+    over its runs; a runs.csv from before the column shows none)."""
+    lines = [
+        "| Controller | optimization time per run [s] | wall time per run [s] "
+        "| exchanges per step | runs |",
+        "|---|---|---|---|---|",
+    ]
     for c in shown(_ran(rows)):
         mine = [r for r in rows if r["controller"] == c]
         if not mine:
-            lines.append(f"| {LABELS[c]} | - | - | 0 |")
+            lines.append(f"| {LABELS[c]} | - | - | - | 0 |")
             continue
         opt = np.mean([r["optimization_time_s"] for r in mine])
         wall = np.mean([r["wall_time_s"] for r in mine])
-        lines.append(f"| {LABELS[c]} | {opt:.2f} | {wall:.2f} | {len(mine)} |")
+        counted = [r["exchanges_per_step"] for r in mine if r.get("exchanges_per_step")]
+        exchanges = f"{np.mean(counted):.2f}" if c == DMPC_COOP and counted else "-"
+        lines.append(f"| {LABELS[c]} | {opt:.2f} | {wall:.2f} | {exchanges} | {len(mine)} |")
     return lines
 
 

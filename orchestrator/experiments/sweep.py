@@ -28,7 +28,7 @@ RUNS_CSV = "runs.csv"
 RUNS_COLUMNS = (
     "scenario", "seed", "controller", "neighbors", "deorbited",
     "position_error_mean_km", "position_error_max_km", "total_input", "delta_v_m_s",
-    "optimization_time_s", "wall_time_s", "qp_median_ms", "run_folder",
+    "optimization_time_s", "wall_time_s", "qp_median_ms", "exchanges_per_step", "run_folder",
 )  # fmt: skip
 
 
@@ -198,6 +198,8 @@ def runs_row(spec: RunSpec, result: dict) -> dict:
         "optimization_time_s": result["optimization_time_s"],
         "wall_time_s": result["wall_time_s"],
         "qp_median_ms": result["qp"]["median_ms"],
+        # dmpc-coop: its neighbor exchanges per satellite and step, mean; 0 for the others
+        "exchanges_per_step": result.get("coop", {}).get("rounds_per_step", {}).get("mean", 0.0),
         "run_folder": f"{RUNS_DIR}/{spec.name}",
     }
 
