@@ -26,7 +26,7 @@ def floats(raw):
 
 def on_truth(sample):
     m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
-    assert m["v"] == 2 and m["t"] == "truth"
+    assert m["v"] == 3 and m["t"] == "truth"
     eci = floats(m["eci_m"])
     assert len(eci) == 6 * len(m["ids"]) and len(m["cyl"]) == 8 * 6 * len(m["ids"])
     rows = {sat: eci[6 * i : 6 * i + 6] for i, sat in enumerate(m["ids"])}
@@ -34,7 +34,7 @@ def on_truth(sample):
 
 def on_sat(sample):
     m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
-    assert m["v"] == 2
+    assert m["v"] == 3
     if m["t"] == "sense":
         assert len(m["own"]) == 48 and len(m["neighbor_states"]) == 48 * len(m["neighbor_ids"])
         theta = floats(m["own"])[1]
@@ -46,6 +46,7 @@ def on_sat(sample):
     elif m["t"] == "cmd":
         assert len(floats(m["accel_rtn_m_s2"])) == 3
         assert m["qp_path"] in ("unconstrained", "clarabel", "fallback")
+        assert m["rounds"] == 0 and m["residual_rad"] == 0.0  # DMPC-IS does not iterate
     seen[m["t"]] += 1
 
 def on_control(sample):
