@@ -65,17 +65,23 @@ def faulty(kind="dmpc-is", steps=20, sats=8, ids=(2, 5), **faults) -> Scenario:
     )
 
 
-def swarm_equals_run(scenario: Scenario, tmp_path) -> dict:
-    """Fly the scenario as a swarm and in process; assert the same traces and fault counts;
-    return the swarm's fault totals."""
-    from orchestrator.sim.results import summarize
-
+def fly_both(scenario: Scenario, tmp_path):
+    """Fly the scenario in process and as a swarm; assert the same truth and commands;
+    return (the in-process output, the swarm's result, the swarm's traces)."""
     expected = run_in_process(scenario)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
     np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    return expected, result, got
+
+
+def swarm_equals_run(scenario: Scenario, tmp_path) -> dict:
+    """``fly_both``, and the same fault counts; return the swarm's fault totals."""
+    from orchestrator.sim.results import summarize
+
+    expected, result, _got = fly_both(scenario, tmp_path)
     assert result["faults"]["total"] == summarize(expected)["faults"]["total"]
     return result["faults"]["total"]
 
@@ -119,12 +125,7 @@ def test_a_last_update_a_neighbor_would_not_hear_is_not_the_last(tmp_path):
     loses, goes on one more round: else that neighbor would wait for a round that never
     comes (the swarm for its plan wait, 10 s a time). The run and the swarm agree, and the
     swarm waits for nothing."""
-    scenario = early_stopping_under_loss(8, seed=0)
-    expected = run_in_process(scenario)
-    result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
-    kill_all(processes_with(result["messaging"]["run_id"]))
-    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    expected, result, got = fly_both(early_stopping_under_loss(8, seed=0), tmp_path)
     np.testing.assert_array_equal(got.rounds, expected.traces.rounds)
     msg = result["messaging"]
     agents = [c for name, c in msg["nodes"].items() if name.startswith("agent")]
