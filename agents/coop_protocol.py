@@ -8,8 +8,9 @@ dead, or that said its last update was final is not waited for; a message that d
 in ``plan_wait_s`` leaves that edge as it was, counted), takes them in and updates again. The
 update that ends the step (``coop.iterations`` reached, or every residual around within
 ``coop.tolerance``) goes out with the command. An update that the tolerance would end the step
-with, but whose message a neighbor still iterating loses, is not the last: that neighbor
-would wait for our next round, so there is one (counted, ``finals_reopened``).
+with, but whose message a neighbor not known to have stopped loses, is not the last: that
+neighbor may wait for our next round, so there is one (counted, ``finals_reopened``; an
+upper bound on the waits it saves: the neighbor may have stopped in the same round).
 
 The in-process run and the swarm's agents drive this same object (agents/protocol.py says
 how): nothing here knows a transport, a clock or the number of satellites.
@@ -63,8 +64,9 @@ class CoopProtocol(AgentProtocol):
             return False
         return not self.cfg.faults.dropped(j, self.cfg.sat, step, rnd)
 
-    def expects_final(self, j: int) -> bool:
-        """Does neighbor j still iterate this step, so that it waits for our rounds?"""
+    def may_still_iterate(self, j: int) -> bool:
+        """Might neighbor j still iterate this step, and so wait for our rounds? (Yes unless
+        it is dead or we have its final update: one that stops in this very round counts.)"""
         return j in self.alive_peers and j not in self.finished
 
     # Deciding --------------------------------------------------------------------------
@@ -129,7 +131,7 @@ class CoopProtocol(AgentProtocol):
             else:
                 to.append(j)
         if values.final and st.rounds < self.cfg.coop.iterations:
-            unheard = [j for j in st.ids if j not in to and self.expects_final(j)]
+            unheard = [j for j in st.ids if j not in to and self.may_still_iterate(j)]
             if unheard:  # it would wait for our next round, which would never come
                 values = self.controller.reopen(values)
                 self.counts_coop["finals_reopened"] += 1

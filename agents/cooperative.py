@@ -313,7 +313,9 @@ class CoopAgent:
         if values:
             st.residual = max(primal, change)
         tol = self.settings.tolerance
-        st.settled = tol > 0.0 and primal <= tol and change <= tol
+        # no message is no evidence of a small residual, unless no neighbor iterates any more
+        heard = bool(values) or everyone
+        st.settled = tol > 0.0 and heard and primal <= tol and change <= tol
         st.finish = st.settled and everyone
 
     def decision(self) -> Decision:

@@ -41,7 +41,8 @@ def one_swarm(scenario: Scenario, viewer: str, agents_per_process: int) -> dict:
     received = sum(u.get("messages_received", 0) for u in msg["nodes"].values())
     return {
         "complete": bool(result["complete"]),
-        "step_wall_ms": msg["step_wall_ms"] | {"mean": 1e3 * msg["stepping_s"] / steps},
+        "step_wall_ms": msg["step_wall_ms"]
+        | {"mean": 1e3 * msg["stepping_s"] / max(msg["steps_completed"], 1)},
         "messages_per_step": msg["messages_per_step"],
         "deliveries_per_step": received / steps,
         "agent_cpu_ms_per_step": 1e3 * statistics.mean(u["cpu_s"] for u in agents) / steps,

@@ -113,6 +113,19 @@ def test_dmpc_coop_rounds_under_link_faults_are_the_same_in_run_and_swarm(tmp_pa
     assert not np.array_equal(clean.traces.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
 
 
+def test_a_dmpc_coop_crash_is_the_same_in_run_and_swarm(tmp_path):
+    """Satellite 3's agent dies at step 2 for good: from then on its neighbors expect none of
+    its rounds (its token is gone), in the swarm as in process, and wait for nothing. (A
+    restart is refused by the swarm: tests/test_bad_input.py.)"""
+    scenario = faulty(kind="dmpc-coop", steps=10, crashes=[[3, 2]])
+    _expected, result, _got = fly_both(scenario.replace("controller", iterations=4), tmp_path)
+    msg = result["messaging"]
+    agents = {name: c for name, c in msg["nodes"].items() if name.startswith("agent")}
+    assert "agent-3" not in agents and all(c["steps"] == 10 for c in agents.values())
+    assert all(c["round_messages_missing"] == 0 for c in agents.values())
+    assert msg["deadline_misses"] == 0 and result["faults"]["total"]["crashes"] == 1
+
+
 def early_stopping_under_loss(sats: int, seed: int) -> Scenario:
     """dmpc-coop with a loose tolerance on a ring at rest under 50 % loss: most agents settle
     after a few exchanges, and their last updates are often lost."""

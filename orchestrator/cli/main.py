@@ -287,7 +287,7 @@ def cmd_view(args) -> int:
 def cmd_swarm(args) -> int:
     from orchestrator.cli.progress import step_progress
     from orchestrator.sim.results import human_summary
-    from orchestrator.swarm.nodes import hosting_conflict
+    from orchestrator.swarm.nodes import swarm_conflict
     from orchestrator.swarm.supervisor import (
         Swarm,
         SwarmError,
@@ -309,7 +309,7 @@ def cmd_swarm(args) -> int:
         connect=args.connect, deadline_s=args.deadline_s, viewer=args.viewer, secure=args.secure,
         agents_per_process=args.agents_per_process, hosts=args.hosts,
     )  # fmt: skip
-    conflict = hosting_conflict(scenario, options)
+    conflict = swarm_conflict(scenario, options)
     if conflict:
         raise ScenarioError(conflict)
     check_out_dir(out_dir)

@@ -45,7 +45,7 @@ IDENTITY = {  # what a run of the study is: these fields of its scenario
         "extrapolate_steps",
         "coop_drift",
         "tolerance",
-    ),  # fmt: skip
+    ),
     "run": ("steps",),
     "faults": ("seed", "link_drop", "link_loss", "link_burst_steps", "max_plan_age"),
 }

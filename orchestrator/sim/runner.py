@@ -166,7 +166,8 @@ class LocalSwarm:
         all drop a round publishes nothing and goes on (with a tolerance, it may be the last
         one still iterating)."""
         commands, self.decided = [], {}
-        # one pass begins a step, one more per exchange; a step beyond them stalls the plant
+        # every agent begins its step in the first pass and makes one exchange a pass, so K
+        # passes decide them all (2 spare); an agent still undecided then stalls the plant
         passes = 2 + self.scenario.controller.iterations
         for _ in range(passes):
             published = []

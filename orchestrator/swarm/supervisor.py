@@ -28,7 +28,7 @@ from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
-from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, hosting_conflict
+from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
 from orchestrator.swarm.result import (
     messaging_section,
     swarm_output,
@@ -45,7 +45,7 @@ STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by
 
 class Swarm:
     def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id=None):
-        conflict = hosting_conflict(scenario, options)
+        conflict = swarm_conflict(scenario, options)
         if conflict:
             raise ValueError(conflict)
         self.scenario, self.out_dir, self.options = scenario, out_dir, options
