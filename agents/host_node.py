@@ -101,8 +101,9 @@ class AgentHost:
         elif tag == "peer":
             node = self.presence.update(key, data)
             peer, alive = keys.last_int(node), node in self.presence.nodes
+            answers_from = keys.token_answers_from(key)
             for agent in self.agents.values():
-                agent.protocol.on_peer(peer, bool(data), alive)
+                agent.protocol.on_peer(peer, bool(data), alive, answers_from)
         elif tag in ("control", Role.PLANT):  # each agent reads the run's controls itself
             self.life.handle(tag, data)
             for agent in self.agents.values():

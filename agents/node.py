@@ -51,12 +51,13 @@ class AgentNode:
             self.bus.subscribe(keys.plans_to(run, sat), "plan")
         if self.cfg.kind == DMPC_COOP:
             self.bus.subscribe(keys.coop_rounds_to(run, sat), "round")
-        self.bus.declare_token(keys.alive(run, Role.AGENT, sat))
+        self.bus.declare_token(keys.alive(run, Role.AGENT, sat), self.cfg.from_step)
 
     def handle(self, tag: str, key: str, data) -> None:
         if tag == "peer":
             node = self.presence.update(key, data)
-            self.protocol.on_peer(keys.last_int(node), bool(data), node in self.presence.nodes)
+            alive, answers_from = node in self.presence.nodes, keys.token_answers_from(key)
+            self.protocol.on_peer(keys.last_int(node), bool(data), alive, answers_from)
         elif tag == "sense":
             msg = self.bus.decode(data, Sensing, "sense")
             if msg is not None:

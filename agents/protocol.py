@@ -121,6 +121,7 @@ class AgentProtocol:
         self.far_ahead: int | None = None  # the latest sensing refused as too far ahead
         self.first_step = 0  # the step of this process's first decision (a restart: later)
         self.joined: dict[int, int] = {}  # peer -> our last step when its token appeared
+        self.answers_from: dict[int, int] = {}  # peer -> the first step its process answers
         self.alive_peers: set[int] = set()  # a dead neighbor's plan is not waited for
         self.counts = {"steps": 0, "plan_timeouts": 0, "plans_missing": 0}
         self.sent: dict[int, list[Outgoing]] = {}  # step -> what was sent (resends)
@@ -133,11 +134,13 @@ class AgentProtocol:
         return LocalController(cfg.params, cfg.kind, cfg.neighbors, model)
 
     # Inputs ----------------------------------------------------------------------------
-    def on_peer(self, peer: int, appeared: bool, alive: bool) -> None:
+    def on_peer(self, peer: int, appeared: bool, alive: bool, answers_from: int = 0) -> None:
         """A peer agent's token report: ``appeared`` for a token that came up, ``alive``
-        whether the peer has any live token now."""
+        whether the peer has any live token now; ``answers_from``: the step the token's
+        process answers from, when it says (a restarted agent, up from its crash step)."""
         if appeared:
             self.joined[peer] = self.last_step  # its first plan comes after this step
+            self.answers_from[peer] = answers_from
         (self.alive_peers.add if alive else self.alive_peers.discard)(peer)
 
     def on_sense(self, msg: Sensing, key_sat: int, now_s: float) -> list[Outgoing]:

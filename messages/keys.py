@@ -118,6 +118,17 @@ def token_node(key: str) -> str:
     return str(key).rsplit("/", 1)[0]
 
 
+FROM_STEP = "-from"  # in a token's last chunk: <incarnation>-from<step>, a restarted agent's
+
+
+def token_answers_from(key: str) -> int:
+    """The step a token's process answers from (a restarted agent's, started at its crash
+    step to answer from its restart step), 0 when the token does not say."""
+    last = str(key).rsplit("/", 1)[-1]
+    _, sep, step = last.partition(FROM_STEP)
+    return int(step) if sep and step.isdigit() else 0
+
+
 def sat_of(key: str) -> int | None:
     """The satellite id in ``ringmpc/<run>/sat/<id>/...``, or None."""
     parts = str(key).split("/")

@@ -208,10 +208,14 @@ class Bus:
                 return reply.ok.payload.to_bytes()
         return None
 
-    def declare_token(self, key: str) -> None:
+    def declare_token(self, key: str, answers_from: int = 0) -> None:
         """``key`` (keys.alive) plus this process's incarnation: a restarted node's token is
-        a new one, never mistaken for its predecessor's return after a router outage."""
+        a new one, never mistaken for its predecessor's return after a router outage.
+        ``answers_from`` > 0: the step it answers from, in the token (keys.token_answers_from).
+        """
         token = f"{key}/{self.incarnation}"
+        if answers_from > 0:
+            token += f"{keys.FROM_STEP}{answers_from}"
         self._keep.append(self.session.liveliness().declare_token(token))
 
     def decode(self, payload: bytes, expect: type, tag: str):

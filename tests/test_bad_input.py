@@ -90,21 +90,6 @@ def test_bad_flags_are_refused_by_run_and_swarm(tmp_path, flags, named):
         assert_refused(ringmpc(verb, *flags, "--out", str(out)), named, out)
 
 
-def test_a_coop_swarm_refuses_a_restart_the_run_flies_it(tmp_path):
-    """dmpc-coop's neighbors would wait for a restarted agent's rounds while it is down (its
-    token is up from the crash on): the swarm refuses the schedule, the run takes it."""
-    ring = ["--sats", "6", "--deorbit-ids", "0", "--steps", "4", "--controller", "dmpc-coop"]
-    flags = [*ring, "--crash", "1@1:3"]
-    out = tmp_path / "swarm"
-    refused = ringmpc("swarm", *flags, "--out", str(out))
-    assert_refused(refused, "faults.crashes", out)
-    assert "cannot restart" in refused.stderr
-    ok = ringmpc("swarm", *ring, "--crash", "1@1", "--dry-run", "--out", str(out))
-    assert ok.returncode == 0, ok.stderr
-    ran = ringmpc("run", *flags, "--out", str(tmp_path / "run"))
-    assert ran.returncode == 0, ran.stderr
-
-
 @pytest.mark.parametrize("value", ["inf", "nan", "0", "-1", "1e9"])
 def test_a_deadline_must_be_finite_and_sane(tmp_path, value):
     out = tmp_path / "never"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from messages import keys
 from messages.liveness import Liveness
 
 
@@ -76,3 +77,11 @@ def test_a_quick_restart_with_the_router_steady_is_an_appearance():
     live.token("peer", "a/1", False, 1.0)
     assert live.token("peer", "a/1", True, 1.2), "a new process took the token over"
     assert live.poll(2.0) == [] and live.present == {"a/1"}
+
+
+def test_a_token_says_from_which_step_a_restarted_agent_answers():
+    key = keys.alive("r1", "agent", 3)
+    assert keys.token_answers_from(f"{key}/i0a1b2c") == 0, "a first process answers at once"
+    assert keys.token_answers_from(f"{key}/i0a1b2c{keys.FROM_STEP}5") == 5
+    assert keys.token_answers_from(f"{key}/i0a1b2c{keys.FROM_STEP}x") == 0, "not a step"
+    assert keys.token_node(f"{key}/i0a1b2c{keys.FROM_STEP}5") == key, "still the node's token"

@@ -145,7 +145,7 @@ class LocalSwarm:
         self.plant.on_presence(Role.AGENT, sat, appeared=True, alive=True)
         for peer, agent in self.agents.items():
             if peer != sat:
-                agent.on_peer(sat, appeared=True, alive=True)
+                agent.on_peer(sat, appeared=True, alive=True, answers_from=k)
                 fresh.on_peer(peer, appeared=True, alive=True)
 
     def deliver(self, puts: list[Put]) -> None:

@@ -12,7 +12,7 @@ from functools import cached_property
 from pathlib import Path
 
 from agents.central_node import CentralNodeConfig
-from agents.controllers import CENTMPC, DMPC_COOP, DMPC_IS
+from agents.controllers import CENTMPC, DMPC_IS
 from agents.protocol import AgentNodeConfig
 from messages.config_file import write_config
 from messages.names import Role, ViewerMode
@@ -46,14 +46,6 @@ def swarm_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
     """Why these options cannot run this scenario as a swarm, as a one-line error, or None.
     A secured agent is its process's Zenoh user. (A crash kills a process: the agents the
     schedule crashes are hosted alone, see :meth:`SwarmNodes.agent_groups`.)"""
-    restarts = any(len(crash) == 3 for crash in scenario.faults.crashes)
-    if scenario.controller.kind == DMPC_COOP and restarts:
-        # the new agent's token is up from the crash on, so its neighbors would wait for its
-        # rounds until it answers; the in-process run has no such wait (docs/COOPERATIVE.md)
-        return (
-            "faults.crashes: dmpc-coop's swarm cannot restart a crashed agent yet; "
-            "crash it for good (SAT@STEP) or use ringmpc run"
-        )
     if options.hosts > 1:
         if options.connect:
             return "--hosts: runs its own mesh of routers, drop --connect"
