@@ -49,6 +49,10 @@ FOUND = [
     ("[faults]\nseed = -5\n", "faults.seed"),
     ("[ring]\nsatellites = 6\ndeorbit = 0\n[controller]\nneighbors = 6\n", "controller.neighbors"),
     ("[faults]\nlink_delay_steps = 400\n", "faults.link_delay_steps"),
+    (
+        '[controller]\nkind = "dmpc-coop"\n[faults]\nlink_delay_steps = 1\n',
+        "faults.link_delay_steps: must be 0 for dmpc-coop",
+    ),
     ("[faults]\nlink_drop = nan\n", "faults.link_drop"),
     ("[plant]\nrtol = 0.5\n", "plant.rtol"),
     ('[controller]\ncoop_edges = "both"\n', "controller.coop_edges: must be one of holder"),

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.controllers import CONTROLLERS
+from agents.controllers import CONTROLLERS, DMPC_COOP
 from agents.cooperative import COOP_EDGES, HOLDER, CoopSettings
 from agents.params import MpcParams
 from agents.plans import STALE_PLANS
@@ -537,6 +537,13 @@ def validate(s: Scenario) -> None:
         f"'extrapolate', got {c.extrapolate_steps!r} with {c.stale_plans!r}",
     )
     _validate_faults(s.faults, r.satellites, s.run.steps)
+    # a round message late by whole steps would come after its step's exchanges are over
+    _require(
+        s.faults.link_delay_steps == 0 or c.kind != DMPC_COOP,
+        "faults.link_delay_steps: must be 0 for dmpc-coop (its exchanges all happen within "
+        f"one step; a message steps late is a lost one: use link_drop), got "
+        f"{s.faults.link_delay_steps}",
+    )
     _validate_events(s)
     try:
         validate_forces(s.plant, r.satellites)
