@@ -10,7 +10,8 @@ ringmpc/<run>/truth                     plant -> viewer, recorder, central
 ringmpc/<run>/control                   plant, orchestrator -> everyone
 ringmpc/<run>/stats/<role>/<node>       any node -> orchestrator at exit
 ringmpc/<run>/alive/<role>/<node>/<i>   liveliness tokens (agent, plant, central, viewer);
-                                        <i>: one per process, so a restart is a new token
+                                        <i>: one per process, so a restart is a new token;
+                                        <i>-from<k>: a restarted agent answering from step k
 ringmpc/<run>/claim                     the plant's queryable: a satellite for an agent
 """
 

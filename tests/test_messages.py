@@ -766,6 +766,7 @@ KEY_CASES = [
     ("alive", ("r1", "central", -1), "ringmpc/r1/alive/central/-1"),
     ("alive_all", ("r1", "plant"), "ringmpc/r1/alive/plant/*/*"),
     ("token_node", ("ringmpc/r1/alive/agent/3/i9f",), "ringmpc/r1/alive/agent/3"),
+    ("token_answers_from", ("ringmpc/r1/alive/agent/3/i9f-from5",), 5),
     ("claim", ("r1",), "ringmpc/r1/claim"),
 ]
 KEY_HELPERS = {"check_run", "sat_of", "last_int", "node_role"}
