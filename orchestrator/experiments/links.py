@@ -74,6 +74,9 @@ VARIANTS = {
     "dmpc-is+extrapolate10+age30": Variant(
         "dmpc-is", stale_plans="extrapolate", extrapolate_steps=10, max_plan_age=30
     ),
+    "dmpc-is+extrapolate15+age30": Variant(
+        "dmpc-is", stale_plans="extrapolate", extrapolate_steps=15, max_plan_age=30
+    ),
     "dmpc-coop": Variant("dmpc-coop"),
     "dmpc-coop+drift": Variant("dmpc-coop", coop_drift=0.6),
     # scenarios/coop-p2.toml's settings: the drift prediction and early stopping
