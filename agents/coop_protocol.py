@@ -61,9 +61,7 @@ class CoopProtocol(AgentProtocol):
     def expects_round(self, j: int, step: int, rnd: int) -> bool:
         """Will neighbor j's message of (step, round) come? Not from a dead or a stopped one,
         nor from a restarted one before the step it answers from."""
-        if j not in self.alive_peers or j in self.finished:
-            return False
-        if self.answers_from.get(j, 0) > step:
+        if not self.may_still_iterate(j) or self.answers_from.get(j, 0) > step:
             return False
         return not self.cfg.faults.dropped(j, self.cfg.sat, step, rnd)
 

@@ -243,8 +243,8 @@ class CoopAgent:
         return RoundValues(t, dict(st.copies), edges, st.settled, st.done)
 
     def reopen(self, values: RoundValues) -> RoundValues:
-        """The last update was to be final, but a neighbor still iterating will not hear of
-        it (the link lost it), and would wait for our next round: iterate one more."""
+        """The last update was to be final, but a neighbor not known to have stopped will not
+        hear of it (the link lost it), and may wait for our next round: iterate one more."""
         st = self.step
         st.done = st.finish = False
         return values._replace(final=False)

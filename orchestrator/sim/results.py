@@ -84,11 +84,10 @@ def coop_section(s, tr) -> dict:
     the plant got."""
     given = tr.rounds > 0  # a missing command, or a deorbited satellite, took no exchange
     rounds, residual = tr.rounds[given], tr.residual_rad[given]
+    settings = {"iterations": s.controller.iterations, "tolerance": s.controller.tolerance}
     if not rounds.size:
-        return {"iterations": s.controller.iterations, "tolerance": s.controller.tolerance}
-    return {
-        "iterations": s.controller.iterations,
-        "tolerance": s.controller.tolerance,
+        return settings
+    return settings | {
         "rounds_per_step": {
             "mean": float(rounds.mean()),
             "median": float(np.median(rounds)),
