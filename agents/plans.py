@@ -11,11 +11,13 @@ How the shifted plan's missing tail is filled (``stale``, docs/LINKS.md):
   steps older than the previous step's then lags the neighbor's intent by m steps, and every
   lag slows the ring's consensus (one step of lag halves its rate on the slow modes).
 - ``"extrapolate"`` (time-aligned): the held angles move on at the neighbor's terminal-angle
-  trend, measured over its last plans received at least two steps apart (two steps, so the
-  period-2 mode of the neighbors' exchange cancels out of the trend). With no fault the plan
-  made at k - 1 is used unshifted, so both give the paper's behaviour. ``limit`` > 0: at most
-  that many steps past the plan's end move on, the later ones are held (a trend predicts a
-  long-silent neighbor worse than holding does; docs/LINKS.md).
+  trend, measured between its newest plan and the newest one at least ``trend_steps`` steps
+  before it (at least two, so the period-2 mode of the neighbors' exchange cancels out of the
+  trend; a longer baseline averages out the step-to-step noise of a neighbor that itself
+  answers to late plans, and pays under bursty loss). With no fault the plan made at k - 1 is
+  used unshifted, so both give the paper's behaviour. ``limit`` > 0: at most that many steps
+  past the plan's end move on, the later ones are held (a trend predicts a long-silent
+  neighbor worse than holding does; docs/LINKS.md).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from agents.model import THETA
 from agents.neighbors import wrap_angle
 
 STALE_PLANS = ("hold", "extrapolate")
-TREND_BASELINE_STEPS = 2  # the terminal trend is measured over at least this many steps
+TREND_STEPS = 2  # default: the terminal trend is measured over at least this many steps
 
 
 def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
@@ -56,15 +58,24 @@ def extrapolate_plan(
 
 class PlanMemory:
     def __init__(
-        self, max_age: int, delay_steps: int = 0, stale: str = "hold", extrapolate_steps: int = 0
+        self,
+        max_age: int,
+        delay_steps: int = 0,
+        stale: str = "hold",
+        extrapolate_steps: int = 0,
+        trend_steps: int = TREND_STEPS,
     ):
         if stale not in STALE_PLANS:
             raise ValueError(f"stale must be one of {', '.join(STALE_PLANS)}; got {stale!r}")
+        if trend_steps < 2:
+            raise ValueError(f"trend_steps must be >= 2; got {trend_steps!r}")
         self.max_age, self.delay, self.stale = max_age, delay_steps, stale
         self.extrapolate_steps = extrapolate_steps  # see extrapolate_plan's limit
+        self.trend_steps = trend_steps
         # Terminal angles kept per sender: the plans made after the one due (at most
-        # ``delay``) and four up to it, so a baseline two steps behind it is always there.
-        self.terminals_kept = delay_steps + 4
+        # ``delay``) and trend_steps + 2 up to it, so a baseline trend_steps behind the due
+        # one is there whenever those plans came.
+        self.terminals_kept = delay_steps + trend_steps + 2
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # sender -> step made -> states
         # sender -> {step made: terminal angle (rad)} of its newest plans, for the trend
         self.terminals: dict[int, dict[int, float]] = {}
@@ -80,9 +91,9 @@ class PlanMemory:
 
     def trend(self, sender: int, step: int) -> float:
         """The sender's terminal-angle trend (rad per step) up to its plan made at ``step``:
-        over the newest earlier plan at least TREND_BASELINE_STEPS before it, else 0."""
+        over the newest earlier plan at least ``trend_steps`` before it, else 0."""
         kept = self.terminals.get(sender, {})
-        earlier = [s for s in kept if s <= step - TREND_BASELINE_STEPS]
+        earlier = [s for s in kept if s <= step - self.trend_steps]
         if step not in kept or not earlier:
             return 0.0
         base = max(earlier)

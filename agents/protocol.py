@@ -44,6 +44,7 @@ class AgentConfig:
     max_plan_age: int = 3  # see agents.plans.PlanMemory
     stale_plans: str = "hold"  # how a shifted plan's tail is filled (agents.plans)
     extrapolate_steps: int = 0  # stale_plans "extrapolate": steps moved on at most (0: all)
+    trend_steps: int = 2  # stale_plans "extrapolate": the trend's baseline, steps at least
     coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
 
 
@@ -60,6 +61,7 @@ class AgentNodeConfig:
     max_plan_age: int = 3
     stale_plans: str = "hold"
     extrapolate_steps: int = 0
+    trend_steps: int = 2
     coop: CoopSettings = CoopSettings()
 
     def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
@@ -67,7 +69,8 @@ class AgentNodeConfig:
             sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
             plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
             max_plan_age=self.max_plan_age, stale_plans=self.stale_plans,
-            extrapolate_steps=self.extrapolate_steps, coop=self.coop,
+            extrapolate_steps=self.extrapolate_steps, trend_steps=self.trend_steps,
+            coop=self.coop,
         )  # fmt: skip
 
 
@@ -111,8 +114,9 @@ class AgentProtocol:
         self.cfg, self.timer = cfg, timer
         self.controller = self.make_controller(model)
         self.memory = PlanMemory(
-            cfg.max_plan_age, cfg.faults.delay_steps, cfg.stale_plans, cfg.extrapolate_steps
-        )
+            cfg.max_plan_age, cfg.faults.delay_steps, cfg.stale_plans, cfg.extrapolate_steps,
+            cfg.trend_steps,
+        )  # fmt: skip
         self.faults = fault_counters()
         self.rejected: dict[str, int] = {}
         self.pending: Sensing | None = None

@@ -73,6 +73,30 @@ def test_a_late_plan_moves_on_at_the_terminal_trend_over_two_steps_or_more():
     np.testing.assert_array_equal(np.delete(plans[8], THETA, axis=1), np.delete(held, THETA, 1))
 
 
+def test_a_longer_trend_baseline_takes_the_newest_plan_that_far_back():
+    """trend_steps = 5: the baseline is the newest plan at least 5 steps before the last
+    one received, so a zigzag that a 2-step trend would follow is averaged over 5 or more."""
+    memory = PlanMemory(30, stale="extrapolate", trend_steps=5)
+    zigzag = {s: 0.01 * s + (2e-3 if s % 2 else 0.0) for s in range(12)}
+    for s in (0, 1, 2, 3, 5, 6, 8, 9, 10):  # 4, 7 and 11 lost
+        memory.receive(2, s, plan_with_terminal(zigzag[s], s))
+    assert memory.trend(2, 10) == pytest.approx((zigzag[10] - zigzag[5]) / 5, rel=1e-12)
+    assert memory.trend(2, 9) == pytest.approx((zigzag[9] - zigzag[3]) / 6, rel=1e-12)
+    # the 2-step trend of the same plans: (zigzag[10] - zigzag[8]) / 2
+    two = PlanMemory(30, stale="extrapolate")
+    for s in (0, 1, 2, 3, 5, 6, 8, 9, 10):
+        two.receive(2, s, plan_with_terminal(zigzag[s], s))
+    assert two.trend(2, 10) == pytest.approx(0.01, rel=1e-12)
+    plans, _ = memory.usable(14, [2])  # made at 10, used at 14: three steps late
+    assert plans[2][-1, THETA] == pytest.approx(zigzag[10] + 3 * memory.trend(2, 10))
+    # enough is kept for the baseline: a long run of plans, then a loss
+    for s in range(12, 40):
+        memory.receive(2, s, plan_with_terminal(0.5 + 1e-3 * s, s))
+    assert memory.trend(2, 39) == pytest.approx(1e-3, rel=1e-9)
+    with pytest.raises(ValueError, match="trend_steps must be >= 2"):
+        PlanMemory(3, stale="extrapolate", trend_steps=1)
+
+
 def test_a_neighbor_on_a_linear_course_is_predicted_exactly_when_its_plans_are_lost():
     """Time-aligned: what the lost plans would have said, for a terminal moving linearly."""
     memory = PlanMemory(10, stale="extrapolate")
@@ -226,6 +250,12 @@ def test_an_unreachable_mean_for_the_bursts_is_refused():
             {"stale_plans": "extrapolate", "extrapolate_steps": -1},
             "controller.extrapolate_steps",
         ),  # fmt: skip
+        ("controller", {"trend_steps": 6}, "controller.trend_steps"),  # with hold
+        (
+            "controller",
+            {"stale_plans": "extrapolate", "trend_steps": 1},
+            "controller.trend_steps",
+        ),  # fmt: skip
         ("faults", {"link_loss": "bursty"}, "faults.link_loss"),
         ("faults", {"link_burst_steps": 0.5}, "faults.link_burst_steps"),
         ("faults", {"link_burst_loss": 0.0}, "faults.link_burst_loss"),
@@ -246,6 +276,9 @@ def test_the_command_line_names_the_flag_of_a_bad_burst(tmp_path):
     assert_refused(ringmpc("run", *late, "--out", str(out)), "--extrapolate-steps", out)
     held = ["--extrapolate-steps", "10"]  # the limit of an extrapolation that is not asked for
     assert_refused(ringmpc("run", *held, "--out", str(out)), "--extrapolate-steps", out)
+    short = ["--stale-plans", "extrapolate", "--trend-steps", "1"]
+    assert_refused(ringmpc("run", *short, "--out", str(out)), "--trend-steps", out)
+    assert_refused(ringmpc("run", "--trend-steps", "6", "--out", str(out)), "--trend-steps", out)
 
 
 # The closed loop -----------------------------------------------------------------------------

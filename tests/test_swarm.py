@@ -306,6 +306,7 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         "max_plan_age",
         "stale_plans",
         "extrapolate_steps",
+        "trend_steps",
         "coop",
     }
     assert set(config["params"]) == set(MpcParams.__dataclass_fields__)

@@ -98,6 +98,11 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
         "(default 0: no limit; 10 under bursty loss, docs/LINKS.md)",
     )  # fmt: skip
     p.add_argument(
+        "--trend-steps", type=at_least(2), metavar="STEPS",
+        help="--stale-plans extrapolate: a neighbor's terminal trend is measured over at "
+        "least this many steps (default 2; 6 under bursty loss, docs/LINKS.md)",
+    )  # fmt: skip
+    p.add_argument(
         "--link-cut", type=int_tuple("4", "SENDER,RECEIVER,FIRST,LAST"), action="append",
         metavar="S,R,FIRST,LAST", help="faults.link_cuts: S -> R is cut in those steps",
     )  # fmt: skip
@@ -140,6 +145,7 @@ FIELD_OF_FLAG = {
     "--coop-drift-filter": "controller.coop_drift_filter",
     "--stale-plans": "controller.stale_plans",
     "--extrapolate-steps": "controller.extrapolate_steps",
+    "--trend-steps": "controller.trend_steps",
     "--steps": "run.steps",
     "--link-drop": "faults.link_drop",
     "--link-loss": "faults.link_loss",

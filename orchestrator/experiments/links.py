@@ -43,6 +43,7 @@ IDENTITY = {  # what a run of the study is: these fields of its scenario
         "neighbors",
         "stale_plans",
         "extrapolate_steps",
+        "trend_steps",
         "coop_drift",
         "tolerance",
     ),
@@ -59,6 +60,7 @@ class Variant:
     controller: str
     stale_plans: str = "hold"
     extrapolate_steps: int = 0  # "extrapolate": steps moved on at most (agents/plans.py)
+    trend_steps: int = 2  # "extrapolate": the terminal trend's baseline (agents/plans.py)
     max_plan_age: int = 3
     uses_links: bool = True
     coop_drift: float = 0.0  # dmpc-coop: the drift prediction's share (docs/COOPERATIVE.md)
@@ -76,6 +78,14 @@ VARIANTS = {
     ),
     "dmpc-is+extrapolate15+age30": Variant(
         "dmpc-is", stale_plans="extrapolate", extrapolate_steps=15, max_plan_age=30
+    ),
+    # the trend over 16 steps or more: the bursty-loss remedy (docs/LINKS.md)
+    "dmpc-is+extrapolate10+trend16+age30": Variant(
+        "dmpc-is",
+        stale_plans="extrapolate",
+        extrapolate_steps=10,
+        trend_steps=16,
+        max_plan_age=30,
     ),
     "dmpc-coop": Variant("dmpc-coop"),
     "dmpc-coop+drift": Variant("dmpc-coop", coop_drift=0.6),
@@ -129,7 +139,7 @@ class LinkRunSpec:
         s = s.replace("controller", kind=v.controller, neighbors=p.neighbors)
         s = s.replace(
             "controller", stale_plans=v.stale_plans, extrapolate_steps=v.extrapolate_steps,
-            coop_drift=v.coop_drift, tolerance=v.tolerance,
+            trend_steps=v.trend_steps, coop_drift=v.coop_drift, tolerance=v.tolerance,
         )  # fmt: skip
         s = s.replace("run", steps=p.steps)
         faults = {"seed": self.seed, "link_drop": self.drop, "max_plan_age": v.max_plan_age}

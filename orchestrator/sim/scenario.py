@@ -109,6 +109,7 @@ class ControllerConfig:
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
     extrapolate_steps: int = 0  # "extrapolate": steps past a plan's end moved on (0: no limit)
+    trend_steps: int = 2  # "extrapolate": the terminal trend's baseline, steps at least
     # the prediction model: "hcw" (the paper) or "schweighart-sedwick" (HCW's form with J2's
     # mean radial pull, docs/FIDELITY.md); identical to HCW without zonal forces
     model: str = "hcw"
@@ -288,7 +289,7 @@ class Scenario:
             kind=c.kind, neighbors=c.neighbors, params=self.mpc_params(),
             plan_wait_s=plan_wait_s, faults=self.link_faults(),
             max_plan_age=self.faults.max_plan_age, stale_plans=c.stale_plans,
-            extrapolate_steps=c.extrapolate_steps,
+            extrapolate_steps=c.extrapolate_steps, trend_steps=c.trend_steps,
             coop=CoopSettings(
                 c.iterations, c.tolerance, c.rho, c.relax, c.coop_edges, c.coop_drift,
                 c.coop_drift_filter,
@@ -535,6 +536,15 @@ def validate(s: Scenario) -> None:
         c.extrapolate_steps == 0 or c.stale_plans == "extrapolate",
         f"controller.extrapolate_steps: must be 0 unless controller.stale_plans is "
         f"'extrapolate', got {c.extrapolate_steps!r} with {c.stale_plans!r}",
+    )
+    _require(
+        2 <= c.trend_steps <= 1000,
+        f"controller.trend_steps: must lie in 2..1000, got {c.trend_steps}",
+    )
+    _require(
+        c.trend_steps == 2 or c.stale_plans == "extrapolate",
+        f"controller.trend_steps: must be 2 unless controller.stale_plans is 'extrapolate', "
+        f"got {c.trend_steps!r} with {c.stale_plans!r}",
     )
     _validate_faults(s.faults, r.satellites, s.run.steps)
     # a round message late by whole steps would come after its step's exchanges are over
