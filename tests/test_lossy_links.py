@@ -312,6 +312,22 @@ def test_time_aligned_plans_keep_the_ring_converging_under_loss():
     assert bursty_ext < 0.5 * bursty_hold and bursty_ext < 1.5 * clean
 
 
+def test_a_longer_trend_baseline_carries_the_ring_through_bursts():
+    """trend_steps = 16 is the paper's loop without loss, bit for bit; under 50 % bursty loss
+    it ends far below the 2-step trend and near its own figure under independent loss."""
+    remedy = {"stale_plans": "extrapolate", "extrapolate_steps": 10}
+    clean = run_in_process(small().replace("controller", **remedy, trend_steps=16))
+    np.testing.assert_array_equal(clean.traces.eci_m, run_in_process(small()).traces.eci_m)
+    bursty = small(0.5, "gilbert-elliott", age=30).replace("controller", **remedy)
+    two = final_error_km(bursty)
+    sixteen = final_error_km(bursty.replace("controller", trend_steps=16))
+    independent = final_error_km(
+        bursty.replace("controller", trend_steps=16).replace("faults", link_loss="independent")
+    )
+    assert sixteen < 0.7 * two
+    assert sixteen < 1.2 * independent
+
+
 def test_the_error_history_ends_at_the_final_error():
     result = summarize(run_in_process(small().replace("run", steps=30)))
     history = result["position_error_history_km"]
@@ -408,7 +424,7 @@ def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path
         Scenario()
         .replace("ring", satellites=8, deorbit_ids=[2, 5], deorbit=2)
         .replace("run", steps=20)
-        .replace("controller", stale_plans="extrapolate", extrapolate_steps=2)
+        .replace("controller", stale_plans="extrapolate", extrapolate_steps=2, trend_steps=3)
         .replace(
             "faults",
             link_drop=0.4,
@@ -420,8 +436,9 @@ def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path
     )
     totals = swarm_equals_run(scenario, tmp_path)
     assert totals["dropped"] > 0 and totals["plan_shifted"] > 0
-    # the limit of two steps is in play: without it the run differs from the swarm's (which
-    # is the limited run's, checked above)
-    limited, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    unlimited = run_in_process(scenario.replace("controller", extrapolate_steps=0))
-    assert not np.array_equal(limited.accel_rtn_m_s2, unlimited.traces.accel_rtn_m_s2)
+    # the limit of two steps and the 3-step trend are in play: without either the run differs
+    # from the swarm's (which is the run's with both, checked above)
+    swarm, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    for change in ({"extrapolate_steps": 0}, {"trend_steps": 2}):
+        other = run_in_process(scenario.replace("controller", **change))
+        assert not np.array_equal(swarm.accel_rtn_m_s2, other.traces.accel_rtn_m_s2), change

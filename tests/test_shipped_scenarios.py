@@ -45,6 +45,24 @@ def test_the_coop_file_is_the_paper_s_scenario_with_dmpc_coop_s_measured_setting
     )
 
 
+def test_the_bursty_file_is_the_paper_s_scenario_under_bursts_with_the_study_s_remedy():
+    from orchestrator.experiments.links import VARIANTS
+
+    bursty = load_scenario(ROOT / "scenarios" / "bursty-links.toml")
+    assert bursty == Scenario().replace(
+        "controller", stale_plans="extrapolate", extrapolate_steps=10, trend_steps=16
+    ).replace(
+        "faults", link_drop=0.5, link_loss="gilbert-elliott", link_burst_steps=5.0,
+        max_plan_age=30,
+    )  # fmt: skip
+    remedy = VARIANTS["dmpc-is+extrapolate10+trend16+age30"]
+    c = bursty.controller
+    assert (c.kind, c.stale_plans, c.extrapolate_steps, c.trend_steps) == (
+        remedy.controller, remedy.stale_plans, remedy.extrapolate_steps, remedy.trend_steps
+    )  # fmt: skip
+    assert bursty.faults.max_plan_age == remedy.max_plan_age
+
+
 def test_the_calibrated_file_changes_only_a_convention_the_paper_leaves_open():
     calibrated = load_scenario(ROOT / "scenarios" / "paper-calibrated.toml")
     assert calibrated == Scenario().replace("conventions", input_weight_unit="newton")

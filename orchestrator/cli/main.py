@@ -100,7 +100,7 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--trend-steps", type=at_least(2), metavar="STEPS",
         help="--stale-plans extrapolate: a neighbor's terminal trend is measured over at "
-        "least this many steps (default 2; 6 under bursty loss, docs/LINKS.md)",
+        "least this many steps (default 2; 16 under bursty loss, docs/LINKS.md)",
     )  # fmt: skip
     p.add_argument(
         "--link-cut", type=int_tuple("4", "SENDER,RECEIVER,FIRST,LAST"), action="append",
