@@ -92,7 +92,13 @@ VARIANTS = {
     # scenarios/coop-p2.toml's settings: the drift prediction and early stopping
     "dmpc-coop+drift+tol": Variant("dmpc-coop", coop_drift=0.6, tolerance=5e-5),
 }
-DEFAULT_VARIANTS = ("fd-mpc", "dmpc-is", "dmpc-is+age30", "dmpc-is+extrapolate+age30")
+DEFAULT_VARIANTS = (
+    "fd-mpc",
+    "dmpc-is",
+    "dmpc-is+age30",
+    "dmpc-is+extrapolate+age30",
+    "dmpc-is+extrapolate10+trend16+age30",
+)
 NO_LOSS = "no-loss"  # the model of a variant's no-drop run, shared by both loss models
 MODEL_TAGS = {"independent": "iid", "gilbert-elliott": "ge", NO_LOSS: "noloss"}
 
