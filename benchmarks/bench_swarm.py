@@ -61,7 +61,10 @@ def main() -> None:
         if rows:
             kinds[kind] = {
                 "processes": len(rows),
-                **{k: _spread(rows, k) for k in ("cpu_s", "max_rss_mb", "pss_mb")},
+                **{
+                    k: _spread(rows, k)
+                    for k in ("cpu_s", "cpu_main_thread_s", "max_rss_mb", "pss_mb")
+                },
             }
     own = pss_mb("self")
     tree = sum(u["pss_mb"] or 0.0 for u in usage.values()) + own + sum(h or 0 for h in helpers)

@@ -136,6 +136,8 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         for name, usage in [("router", router), *result["messaging"]["nodes"].items()]:
             # forked from the server, a node shares its imports: PSS well below RSS
             assert 1 < usage["pss_mb"] < usage["max_rss_mb"], (name, usage)
+            if name != "router":  # a node's main loop is one of its threads
+                assert 0 < usage["cpu_main_thread_s"] <= usage["cpu_s"], (name, usage)
         # no shared-memory segments mapped for every client (Zenoh's default): ~150 MiB here
         assert router["pss_mb"] < 80, router
 
