@@ -528,24 +528,18 @@ def validate(s: Scenario) -> None:
         c.stale_plans in STALE_PLANS,
         f"controller.stale_plans: must be one of {', '.join(STALE_PLANS)}, got {c.stale_plans!r}",
     )
-    _require(
-        0 <= c.extrapolate_steps <= 100_000,
-        f"controller.extrapolate_steps: must lie in 0..100000, got {c.extrapolate_steps}",
-    )
-    _require(
-        c.extrapolate_steps == 0 or c.stale_plans == "extrapolate",
-        f"controller.extrapolate_steps: must be 0 unless controller.stale_plans is "
-        f"'extrapolate', got {c.extrapolate_steps!r} with {c.stale_plans!r}",
-    )
-    _require(
-        2 <= c.trend_steps <= 1000,
-        f"controller.trend_steps: must lie in 2..1000, got {c.trend_steps}",
-    )
-    _require(
-        c.trend_steps == 2 or c.stale_plans == "extrapolate",
-        f"controller.trend_steps: must be 2 unless controller.stale_plans is 'extrapolate', "
-        f"got {c.trend_steps!r} with {c.stale_plans!r}",
-    )
+    # the options of "extrapolate": a range each, and their default unless it is chosen
+    for name, low, high, default in (
+        ("extrapolate_steps", 0, 100_000, 0),
+        ("trend_steps", 2, 1000, 2),
+    ):
+        value = getattr(c, name)
+        _require(low <= value <= high, f"controller.{name}: must lie in {low}..{high}, got {value}")
+        _require(
+            value == default or c.stale_plans == "extrapolate",
+            f"controller.{name}: must be {default} unless controller.stale_plans is "
+            f"'extrapolate', got {value!r} with {c.stale_plans!r}",
+        )
     _validate_faults(s.faults, r.satellites, s.run.steps)
     # a round message late by whole steps would come after its step's exchanges are over
     _require(
