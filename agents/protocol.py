@@ -24,7 +24,7 @@ from agents.cooperative import CoopSettings
 from agents.model import THETA
 from agents.neighbors import select_neighbors
 from agents.params import MpcParams
-from agents.plans import PlanMemory
+from agents.plans import TREND_STEPS, PlanMemory
 from agents.qp import ScaledModel
 from messages.links import NO_FAULTS, LinkFaults, count_plan_fallbacks, fault_counters
 from messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
@@ -44,7 +44,7 @@ class AgentConfig:
     max_plan_age: int = 3  # see agents.plans.PlanMemory
     stale_plans: str = "hold"  # how a shifted plan's tail is filled (agents.plans)
     extrapolate_steps: int = 0  # stale_plans "extrapolate": steps moved on at most (0: all)
-    trend_steps: int = 2  # stale_plans "extrapolate": the trend's baseline, steps at least
+    trend_steps: int = TREND_STEPS  # stale_plans "extrapolate": the trend's baseline (steps)
     coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
 
 
@@ -61,7 +61,7 @@ class AgentNodeConfig:
     max_plan_age: int = 3
     stale_plans: str = "hold"
     extrapolate_steps: int = 0
-    trend_steps: int = 2
+    trend_steps: int = TREND_STEPS
     coop: CoopSettings = CoopSettings()
 
     def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:

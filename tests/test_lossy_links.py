@@ -77,16 +77,14 @@ def test_a_longer_trend_baseline_takes_the_newest_plan_that_far_back():
     """trend_steps = 5: the baseline is the newest plan at least 5 steps before the last
     one received, so a zigzag that a 2-step trend would follow is averaged over 5 or more."""
     memory = PlanMemory(30, stale="extrapolate", trend_steps=5)
+    two = PlanMemory(30, stale="extrapolate")  # the default, for comparison
     zigzag = {s: 0.01 * s + (2e-3 if s % 2 else 0.0) for s in range(12)}
     for s in (0, 1, 2, 3, 5, 6, 8, 9, 10):  # 4, 7 and 11 lost
-        memory.receive(2, s, plan_with_terminal(zigzag[s], s))
+        for m in (memory, two):
+            m.receive(2, s, plan_with_terminal(zigzag[s], s))
     assert memory.trend(2, 10) == pytest.approx((zigzag[10] - zigzag[5]) / 5, rel=1e-12)
     assert memory.trend(2, 9) == pytest.approx((zigzag[9] - zigzag[3]) / 6, rel=1e-12)
-    # the 2-step trend of the same plans: (zigzag[10] - zigzag[8]) / 2
-    two = PlanMemory(30, stale="extrapolate")
-    for s in (0, 1, 2, 3, 5, 6, 8, 9, 10):
-        two.receive(2, s, plan_with_terminal(zigzag[s], s))
-    assert two.trend(2, 10) == pytest.approx(0.01, rel=1e-12)
+    assert two.trend(2, 10) == pytest.approx((zigzag[10] - zigzag[8]) / 2, rel=1e-12)
     plans, _ = memory.usable(14, [2])  # made at 10, used at 14: three steps late
     assert plans[2][-1, THETA] == pytest.approx(zigzag[10] + 3 * memory.trend(2, 10))
     # enough is kept for the baseline: a long run of plans, then a loss

@@ -45,8 +45,8 @@ def test_the_coop_file_is_the_paper_s_scenario_with_dmpc_coop_s_measured_setting
     )
 
 
-def test_the_bursty_file_is_the_paper_s_scenario_under_bursts_with_the_study_s_remedy():
-    from orchestrator.experiments.links import VARIANTS
+def test_the_bursty_file_is_the_paper_s_scenario_under_bursts_as_the_link_study_flies_it():
+    from orchestrator.experiments.links import LinkStudyParams, expand
 
     bursty = load_scenario(ROOT / "scenarios" / "bursty-links.toml")
     assert bursty == Scenario().replace(
@@ -55,12 +55,11 @@ def test_the_bursty_file_is_the_paper_s_scenario_under_bursts_with_the_study_s_r
         "faults", link_drop=0.5, link_loss="gilbert-elliott", link_burst_steps=5.0,
         max_plan_age=30,
     )  # fmt: skip
-    remedy = VARIANTS["dmpc-is+extrapolate10+trend16+age30"]
-    c = bursty.controller
-    assert (c.kind, c.stale_plans, c.extrapolate_steps, c.trend_steps) == (
-        remedy.controller, remedy.stale_plans, remedy.extrapolate_steps, remedy.trend_steps
-    )  # fmt: skip
-    assert bursty.faults.max_plan_age == remedy.max_plan_age
+    # the study's run of its remedy on scenario 0 at 50 % bursty loss: the same flight
+    study = LinkStudyParams(variants=("dmpc-is+extrapolate10+trend16+age30",))
+    run = next(s for s in expand(study) if s.name.endswith("-ge-d50-s0"))
+    assert list(run.deorbited) == bursty.deorbited_ids()
+    assert run.scenario() == bursty.replace("ring", deorbit_ids=list(run.deorbited))
 
 
 def test_the_calibrated_file_changes_only_a_convention_the_paper_leaves_open():

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.plans import TREND_STEPS
 from messages.links import LOSS_MODELS, gilbert_elliott_rates
 from orchestrator.experiments.executors import executor_for
 from orchestrator.experiments.sweep import (
@@ -60,7 +61,7 @@ class Variant:
     controller: str
     stale_plans: str = "hold"
     extrapolate_steps: int = 0  # "extrapolate": steps moved on at most (agents/plans.py)
-    trend_steps: int = 2  # "extrapolate": the terminal trend's baseline (agents/plans.py)
+    trend_steps: int = TREND_STEPS  # "extrapolate": the trend's baseline (agents/plans.py)
     max_plan_age: int = 3
     uses_links: bool = True
     coop_drift: float = 0.0  # dmpc-coop: the drift prediction's share (docs/COOPERATIVE.md)

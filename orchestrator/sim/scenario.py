@@ -17,7 +17,7 @@ import numpy as np
 from agents.controllers import CONTROLLERS, DMPC_COOP
 from agents.cooperative import COOP_EDGES, HOLDER, CoopSettings
 from agents.params import MpcParams
-from agents.plans import STALE_PLANS
+from agents.plans import STALE_PLANS, TREND_STEPS
 from agents.protocol import AgentNodeConfig
 from messages.links import LOSS_MODELS, LinkFaults, gilbert_elliott_rates
 from orchestrator.sim.forces_config import (
@@ -109,7 +109,7 @@ class ControllerConfig:
     # dmpc-is: how a plan that missed a step is used (agents/plans.py, docs/LINKS.md)
     stale_plans: str = "hold"  # the paper's shift and hold; "extrapolate": time-aligned
     extrapolate_steps: int = 0  # "extrapolate": steps past a plan's end moved on (0: no limit)
-    trend_steps: int = 2  # "extrapolate": the terminal trend's baseline, steps at least
+    trend_steps: int = TREND_STEPS  # "extrapolate": the terminal trend's baseline, steps at least
     # the prediction model: "hcw" (the paper) or "schweighart-sedwick" (HCW's form with J2's
     # mean radial pull, docs/FIDELITY.md); identical to HCW without zonal forces
     model: str = "hcw"
@@ -531,7 +531,7 @@ def validate(s: Scenario) -> None:
     # the options of "extrapolate": a range each, and their default unless it is chosen
     for name, low, high, default in (
         ("extrapolate_steps", 0, 100_000, 0),
-        ("trend_steps", 2, 1000, 2),
+        ("trend_steps", 2, 1000, TREND_STEPS),
     ):
         value = getattr(c, name)
         _require(low <= value <= high, f"controller.{name}: must lie in {low}..{high}, got {value}")
