@@ -7,6 +7,10 @@ their waits for plans), messages and bytes per step, and per process kind (agent
 viewer, router, and the orchestrator's own helpers: the fork server and its resource tracker)
 CPU seconds, peak RSS and PSS, with the tree's PSS.
 The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
+
+``--profile DIR``: every node runs under cProfile (its main thread; the profiler slows it, so
+the times of such a run are not the benchmark's) and writes DIR/<module>-<pid>.prof; the
+output then adds the agents' heaviest functions, summed over the agents, per agent and step.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from _common import emit  # noqa: E402
 from messages.transport import pss_mb  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
+from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 TARGETS = {
@@ -43,7 +48,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--viewer", default="save", help="none | save (the default of ringmpc swarm)")
     ap.add_argument("--iterations", type=int, default=10, help="dmpc-coop: exchanges per step")
+    ap.add_argument("--profile", type=Path, metavar="DIR", help="profile every node into DIR")
     args = ap.parse_args()
+    if args.profile is not None:
+        args.profile.mkdir(parents=True, exist_ok=True)
+        os.environ[PROFILE_ENV] = str(args.profile.resolve())
     scenario = (
         Scenario()
         .replace("controller", kind=args.controller, iterations=args.iterations)
@@ -103,8 +112,31 @@ def main() -> None:
             "measured": measured,
             "targets": TARGETS,
             "met": {k: v is not None and v <= TARGETS[k] for k, v in measured.items()},
+            "agent_profile": None if args.profile is None else _heaviest(args.profile, args.steps),
         }
     )
+
+
+def _heaviest(folder: Path, steps: int, top: int = 25) -> list[dict]:
+    """The agents' functions with the most own time, summed over the agents' profiles: own
+    and cumulative time per agent and step (us), calls per agent and step."""
+    import pstats
+
+    files = sorted(str(p) for p in folder.glob("agents-*.prof"))
+    if not files:
+        return []
+    stats = pstats.Stats(*files)
+    per = len(files) * steps
+    rows = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:top]
+    return [
+        {
+            "function": f"{Path(file).name}:{line}:{name}",
+            "own_us": 1e6 * tt / per,
+            "cumulative_us": 1e6 * ct / per,
+            "calls": nc / per,
+        }
+        for (file, line, name), (_cc, nc, tt, ct, _callers) in rows
+    ]
 
 
 def _children_of(pid: int) -> list[int]:

@@ -52,6 +52,9 @@ PRELOAD = [
 # CPU with numpy's default pool of two, 0.05 s with one). Read when numpy loads, so it must be
 # in the server's environment; each node limits itself again (one_blas_thread) in its main.
 SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+# A folder in a node's environment: the node runs under cProfile and writes its main thread's
+# profile there at exit, as <module>-<pid>.prof (benchmarks/bench_swarm.py --profile).
+PROFILE_ENV = "RINGMPC_PROFILE_DIR"
 
 
 def warm_context() -> multiprocessing.context.BaseContext:
@@ -89,7 +92,17 @@ def _run_module(module: str, argv: list[str], env: dict[str, str], log: str) -> 
     os.environ.clear()
     os.environ.update(env)
     sys.argv = [module, *argv]
-    runpy.run_module(module, run_name="__main__", alter_sys=True)
+    profile_dir = env.get(PROFILE_ENV)
+    if not profile_dir:
+        runpy.run_module(module, run_name="__main__", alter_sys=True)
+        return
+    import cProfile
+
+    profiler = cProfile.Profile()
+    try:
+        profiler.runcall(runpy.run_module, module, run_name="__main__", alter_sys=True)
+    finally:
+        profiler.dump_stats(str(Path(profile_dir) / f"{module}-{os.getpid()}.prof"))
 
 
 class ForkedProcess:
