@@ -331,3 +331,26 @@ def test_swarm_through_an_external_router_equals_the_embedded_one(tmp_path):
     assert external["position_error_km"] == embedded["position_error_km"]
     assert external["total_input"] == embedded["total_input"]
     assert not port_open(int(endpoint.rsplit(":", 1)[1]))
+
+
+def test_a_profiled_swarm_writes_each_node_s_profile_and_flies_as_before(tmp_path, monkeypatch):
+    """RINGMPC_PROFILE_DIR (benchmarks/bench_swarm.py --profile): every node runs under
+    cProfile and leaves a readable profile of its main loop; the flight is the run's."""
+    import pstats
+
+    from orchestrator.swarm.launcher import PROFILE_ENV
+
+    scenario = small("dmpc-is", steps=5, sats=5, ids=(2,))
+    folder = tmp_path / "profiles"
+    folder.mkdir()
+    monkeypatch.setenv(PROFILE_ENV, str(folder))
+    result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
+    assert result["complete"] is True
+    expected = run_in_process(scenario).traces
+    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    np.testing.assert_allclose(got.eci_m, expected.eci_m, rtol=0, atol=1e-9)
+    kinds = sorted(p.name.rsplit("-", 1)[0] for p in folder.glob("*.prof"))
+    assert kinds == ["agents"] * 4 + ["orchestrator.swarm.router_node", "plant"], kinds
+    for path in folder.glob("agents-*.prof"):
+        names = {name for _, _, name in pstats.Stats(str(path)).stats}
+        assert "decide" in names and "put" in names, path
