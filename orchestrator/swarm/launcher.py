@@ -21,6 +21,7 @@ it forked are gone (each node holds the pipe it watches).
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import multiprocessing.forkserver
 import os
@@ -92,15 +93,16 @@ def _run_module(module: str, argv: list[str], env: dict[str, str], log: str) -> 
     os.environ.clear()
     os.environ.update(env)
     sys.argv = [module, *argv]
+    run = functools.partial(runpy.run_module, module, run_name="__main__", alter_sys=True)
     profile_dir = env.get(PROFILE_ENV)
     if not profile_dir:
-        runpy.run_module(module, run_name="__main__", alter_sys=True)
+        run()
         return
     import cProfile
 
     profiler = cProfile.Profile()
     try:
-        profiler.runcall(runpy.run_module, module, run_name="__main__", alter_sys=True)
+        profiler.runcall(run)
     finally:
         profiler.dump_stats(str(Path(profile_dir) / f"{module}-{os.getpid()}.prof"))
 
