@@ -27,6 +27,7 @@ from agents.qp import (
     QpSolution,
     ScaledModel,
     SparseQP,
+    scaled_model,
 )
 from messages.names import QpPath
 
@@ -41,7 +42,7 @@ class CentralController:
         of its own, its joint QP solved apart. Empty: the one ring."""
         self.neighbors = neighbors
         self.planes = tuple(tuple(int(i) for i in plane) for plane in planes)
-        self.model = m = model or ScaledModel(params)
+        self.model = m = model or scaled_model(params)
         self.predictor = PlanPredictor(params)
         chol = la.cho_factor(m.h0)
         self.k0 = -la.cho_solve(chol, m.q0_x)  # (2Np, 4): V0 = S0 @ k0.T

@@ -15,7 +15,7 @@ import numpy as np
 from agents.model import INPUT_DIM, STATE_DIM, THETA, discrete_hcw, prediction_matrices
 from agents.neighbors import Neighbors, select_neighbors, setpoint_offset
 from agents.params import MpcParams
-from agents.qp import LocalQP, QpSolution, ScaledModel
+from agents.qp import LocalQP, QpSolution, ScaledModel, scaled_model
 
 FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = "fd-mpc", "dmpc-is", "centmpc", "dmpc-coop"
 CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS, DMPC_COOP)
@@ -69,7 +69,7 @@ class LocalController:
         if kind not in (FD_MPC, DMPC_IS):
             raise ValueError(f"kind must be one of {FD_MPC}, {DMPC_IS}; got {kind!r}")
         self.kind, self.neighbors = kind, neighbors
-        model = model or ScaledModel(params)
+        model = model or scaled_model(params)
         self.qp = LocalQP(model)
         self.predictor = model.shared("predictor", lambda: PlanPredictor(params))
 

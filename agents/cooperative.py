@@ -50,7 +50,7 @@ from agents.controllers import Decision, PlanPredictor
 from agents.model import THETA
 from agents.neighbors import neighbor_offsets, select_neighbors, wrap_angle
 from agents.params import MpcParams
-from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP
+from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP, scaled_model
 from messages.names import QpPath
 
 HOLDER = "holder"
@@ -146,7 +146,7 @@ class CoopAgent:
         model: ScaledModel | None = None,
     ):
         self.sat, self.neighbors, self.settings = sat, neighbors, settings
-        self.model = m = model or ScaledModel(params)
+        self.model = m = model or scaled_model(params)
         self.predictor = m.shared("predictor", lambda: PlanPredictor(params))
         # v0 = k0 @ s0; kappa = H0^-1 g; gamma = g' H0^-1 g (read-only, shared in a process)
         self.k0, self.kappa, self.gamma = m.shared("coop", lambda: _coop_terms(m))

@@ -23,7 +23,7 @@ import zenoh
 
 from agents.node import AgentNode, claim_satellite, parse_args
 from agents.protocol import AgentConfig, AgentNodeConfig
-from agents.qp import ScaledModel
+from agents.qp import scaled_model
 from messages import keys
 from messages.blas import one_blas_thread
 from messages.config_file import read_config
@@ -67,7 +67,7 @@ class AgentHost:
 
     def __init__(self, bus: Bus, run: str, configs: list[AgentConfig], connect: str):
         self.bus, self.run = bus, run
-        model = ScaledModel(configs[0].params)  # every agent's is the same (one scenario)
+        model = scaled_model(configs[0].params)  # every agent's is the same (one scenario)
         # the first group on the host's own session, each further group on one opened here
         self.sessions = [
             zenoh.open(client_config(connect))

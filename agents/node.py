@@ -17,6 +17,7 @@ import zenoh
 from agents.controllers import DMPC_COOP, DMPC_IS
 from agents.coop_protocol import agent_protocol
 from agents.protocol import AgentConfig, AgentNodeConfig, Outgoing
+from agents.qp import scaled_model
 from messages import keys
 from messages.blas import one_blas_thread
 from messages.config_file import read_config
@@ -34,7 +35,13 @@ class AgentNode:
     def __init__(self, bus: Bus, run: str, cfg: AgentConfig, model=None):
         """``model``: the read-only QP data (agents.qp.ScaledModel) when a host shares it."""
         self.bus, self.run, self.cfg = bus, run, cfg
+        started, builds = time.perf_counter(), scaled_model.cache_info().misses
         self.protocol = agent_protocol(cfg, time.perf_counter, model)
+        # 0 when the model came built (from the warm server, or the host's): docs/ARCHITECTURE.md
+        self.setup = {
+            "model_built": scaled_model.cache_info().misses - builds,
+            "controller_setup_s": time.perf_counter() - started,
+        }
         self.life = Lifecycle(bus, run, cfg.sat, self.protocol.newest)
         self.presence = Presence()  # peers' tokens, one per process
 
@@ -89,6 +96,7 @@ class AgentNode:
     def stats(self, usage: dict | None = None) -> NodeStats:
         """``usage``: the process's CPU and memory when already read (an agent host's)."""
         counters = self.protocol.counters() | self.bus.counters(self.protocol.rejected, usage)
+        counters |= self.setup
         return NodeStats(
             step=max(self.protocol.last_step, 0), role=Role.AGENT, node=self.cfg.sat,
             counters=counters,

@@ -24,6 +24,7 @@ All scaling lives here: lengths by ``rho_scale_m``, rates by the mean motion, in
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import clarabel
@@ -101,6 +102,18 @@ class ScaledModel:
         s = x0s[:, list(IN_PLANE)] / self.scale
         s[:, S_THETA] = 0.0
         return s
+
+
+MODELS_KEPT = 8  # parameter sets a process keeps models for (a sweep's in-process runs)
+
+
+@functools.lru_cache(maxsize=MODELS_KEPT)
+def scaled_model(params: MpcParams) -> ScaledModel:
+    """The read-only QP data for ``params``, built once per process and parameter set: the
+    agents of one process share it, and a node forked from the warm server inherits the one
+    the server built for its swarm (orchestrator/swarm/warm.py). ``cache_info().misses``
+    counts the builds."""
+    return ScaledModel(params)
 
 
 class LocalQP:

@@ -75,6 +75,10 @@ def main() -> None:
                     for k in ("cpu_s", "cpu_main_thread_s", "max_rss_mb", "pss_mb")
                 },
             }
+    if "agent" in kinds:  # how each agent came by its controller (the warm server's model?)
+        agents = [u for name, u in usage.items() if name.split("-")[0] == "agent"]
+        kinds["agent"]["controller_setup_s"] = _spread(agents, "controller_setup_s")
+        kinds["agent"]["models_built"] = sum(u.get("model_built", 0) for u in agents)
     own = pss_mb("self")
     tree = sum(u["pss_mb"] or 0.0 for u in usage.values()) + own + sum(h or 0 for h in helpers)
     in_step_ms = inproc.wall_time_s / args.steps * 1e3

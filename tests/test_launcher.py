@@ -4,6 +4,8 @@ imported the heavy modules once (orchestrator/swarm/launcher.py)."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -13,9 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.swarm.launcher import ForkedProcess
+from agents.qp import scaled_model
+from orchestrator.sim.scenario import Scenario
+from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess
+from orchestrator.swarm.warm import build_swarm_model
 
 PROBE = ["-m", "tests.forked_probe"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def lines(log: Path) -> dict[str, str]:
@@ -84,3 +90,34 @@ def test_a_signal_ends_it_with_popens_negative_status(tmp_path, sig):
 def test_only_python_m_commands_can_be_forked(tmp_path):
     with pytest.raises(ValueError, match="-m"):
         ForkedProcess(["tests/forked_probe.py"], {}, tmp_path / "x.log")
+
+
+def test_the_server_builds_the_model_of_the_parameters_it_is_given():
+    params = Scenario().replace("controller", horizon=17, alpha_u=3e-3).mpc_params()
+    built = scaled_model.cache_info().misses
+    assert build_swarm_model(json.dumps(dataclasses.asdict(params))) == params
+    assert scaled_model.cache_info().misses == built + 1, "built once, as JSON brought it"
+    model = scaled_model(params)
+    assert scaled_model.cache_info().misses == built + 1, "then found, not built again"
+    assert model.params == params and model.params.horizon == 17
+    assert build_swarm_model("") is None and build_swarm_model(None) is None
+
+
+def test_a_fresh_swarm_s_agents_inherit_their_model_from_the_server(tmp_path):
+    """A new orchestrator starts the server with its swarm's controller parameters (not the
+    default's: a horizon of its own here): no forked agent builds its model."""
+    scenario = tmp_path / "short-horizon.toml"
+    scenario.write_text("[controller]\nhorizon = 20\n")
+    out = tmp_path / "run"
+    env = {k: v for k, v in os.environ.items() if k != WARM_PARAMS_ENV}
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "swarm", "--scenario", str(scenario),
+         "--sats", "6", "--deorbit", "1", "--steps", "3", "--viewer", "none", "--out", str(out)],
+        capture_output=True, text=True, timeout=180, cwd=ROOT, env=env,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    nodes = json.loads((out / "result.json").read_text())["messaging"]["nodes"]
+    agents = {name: c for name, c in nodes.items() if name.startswith("agent")}
+    assert len(agents) == 5
+    assert all(c["model_built"] == 0 for c in agents.values()), agents
+    assert all(0 < c["controller_setup_s"] < 5 for c in agents.values()), agents

@@ -20,7 +20,7 @@ from agents.central_protocol import CentralProtocol
 from agents.controllers import CENTMPC, DMPC_IS
 from agents.coop_protocol import agent_protocol
 from agents.protocol import AgentProtocol
-from agents.qp import ScaledModel
+from agents.qp import scaled_model
 from messages.blas import one_blas_thread
 from messages.links import fault_counters
 from messages.names import PATH_NAMES, Role
@@ -98,7 +98,7 @@ class LocalSwarm:
     def __init__(self, scenario: Scenario, plant: PlantProtocol):
         self.scenario, self.plant = scenario, plant
         self.params = scenario.mpc_params()
-        self.model = ScaledModel(self.params)  # read-only, shared by every agent here
+        self.model = scaled_model(self.params)  # read-only, shared by every agent here
         self.config = scenario.agent_config()
         self.agents = {i: self._agent(i, 0) for i in plant.ids}
         for sat, agent in self.agents.items():

@@ -11,6 +11,9 @@ Nothing that starts threads at import is preloaded: Rerun does (four of them), s
 imports it after its fork; the server runs BLAS on one thread from its start (``SERVER_ENV``),
 so there is no OpenBLAS pool to fork either.
 
+The server also builds the QP data of the first swarm that starts it (``warm_context(params)``,
+orchestrator/swarm/warm.py): its agents inherit the model instead of each building it.
+
 As with any multiprocessing program, a script that starts nodes must guard its entry with
 ``if __name__ == "__main__":`` (multiprocessing imports the parent's main module in each child).
 
@@ -21,7 +24,9 @@ it forked are gone (each node holds the pipe it watches).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
 import multiprocessing
 import multiprocessing.forkserver
 import os
@@ -56,15 +61,22 @@ SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 # A folder in a node's environment: the node runs under cProfile and writes its main thread's
 # profile there at exit, as <module>-<pid>.prof (benchmarks/bench_swarm.py --profile).
 PROFILE_ENV = "RINGMPC_PROFILE_DIR"
+# The controller parameters (agents.params.MpcParams as JSON) whose QP data the server builds
+# before it forks (orchestrator/swarm/warm.py): set when the server starts, read once.
+WARM_PARAMS_ENV = "RINGMPC_WARM_PARAMS"
 
 
-def warm_context() -> multiprocessing.context.BaseContext:
+def warm_context(params=None) -> multiprocessing.context.BaseContext:
     """The multiprocessing context whose processes fork from the warm server (started here,
-    with ``SERVER_ENV``, unless it runs)."""
+    with ``SERVER_ENV``, unless it runs). ``params``: the agents.params.MpcParams whose QP
+    data a server started now builds for its children (a running server keeps its own)."""
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)  # only read when the server starts: once per process
-    saved = {k: os.environ.get(k) for k in SERVER_ENV}
-    os.environ.update(SERVER_ENV)
+    env = dict(SERVER_ENV)
+    if params is not None:
+        env[WARM_PARAMS_ENV] = json.dumps(dataclasses.asdict(params))
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
     try:
         multiprocessing.forkserver.ensure_running()  # a no-op once it runs
     finally:

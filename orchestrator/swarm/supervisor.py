@@ -28,6 +28,7 @@ from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
+from orchestrator.swarm.launcher import warm_context
 from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
 from orchestrator.swarm.result import (
     messaging_section,
@@ -181,6 +182,7 @@ class Swarm:
             print(f"ringmpc swarm: {self.viewer.note}", file=sys.stderr)
         t_start = time.perf_counter()
         self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
+        warm_context(self.scenario.mpc_params())  # a server started now builds our QP data
         session = self.open_session()
         bus = Bus(session, publishers=False)  # it puts little, and may authenticate itself
         status = "failed"

@@ -4,6 +4,11 @@ freeze the heap, so that every node forked after it starts warm.
 - One step of a small ring with each controller runs the code a node runs first: scipy's
   lazily imported submodules, Clarabel's first solve, the integrator's first call. Measured in
   a forked agent: building its controller 0.15-0.23 s cold, 0.03 s after this.
+- The QP data of the swarm that started the server (``launcher.WARM_PARAMS_ENV``: its
+  controller parameters): agents.qp.scaled_model keeps it, so each agent forked after this
+  finds its model built and shares its pages with the server. Measured on the paper's
+  scenario (benchmarks/bench_swarm.py): start-up 2.3-2.8 s -> 1.8 s, an agent's PSS 15.8 ->
+  12.7 MiB (docs/ARCHITECTURE.md).
 - ``gc.freeze()`` moves everything imported so far out of the collector's reach: a child's
   collections no longer write to (and so copy) the server's pages. Measured in a forked
   agent: a full collection 0.18 s and 3300 page copies before, far less after
@@ -13,10 +18,15 @@ freeze the heap, so that every node forked after it starts warm.
 from __future__ import annotations
 
 import gc
+import json
+import os
 
-from agents.controllers import CONTROLLERS
+from agents.controllers import CONTROLLERS, DMPC_IS, LocalController
+from agents.cooperative import CoopAgent
+from agents.params import MpcParams
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
+from orchestrator.swarm.launcher import WARM_PARAMS_ENV
 
 
 def warm_up() -> None:
@@ -25,5 +35,17 @@ def warm_up() -> None:
         run_in_process(small.replace("controller", kind=kind))
 
 
+def build_swarm_model(raw: str | None) -> MpcParams | None:
+    """The model (agents.qp.scaled_model) and the data every local controller shares, for
+    the parameters in ``raw`` (JSON; None or empty: none). Returns the parameters."""
+    if not raw:
+        return None
+    params = MpcParams(**json.loads(raw))
+    LocalController(params, DMPC_IS, neighbors=2)  # FD-MPC's and DMPC-IS's data
+    CoopAgent(0, params, neighbors=2)  # dmpc-coop's
+    return params
+
+
 warm_up()
+build_swarm_model(os.environ.get(WARM_PARAMS_ENV))
 gc.freeze()
