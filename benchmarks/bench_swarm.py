@@ -3,9 +3,10 @@
 Reports, side by side: both wall times and their ratio, the swarm's start-up (launch to step
 0) and stepping time, per-step wall time against the in-process step and its phases (the
 plant's preparing, publishing, waiting on commands and integrating; the agents' decisions and
-their waits for plans), messages and bytes per step, and per process kind (agent, plant,
-viewer, router, and the orchestrator's own helpers: the fork server and its resource tracker)
-CPU seconds, peak RSS and PSS, with the tree's PSS.
+their waits for plans), messages and bytes per step (put, and delivered to the nodes), per
+process kind (agent, plant, viewer, router, and the orchestrator's own helpers: the fork server
+and its resource tracker) CPU seconds, peak RSS and PSS, with the tree's PSS, and the agents'
+controller set-up time and how many built their own model (0: all inherited the server's).
 The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
 
 ``--profile DIR``: every node runs under cProfile (its main thread; the profiler slows it, so
@@ -106,6 +107,9 @@ def main() -> None:
             "swarm_step_wall_ms": msg["step_wall_ms"],
             "swarm_step_phases_ms": msg["step_phases_ms"],
             "messages_per_step": msg["messages_per_step"],
+            # what the nodes received (the router's copies to each subscriber), per step
+            "deliveries_per_step": sum(c.get("messages_received", 0) for c in msg["nodes"].values())
+            / args.steps,
             "bytes_per_step": msg["bytes_sent"] / args.steps,
             "deadline_misses": msg["deadline_misses"],
             "processes": msg["processes"],

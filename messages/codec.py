@@ -178,13 +178,18 @@ def _cmd(b):
 
 
 def _truth(b):
-    ids = _ids(b, "ids")
+    ids, applied = _ids(b, "ids"), _ids(b, "applied_ids")
     return Truth(
         step=_int(b, "step"),
         t_s=_float(b, "t_s"),
         ids=ids,
         eci_m=_array(b, "eci_m", (len(ids), 6)),
         cyl=_array(b, "cyl", (len(ids), 6)),
+        applied_ids=applied,
+        applied_accel_rtn_m_s2=_array(b, "applied_accel_rtn_m_s2", (len(applied), 3)),
+        applied_setpoint_theta_rad=_array(b, "applied_setpoint_theta_rad", (len(applied),)),
+        applied_solve_s=_float(b, "applied_solve_s"),
+        applied_fallbacks=_int(b, "applied_fallbacks"),
     )
 
 

@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SCHEMA_VERSION = 3  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
-# 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step)
+SCHEMA_VERSION = 4  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
+# 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step);
+# 4: the truth's applied_* (what the plant applied over the step before: the viewer's commands)
 MAX_AHEAD = 100  # lockstep window: a node refuses a message further ahead of it than this
 
 
@@ -79,15 +80,27 @@ class Command:
     residual_rad: float = 0.0  # dmpc-coop: the residual the last of them saw
 
 
+def _no_rows(width: int):
+    return field(default_factory=lambda: np.zeros((0, width)) if width else np.zeros(0))
+
+
 @dataclass(frozen=True)
 class Truth:
-    """Plant -> observers: every live satellite's true state at the start of a step."""
+    """Plant -> observers: every live satellite's true state at the start of a step, and what
+    the plant applied over the step before (step - 1; nothing at step 0): the commands that
+    came in time, as their senders reported them. An observer needs no command of its own
+    (the viewer: 35 messages a step fewer on the paper's scenario, docs/ARCHITECTURE.md)."""
 
     step: int
     t_s: float
     ids: tuple[int, ...]
     eci_m: np.ndarray  # (M, 6) ECI position m, velocity m/s
     cyl: np.ndarray  # (M, 6)
+    applied_ids: tuple[int, ...] = ()  # the satellites whose command was applied
+    applied_accel_rtn_m_s2: np.ndarray = _no_rows(3)  # (len(applied_ids), 3)
+    applied_setpoint_theta_rad: np.ndarray = _no_rows(0)  # (len(applied_ids),)
+    applied_solve_s: float = 0.0  # the controllers' time (summed; CentMPC: its joint solve)
+    applied_fallbacks: int = 0  # commands that took the fallback path
 
 
 @dataclass(frozen=True)

@@ -192,7 +192,7 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
     if VIEWER in roles:
         p = _Policy(VIEWER)
         p.puts(keys.stats(run, VIEWER, 0))
-        p.subscribes(keys.truth(run), keys.command_all(run), keys.plans_every(run))
+        p.subscribes(keys.truth(run), keys.plans_every(run))  # the truth says what was applied
         _lifecycle(p, run).token(keys.alive(run, VIEWER, 0))
         out.append(p)
     if ORCHESTRATOR in roles:

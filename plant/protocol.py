@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from messages.names import Role
+from messages.names import QpPath, Role
 from messages.schemas import Command, RunControl, Sensing, Truth
 from plant.dynamics import IntegratorSettings
 from plant.events import RunEvents
@@ -104,6 +104,7 @@ class PlantProtocol:
         self.alive: set[tuple[str, int]] = set()  # (role, node) with a live token
         self.token_step: dict[int, int] = {}  # agent -> the step when its token appeared
         self.commands: dict = {}
+        self.applied: dict = {}  # the last step's applied commands, for the next truth
         self.step = 0
         self.steps_done = 0
         self.step_wall_s: list[float] = []
@@ -254,9 +255,12 @@ class PlantProtocol:
         return list(self.step_puts)
 
     def truth_message(self, cyl: np.ndarray) -> Truth:
+        """The ring's states now, and the commands applied over the step before."""
         on = self.plant.active
         ring = tuple(self.plant.active_ids)
-        return Truth(self.step, self.plant.t_s, ring, self.plant.state_eci[on], cyl[on])
+        return Truth(
+            self.step, self.plant.t_s, ring, self.plant.state_eci[on], cyl[on], **self.applied
+        )
 
     def _collect(self, now_s: float) -> list[Put]:
         """Wait for the commands of the satellites sent sensing whose agent still lives."""
@@ -282,6 +286,7 @@ class PlantProtocol:
     def _apply(self) -> None:
         k, step_time = self.step, 0.0
         central = self.spec.controller == Role.CENTRAL
+        applied = []
         for sat, col in self.col.items():
             cmd = self.commands.get(sat)
             if cmd is None:
@@ -289,9 +294,17 @@ class PlantProtocol:
                 self.missed[col] += self.plant.active[col] and self.events.controlled(sat, k)
                 continue
             self.traces.record_command(k, col, cmd)
+            applied.append(cmd)
             step_time = max(step_time, cmd.solve_s) if central else step_time + cmd.solve_s
         self.traces.step_solve_s[k] = step_time
         self.plant.advance(self.traces.accel_rtn_m_s2[k])
+        self.applied = {
+            "applied_ids": tuple(cmd.sat for cmd in applied),
+            "applied_accel_rtn_m_s2": np.array([c.accel_rtn_m_s2 for c in applied]).reshape(-1, 3),
+            "applied_setpoint_theta_rad": np.array([c.setpoint_theta_rad for c in applied]),
+            "applied_solve_s": step_time,
+            "applied_fallbacks": sum(c.qp_path == QpPath.FALLBACK for c in applied),
+        }
 
     def _finish_steps(self) -> list[Put]:
         self.step = self.spec.steps

@@ -120,6 +120,8 @@ def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_p
     assert plant_rejected >= flood.sent["cmd"]
     own = result["messaging"]["orchestrator"]["rejected"]
     assert own.get("truth", 0) == flood.sent["truth"] and own.get("stats", 0) == flood.sent["stats"]
-    viewer = nodes["viewer-0"]["rejected"]
-    assert sum(viewer.values()) >= flood.sent["truth"] + flood.sent["cmd"] + flood.sent["plan"]
+    viewer = nodes["viewer-0"]["rejected"]  # it hears truths and plans (no commands: the
+    # truth brings what was applied)
+    assert "cmd" not in viewer
+    assert sum(viewer.values()) >= flood.sent["truth"] + flood.sent["plan"]
     assert result["messaging"]["rejected"] >= 12_000 - flood.sent["truth"] - flood.sent["stats"]

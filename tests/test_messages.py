@@ -122,13 +122,18 @@ def commands(draw) -> Command:
 
 @st.composite
 def truths(draw) -> Truth:
-    ids = draw(id_lists)
+    ids, applied = draw(id_lists), draw(id_lists)
     return Truth(
         step=draw(steps),
         t_s=draw(finite_floats),
         ids=ids,
         eci_m=draw(float_arrays((len(ids), 6))),
         cyl=draw(float_arrays((len(ids), 6))),
+        applied_ids=applied,
+        applied_accel_rtn_m_s2=draw(float_arrays((len(applied), 3))),
+        applied_setpoint_theta_rad=draw(float_arrays((len(applied),))),
+        applied_solve_s=draw(finite_floats),
+        applied_fallbacks=draw(st.integers(0, 1000)),
     )
 
 
@@ -206,6 +211,11 @@ VALID = {
         ids=(0, 1, 2),
         eci_m=np.arange(18.0).reshape(3, 6) * 1e6,
         cyl=np.arange(18.0).reshape(3, 6) - 9.0,
+        applied_ids=(0, 2),
+        applied_accel_rtn_m_s2=np.array([[1e-4, -2e-4, 0.0], [0.0, 3e-4, 0.0]]),
+        applied_setpoint_theta_rad=np.array([0.5, 2.1]),
+        applied_solve_s=0.004,
+        applied_fallbacks=1,
     ),
     RunControl: RunControl(step=12, action="stop", reason="all satellites on station"),
     NodeStats: NodeStats(step=12, role="agent", node=3, counters={"sent": 10, "plans_missing": 2}),

@@ -19,22 +19,27 @@ import json, struct, sys
 import msgpack, zenoh
 
 endpoint, run = sys.argv[1], sys.argv[2]
-seen = {"truth": {}, "sense": 0, "plan": 0, "cmd": 0, "stop": None}
+seen = {"truth": {}, "applied": {}, "sense": 0, "plan": 0, "cmd": 0, "stop": None}
 
 def floats(raw):
     return list(struct.unpack("<%dd" % (len(raw) // 8), raw))
 
 def on_truth(sample):
     m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
-    assert m["v"] == 3 and m["t"] == "truth"
+    assert m["v"] == 4 and m["t"] == "truth"
     eci = floats(m["eci_m"])
     assert len(eci) == 6 * len(m["ids"]) and len(m["cyl"]) == 8 * 6 * len(m["ids"])
     rows = {sat: eci[6 * i : 6 * i + 6] for i, sat in enumerate(m["ids"])}
     seen["truth"][m["step"]] = {str(s): r[0] for s, r in rows.items()}  # x_eci_m
+    accel = floats(m["applied_accel_rtn_m_s2"])
+    assert len(m["applied_setpoint_theta_rad"]) == 8 * len(m["applied_ids"])
+    assert m["applied_solve_s"] >= 0 and m["applied_fallbacks"] >= 0
+    applied = {str(s): accel[3 * i + 1] for i, s in enumerate(m["applied_ids"])}
+    seen["applied"][m["step"]] = applied  # along-track, over the step before
 
 def on_sat(sample):
     m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
-    assert m["v"] == 3
+    assert m["v"] == 4
     if m["t"] == "sense":
         assert len(m["own"]) == 48 and len(m["neighbor_states"]) == 48 * len(m["neighbor_ids"])
         theta = floats(m["own"])[1]
@@ -118,5 +123,12 @@ def test_a_client_written_from_the_document_watches_a_live_swarm(tmp_path):
         for sat, x in rows.items():
             at = (traces["step"] == int(step)) & (traces["sat"] == int(sat))
             assert traces["x_eci_m"][at][0] == x, "decoded bit for bit"
+    assert seen["applied"]["0"] == {}, "nothing was applied before step 0"
+    for step in range(1, 13):
+        applied = seen["applied"][str(step)]
+        assert len(applied) == 5, "each survivor's command of the step before"
+        for sat, a in applied.items():
+            at = (traces["step"] == step - 1) & (traces["sat"] == int(sat))
+            assert traces["a_t_m_s2"][at][0] == a
     result = json.loads((out / "result.json").read_text())
     assert result["messaging"]["run_id"] == run

@@ -215,9 +215,10 @@ def test_an_agent_cannot_command_another_satellite(net):
         a5.put(*real)
         a3.put(*own)
 
-    assert until(lambda: {real, own} <= at_plant.got() & at_viewer.got(), puts)
+    assert until(lambda: {real, own} <= at_plant.got(), puts)
     time.sleep(SETTLE_S)
-    assert forged not in at_plant.got() | at_viewer.got()
+    assert forged not in at_plant.got()
+    assert not at_viewer.got(), "the viewer hears no commands (the truth says what was applied)"
 
 
 def test_an_agent_receives_only_its_own_sensing(net):

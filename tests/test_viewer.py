@@ -66,6 +66,16 @@ def check_against_traces(recording: Path, traces_csv: Path, steps: int) -> dict:
         np.testing.assert_allclose(pos_km, expected, rtol=0, atol=2e-3)  # float32 at 7000 km
     assert rec["/world/earth"]["static"] and rec["/world/deorbited"]["static"]
     assert rec["/stats/qp_ms"]["rows"] == steps
+    # the thrust logged per step is the one the plant applied (the swarm's viewer reads it
+    # from the next step's truth, the run's from its traces)
+    thrust = rec["/series/thrust_mm_s2"]
+    assert sorted(thrust["steps"]) == list(range(steps))
+    accel = np.column_stack([tr["a_rho_m_s2"], tr["a_t_m_s2"], tr["a_z_m_s2"]])
+    for step, row in zip(thrust["steps"], thrust["columns"]["Scalars:scalars"], strict=True):
+        expected = np.linalg.norm(accel[tr["step"] == step], axis=1) * 1e3
+        np.testing.assert_allclose(row, expected, rtol=1e-12, atol=0)
+    misses = rec["/stats/deadline_misses"]["columns"]["Scalars:scalars"]
+    assert misses == [[0.0]] * steps
     plans = rec["/world/plans"]
     assert plans["rows"] == steps, "the DMPC-IS plans, one row per step"
     strips = next(n for n in plans["columns"] if n.endswith("strips"))

@@ -16,6 +16,8 @@ import math
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from agents.central_protocol import CentralProtocol
 from agents.controllers import CENTMPC, DMPC_IS
 from agents.coop_protocol import agent_protocol
@@ -23,7 +25,7 @@ from agents.protocol import AgentProtocol
 from agents.qp import scaled_model
 from messages.blas import one_blas_thread
 from messages.links import fault_counters
-from messages.names import PATH_NAMES, Role
+from messages.names import PATH_CODES, QpPath, Role
 from orchestrator.sim.scenario import Scenario
 from plant.protocol import PlantProtocol, Put, WorldSpec
 from plant.record import Traces
@@ -74,14 +76,13 @@ def show_step(view, k: int, traces: Traces, decided: dict, plans: dict | None) -
     """Step k in the viewer, once the plant has recorded it; ``decided``: sat -> anything."""
     ring = traces.active[k]
     view.log_truth(k, traces.eci_m[k], traces.cyl[k], ring)
-    paths = [PATH_NAMES[int(code)] for code in traces.qp_path[k]]
     view.log_commands(
         k,
         traces.accel_rtn_m_s2[k],
         traces.setpoint[k],
         traces.cyl[k, :, 1],
         traces.step_solve_s[k],
-        paths,
+        int(np.sum(traces.qp_path[k] == PATH_CODES[QpPath.FALLBACK])),
         sum(sat not in decided for sat in traces.ring_ids(k)),
         ring,
     )

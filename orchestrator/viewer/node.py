@@ -1,8 +1,9 @@
 """Viewer node: the one swarm process that imports Rerun (it costs ~80 MB a process).
 
-It subscribes to the truth, the commands and (DMPC-IS) the plans on the inter-satellite
-links, and logs them with :class:`orchestrator.viewer.ring_view.RingLogger`. A step's commands are
-logged when the next truth arrives, so a command that never came counts as a deadline miss.
+It subscribes to the truth and (DMPC-IS) the plans on the inter-satellite links, and logs them
+with :class:`orchestrator.viewer.ring_view.RingLogger`. A step's commands are logged when the
+next truth arrives with them (the plant's truth carries what it applied over the step before),
+so a command that never came in time counts as a deadline miss.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from messages.blas import one_blas_thread
 from messages.config_file import read_config
 from messages.names import Role
 from messages.node_args import node_parser
-from messages.schemas import Command, NeighborPlan, NodeStats, Truth
+from messages.schemas import NeighborPlan, NodeStats, Truth
 from messages.signals import StopFlag
 from messages.transport import MAX_AHEAD, Bus, Lifecycle, client_config
 from orchestrator.viewer.observer import ViewerNodeConfig
@@ -29,7 +30,6 @@ class ViewerNode:
         self.bus, self.run, self.view, self.central = bus, run, view, central
         self.steps = steps  # the last truth (step == steps) has no commands
         self.truth: Truth | None = None  # the latest step's truth, awaiting its commands
-        self.commands: dict[int, Command] = {}
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # step -> sender -> states
         self.plans_logged = -1  # plans of steps up to this one are in the recording
         self.life = Lifecycle(bus, run, step_now=self.current_step)
@@ -37,14 +37,14 @@ class ViewerNode:
 
     def declare(self, plans: bool) -> None:
         self.bus.subscribe(keys.truth(self.run), "truth")
-        self.bus.subscribe(keys.command_all(self.run), "cmd")
         if plans:
             self.bus.subscribe(keys.plans_every(self.run), "plan")
         self.life.declare()
         self.bus.declare_token(keys.alive(self.run, Role.VIEWER, 0))
 
-    def flush_step(self) -> None:
-        """Log the pending step's commands (missing ones as zero thrust)."""
+    def flush_step(self, applied: Truth | None = None) -> None:
+        """Log the pending step's commands as the next truth, ``applied``, says the plant
+        applied them (missing ones as zero thrust; None: the run ended before it came)."""
         truth = self.truth
         if truth is None or truth.step >= self.steps:
             return
@@ -52,22 +52,25 @@ class ViewerNode:
         # next truth. A step's plans are logged once all are in, or one step late at most.
         for step in sorted(s for s in self.plans if s < truth.step):
             self.log_plans(step)
+        if applied is None or applied.step != truth.step + 1:
+            return
         ids, on = self.view.ids, self.ring_mask(truth)
         m = len(ids)
         accel, setpoint = np.zeros((m, 3)), np.full(m, np.nan)
-        times, paths = [], []
-        for col, sat in enumerate(ids):
-            cmd = self.commands.get(sat)
-            if cmd is not None and on[col]:
-                accel[col], setpoint[col] = cmd.accel_rtn_m_s2, cmd.setpoint_theta_rad
-                times.append(cmd.solve_s)
-                paths.append(cmd.qp_path)
-        missing = int(on.sum()) - len(paths)
-        # CentMPC's commands all carry the one joint solve time; local ones add up.
-        solve_s = max(times, default=0.0) if self.central else sum(times)
+        col = {sat: c for c, sat in enumerate(ids)}
+        rows = [col[sat] for sat in applied.applied_ids]
+        accel[rows], setpoint[rows] = (
+            applied.applied_accel_rtn_m_s2,
+            applied.applied_setpoint_theta_rad,
+        )
+        logged = on[rows].sum() if rows else 0
+        missing = int(on.sum()) - int(logged)
+        self.counts["commands"] += len(rows)
         _eci, cyl = self.full_rows(truth)
-        self.view.log_commands(truth.step, accel, setpoint, cyl[:, 1], solve_s, paths, missing, on)
-        self.commands = {}
+        self.view.log_commands(
+            truth.step, accel, setpoint, cyl[:, 1], applied.applied_solve_s,
+            applied.applied_fallbacks, missing, on,
+        )  # fmt: skip
 
     def fits(self, truth: Truth) -> bool:
         """Lockstep: a later step (or the same again), of known satellites."""
@@ -101,20 +104,11 @@ class ViewerNode:
             if msg is not None and not self.fits(msg):
                 self.bus.rejected["truth"] = self.bus.rejected.get("truth", 0) + 1
             elif msg is not None and (self.truth is None or msg.step > self.truth.step):
-                self.flush_step()
+                self.flush_step(msg)
                 self.truth = msg
                 eci, cyl = self.full_rows(msg)
                 self.view.log_truth(msg.step, eci, cyl, self.ring_mask(msg))
                 self.counts["truths"] += 1
-        elif tag == "cmd":
-            msg = self.bus.decode(data, Command, "cmd")
-            if msg is None:
-                return
-            if keys.sat_of(key) != msg.sat or msg.step > self.current_step():
-                self.bus.rejected["cmd"] = self.bus.rejected.get("cmd", 0) + 1
-            elif self.truth is not None and msg.step == self.truth.step:
-                self.commands[msg.sat] = msg
-                self.counts["commands"] += 1
         elif tag == "plan":
             msg = self.bus.decode(data, NeighborPlan, "plan")
             if msg is None:

@@ -22,7 +22,6 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from messages.names import QpPath
 from plant.frames import cylindrical_to_eci
 from plant.orbit import ReferenceOrbit
 from plant.shell import Shell, rows_by_plane
@@ -169,9 +168,10 @@ class RingLogger:
         rec.log("series/angle_error_equal_deg", rr.Scalars(self._spacing_error_deg(cyl[:, 1], on)))
 
     def log_commands(
-        self, step: int, accel, setpoint, theta, solve_s, paths, missing: int, active=None
+        self, step: int, accel, setpoint, theta, solve_s, fallbacks: int, missing: int, active=None
     ) -> None:
-        """The step's commands, (M, 3), setpoints and own angles (M,), in ``ids`` order."""
+        """The step's commands, (M, 3), setpoints and own angles (M,), in ``ids`` order; the
+        controllers' time (s), the commands on the fallback path and the missing ones."""
         self._time(step)
         rec, on = self.rec, self._ring(active)
         error = np.angle(np.exp(1j * (np.asarray(theta) - np.asarray(setpoint))))
@@ -183,7 +183,7 @@ class RingLogger:
         )
         rec.log("ring/setpoints", rr.Points2D(marks[on], colors=self.colors[on], radii=[0.8]))
         rec.log("stats/qp_ms", rr.Scalars(solve_s * 1e3))
-        rec.log("stats/fallbacks", rr.Scalars(sum(p == QpPath.FALLBACK for p in paths)))
+        rec.log("stats/fallbacks", rr.Scalars(fallbacks))
         rec.log("stats/deadline_misses", rr.Scalars(missing))
 
     def log_plans(self, step: int, plans: dict[int, np.ndarray]) -> None:
