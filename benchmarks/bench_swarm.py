@@ -50,6 +50,10 @@ def main() -> None:
     ap.add_argument("--viewer", default="save", help="none | save (the default of ringmpc swarm)")
     ap.add_argument("--iterations", type=int, default=10, help="dmpc-coop: exchanges per step")
     ap.add_argument("--profile", type=Path, metavar="DIR", help="profile every node into DIR")
+    ap.add_argument(
+        "--agents-per-process", type=int, default=1, metavar="K",
+        help="agents hosted per process (1, the default: every spacecraft its own process)",
+    )  # fmt: skip
     args = ap.parse_args()
     if args.profile is not None:
         args.profile.mkdir(parents=True, exist_ok=True)
@@ -61,13 +65,15 @@ def main() -> None:
     )
     inproc = run_in_process(scenario)
     with tempfile.TemporaryDirectory() as tmp:
-        result = run_swarm(scenario, Path(tmp) / "swarm", SwarmOptions(viewer=args.viewer))
+        options = SwarmOptions(viewer=args.viewer, agents_per_process=args.agents_per_process)
+        result = run_swarm(scenario, Path(tmp) / "swarm", options)
         helpers = [pss_mb(pid) for pid in _children_of(os.getpid())]  # the fork server, ...
     msg = result["messaging"]
     usage = msg["nodes"] | msg["routers"]
+    processes = _per_process(usage)
     kinds = {}
     for kind in ("agent", "central", "plant", "viewer", "router"):
-        rows = [u for name, u in usage.items() if name.split("-")[0] == kind]
+        rows = [u for name, u in processes.items() if name.split("-")[0] == kind]
         if rows:
             kinds[kind] = {
                 "processes": len(rows),
@@ -81,7 +87,7 @@ def main() -> None:
         kinds["agent"]["controller_setup_s"] = _spread(agents, "controller_setup_s")
         kinds["agent"]["models_built"] = sum(u.get("model_built", 0) for u in agents)
     own = pss_mb("self")
-    tree = sum(u["pss_mb"] or 0.0 for u in usage.values()) + own + sum(h or 0 for h in helpers)
+    tree = sum(u["pss_mb"] or 0.0 for u in processes.values()) + own + sum(h or 0 for h in helpers)
     in_step_ms = inproc.wall_time_s / args.steps * 1e3
     same = np.isclose(result["position_error_km"]["mean"], _pe(inproc), rtol=1e-9)
     measured = {
@@ -98,6 +104,7 @@ def main() -> None:
             "controller": args.controller,
             "iterations": args.iterations if args.controller == "dmpc-coop" else None,
             "viewer": args.viewer,
+            "agents_per_process": args.agents_per_process,
             "satellites": len(inproc.traces.ids),
             "steps": args.steps,
             "in_process_wall_s": inproc.wall_time_s,
@@ -157,6 +164,17 @@ def _children_of(pid: int) -> list[int]:
         if entry.isdigit() and int(stat[1]) == pid:
             found.append(int(entry))
     return found
+
+
+def _per_process(usage: dict) -> dict:
+    """One row per process: the agents an agent host runs all report its usage (one pid)."""
+    out, seen = {}, set()
+    for name, u in usage.items():
+        pid = u.get("pid")
+        if pid is None or pid not in seen:
+            out[name] = u
+            seen.add(pid)
+    return out
 
 
 def _spread(rows, key) -> dict | None:

@@ -256,10 +256,12 @@ class Bus:
 
 
 def process_usage() -> dict:
-    """This process's CPU seconds (all threads, and the calling one's: a node's main loop,
-    the rest being Zenoh's threads), peak RSS and PSS (MiB)."""
+    """This process's id, CPU seconds (all threads, and the calling one's: a node's main
+    loop, the rest being Zenoh's threads), peak RSS and PSS (MiB). An agent host's agents all
+    report their process's: the pid tells them apart from separate processes."""
     usage = resource.getrusage(resource.RUSAGE_SELF)
     return {
+        "pid": os.getpid(),
         "cpu_s": usage.ru_utime + usage.ru_stime,
         "cpu_main_thread_s": time.thread_time(),
         "max_rss_mb": usage.ru_maxrss / 1024.0,  # Linux reports KiB
