@@ -276,18 +276,20 @@ def next_event(bus: Bus, timeout_s: float):
     """The next (tag, key, data) or None after timeout_s. Token reports come filtered
     through ``bus.liveness``: an appearance once, a loss once it is certain."""
     until = time.monotonic() + max(timeout_s, 0.0)
+    liveness = bus.liveness
     while True:
         now = time.monotonic()
-        if not bus._ready:
-            bus._ready = [(tag, key, False) for tag, key in bus.liveness.poll(now)]
+        # a loss to confirm only when one is pending (a lockstep node asks ~6 times a step)
+        if not bus._ready and (liveness.pending or liveness.unconfirmed):
+            bus._ready = [(tag, key, False) for tag, key in liveness.poll(now)]
         if bus._ready:
             return bus._ready.pop(0)
         try:
-            # wake up in time to confirm a pending token loss
-            wait = (
-                min(until - now, bus.liveness.grace_s / 2) if bus.liveness.pending else until - now
-            )
-            event = bus.events.get(timeout=max(wait, 0.0))
+            if timeout_s <= 0.0:  # draining: no timed wait
+                event = bus.events.get_nowait()
+            else:  # wake up in time to confirm a pending token loss
+                wait = min(until - now, liveness.grace_s / 2) if liveness.pending else until - now
+                event = bus.events.get(timeout=max(wait, 0.0))
         except queue.Empty:
             if time.monotonic() >= until:
                 return None
