@@ -111,6 +111,7 @@ def main() -> None:
             "swarm_wall_s": msg["swarm_wall_time_s"],
             "swarm_stepping_s": msg["stepping_s"],
             "in_process_step_ms": in_step_ms,
+            "swarm_startup_phases_s": msg["startup_phases_s"],
             "swarm_step_wall_ms": msg["step_wall_ms"],
             "swarm_step_phases_ms": msg["step_phases_ms"],
             "messages_per_step": msg["messages_per_step"],

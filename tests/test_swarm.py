@@ -157,6 +157,11 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         msg = result["messaging"]
         assert msg["deadline_misses"] == 0 and msg["rejected"] == 0
         assert msg["router_processes"] == 1
+        # start-up from the launch: the fork server and the router, then the nodes
+        phases = msg["startup_phases_s"]
+        assert phases["server_and_router"] > 0 and phases["nodes"] > 0, phases
+        assert msg["startup_s"] == pytest.approx(sum(phases.values()), rel=1e-9)
+        assert msg["startup_s"] < msg["swarm_wall_time_s"]
         assert msg["nodes_reported"] == msg["processes"] - 1, "every node but the router"
         agents = [v for k, v in msg["nodes"].items() if k.startswith("agent")]
         if kind == "fd-mpc":  # no inter-satellite links: only sensing, commands, truth

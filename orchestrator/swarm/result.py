@@ -43,7 +43,7 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         total["plan_timeouts"] += counters.get("plan_timeouts", 0)
     steps = max(meta["steps_completed"], 1)
     walls = np.asarray(meta["step_wall_s"] or [0.0]) * 1e3
-    started, first_truth = swarm.started_s, swarm.first_truth_s
+    launched, started, first_truth = swarm.launched_s, swarm.started_s, swarm.first_truth_s
     return {
         "run_id": swarm.run_id,
         "endpoint": swarm.endpoint,
@@ -63,7 +63,13 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         "step_wall_ms": quantiles(walls),
         "step_phases_ms": step_phases(meta, per_node, traces),
         "swarm_wall_time_s": wall_s,
-        "startup_s": (first_truth - started) if first_truth else None,
+        # from the launch to step 0: the fork server's start (its imports and warm-up), the
+        # router and our session, then the nodes (forked, connected, ready)
+        "startup_s": (first_truth - launched) if first_truth else None,
+        "startup_phases_s": {
+            "server_and_router": started - launched,
+            "nodes": (first_truth - started) if first_truth else None,
+        },
         "stepping_s": float(np.sum(meta["step_wall_s"])),
         "nodes": per_node,
         "routers": {c.name: c.usage for c in swarm.children if c.router and c.usage},

@@ -59,7 +59,8 @@ class Swarm:
         )
         self.endpoint = ""
         self.secured: SecuredRun | None = None
-        self.started_s: float | None = None  # perf_counter at launch
+        self.launched_s: float | None = None  # perf_counter at the start of execute()
+        self.started_s: float | None = None  # perf_counter when the nodes start (router up)
         self.own_counters: dict = {}  # the orchestrator's own bus (rejected truths, stats)
         self.viewer_failure: str | None = None  # the viewer is an observer: noted, not fatal
 
@@ -180,7 +181,7 @@ class Swarm:
         self.nodes.viewer = prepare(self.options.viewer, self.out_dir)
         if self.viewer.note:
             print(f"ringmpc swarm: {self.viewer.note}", file=sys.stderr)
-        t_start = time.perf_counter()
+        t_start = self.launched_s = time.perf_counter()
         self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
         warm_context(self.scenario.mpc_params())  # a server started now builds our QP data
         session = self.open_session()
