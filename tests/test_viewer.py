@@ -5,12 +5,15 @@ from __future__ import annotations
 import os
 from collections import defaultdict
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from messages.schemas import Truth
 from orchestrator.sim.results import read_traces
+from orchestrator.viewer.node import ViewerNode
 from tests.cli_main import ringmpc_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,3 +179,13 @@ def test_a_shell_recording_draws_every_plane_and_each_plan_in_its_own_plane(tmp_
         truth = np.column_stack([tr["x_eci_m"], tr["y_eci_m"], tr["z_eci_m"]])[rows] / 1e3
         first = np.array([s[0] for s in strips_k])
         assert np.max(np.linalg.norm(first - truth, axis=1)) < 1.0, step  # km
+
+
+def test_the_viewer_refuses_a_truth_whose_applied_commands_name_an_unknown_satellite():
+    """A truth is checked whole: its applied ids too (a bad one would index no row)."""
+    node = ViewerNode(None, "r1", SimpleNamespace(ids=[0, 1, 2]), steps=10)
+    rows = np.zeros((2, 6))
+    applied = {"applied_accel_rtn_m_s2": np.zeros((1, 3)), "applied_setpoint_theta_rad": np.ones(1)}
+    assert node.fits(Truth(1, 355.0, (0, 1), rows, rows, applied_ids=(1,), **applied))
+    assert not node.fits(Truth(1, 355.0, (0, 1), rows, rows, applied_ids=(7,), **applied))
+    assert not node.fits(Truth(1, 355.0, (0, 9), rows, rows, applied_ids=(1,), **applied))

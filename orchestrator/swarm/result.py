@@ -67,7 +67,7 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         # router and our session, then the nodes (forked, connected, ready)
         "startup_s": (first_truth - launched) if first_truth else None,
         "startup_phases_s": {
-            "server_and_router": started - launched,
+            "server_and_router": (started - launched) if started is not None else None,
             "nodes": (first_truth - started) if first_truth else None,
         },
         "stepping_s": float(np.sum(meta["step_wall_s"])),

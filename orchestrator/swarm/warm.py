@@ -7,8 +7,8 @@ freeze the heap, so that every node forked after it starts warm.
 - The QP data of the swarm that started the server (``launcher.WARM_PARAMS_ENV``: its
   controller parameters): agents.qp.scaled_model keeps it, so each agent forked after this
   finds its model built and shares its pages with the server. Measured on the paper's
-  scenario (benchmarks/bench_swarm.py): start-up 2.3-2.8 s -> 1.8 s, an agent's PSS 15.8 ->
-  12.7 MiB (docs/ARCHITECTURE.md).
+  scenario (benchmarks/bench_swarm.py): the nodes' part of the start-up 2.2-2.8 s -> 1.8-2.1 s,
+  an agent's PSS 15.8 -> 12.7 MiB (docs/ARCHITECTURE.md).
 - ``gc.freeze()`` moves everything imported so far out of the collector's reach: a child's
   collections no longer write to (and so copy) the server's pages. Measured in a forked
   agent: a full collection 0.18 s and 3300 page copies before, far less after

@@ -26,8 +26,8 @@ from plant.shell import Shell
 
 
 class ViewerNode:
-    def __init__(self, bus: Bus, run: str, view: RingLogger, central: bool, steps: int):
-        self.bus, self.run, self.view, self.central = bus, run, view, central
+    def __init__(self, bus: Bus, run: str, view: RingLogger, steps: int):
+        self.bus, self.run, self.view = bus, run, view
         self.steps = steps  # the last truth (step == steps) has no commands
         self.truth: Truth | None = None  # the latest step's truth, awaiting its commands
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # step -> sender -> states
@@ -76,7 +76,10 @@ class ViewerNode:
         """Lockstep: a later step (or the same again), of known satellites."""
         last = -1 if self.truth is None else self.truth.step
         ahead = truth.step - last
-        return 0 <= ahead <= MAX_AHEAD and set(truth.ids) <= set(self.view.ids)
+        known = set(self.view.ids)
+        return (
+            0 <= ahead <= MAX_AHEAD and set(truth.ids) <= known and set(truth.applied_ids) <= known
+        )
 
     def current_step(self) -> int:
         return -1 if self.truth is None else self.truth.step
@@ -148,8 +151,7 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
     with zenoh.open(client_config(connect)) as session:
         bus = Bus(session)
         try:
-            central = world.controller == Role.CENTRAL
-            node = ViewerNode(bus, run, view, central, world.steps)
+            node = ViewerNode(bus, run, view, world.steps)
             node.declare(config.plans)
             node.serve(stop)
             node.flush_step()
