@@ -18,7 +18,7 @@ import pytest
 from agents.qp import scaled_model
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess
-from orchestrator.swarm.warm import build_swarm_model
+from orchestrator.swarm.warm import build_swarm_model, handed_over
 
 PROBE = ["-m", "tests.forked_probe"]
 ROOT = Path(__file__).resolve().parents[1]
@@ -116,8 +116,53 @@ def test_a_fresh_swarm_s_agents_inherit_their_model_from_the_server(tmp_path):
         capture_output=True, text=True, timeout=180, cwd=ROOT, env=env,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    nodes = json.loads((out / "result.json").read_text())["messaging"]["nodes"]
-    agents = {name: c for name, c in nodes.items() if name.startswith("agent")}
+    messaging = json.loads((out / "result.json").read_text())["messaging"]
+    agents = {name: c for name, c in messaging["nodes"].items() if name.startswith("agent")}
     assert len(agents) == 5
+    # `ringmpc swarm` started the server before its own imports and handed it the parameters
     assert all(c["model_built"] == 0 for c in agents.values()), agents
     assert all(0 < c["controller_setup_s"] < 5 for c in agents.values()), agents
+    assert messaging["startup_from_command_s"] > messaging["startup_s"] > 0
+
+
+def test_the_handed_over_parameters_are_read_once_written_and_not_waited_for_forever(tmp_path):
+    path = tmp_path / "params.json"
+    me = os.getpid()
+    assert handed_over(None, me) is None and handed_over("", me) is None
+    assert handed_over(str(path), me, wait_s=0.05) is None, "nothing written: it stops waiting"
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    assert handed_over(str(path), int(gone.stdout), wait_s=60) is None, "nor for a dead command"
+    path.write_text('{"horizon": 20}')
+    assert handed_over(str(path), me, wait_s=0.05) == '{"horizon": 20}'
+
+
+def _early_servers() -> set[int]:
+    """Processes whose environment names a hand-over file (servers started early)."""
+    found = set()
+    for proc in Path("/proc").iterdir():
+        try:
+            if (
+                proc.name.isdigit()
+                and b"RINGMPC_WARM_PARAMS_FILE=" in (proc / "environ").read_bytes()
+            ):
+                found.add(int(proc.name))
+        except OSError:
+            pass
+    return found
+
+
+def test_a_swarm_command_refused_for_bad_input_leaves_no_server_behind(tmp_path):
+    before = _early_servers()
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "swarm", "--sats", "-3",
+         "--out", str(tmp_path / "x")],
+        capture_output=True, text=True, timeout=120, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "--sats" in proc.stderr
+    until = time.monotonic() + 30
+    while _early_servers() - before and time.monotonic() < until:
+        time.sleep(0.1)
+    assert not _early_servers() - before, "the server started early stopped by itself"
+    assert not (tmp_path / "x").exists()

@@ -326,6 +326,7 @@ def cmd_swarm(args) -> int:
     try:
         with step_progress(scenario.run.steps, "swarm") as tick:
             swarm = Swarm(scenario, out_dir, options, run_id=args.run)
+            swarm.commanded_s = args.started_s
             result = run_swarm(scenario, out_dir, options, progress=tick, swarm=swarm)
     except SwarmInterrupted as exc:
         print(f"ringmpc swarm: {exc} before the first step; nothing to write", file=sys.stderr)
@@ -412,9 +413,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, started_s: float | None = None) -> int:
+    """``started_s``: perf_counter when the command started (orchestrator/cli/entry.py), for
+    the swarm's start-up from the command; None: not known."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.started_s = started_s
     try:
         return args.func(args)
     except ScenarioError as exc:

@@ -12,7 +12,9 @@ imports it after its fork; the server runs BLAS on one thread from its start (``
 so there is no OpenBLAS pool to fork either.
 
 The server also builds the QP data of the first swarm that starts it (``warm_context(params)``,
-orchestrator/swarm/warm.py): its agents inherit the model instead of each building it.
+orchestrator/swarm/warm.py): its agents inherit the model instead of each building it. `ringmpc
+swarm` starts the server before its own imports (``start_server_early``, from
+orchestrator/cli/entry.py) and hands it the parameters once it knows them.
 
 As with any multiprocessing program, a script that starts nodes must guard its entry with
 ``if __name__ == "__main__":`` (multiprocessing imports the parent's main module in each child).
@@ -24,6 +26,7 @@ it forked are gone (each node holds the pipe it watches).
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import functools
 import json
@@ -31,8 +34,10 @@ import multiprocessing
 import multiprocessing.forkserver
 import os
 import runpy
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 from setproctitle import setproctitle
@@ -64,17 +69,54 @@ PROFILE_ENV = "RINGMPC_PROFILE_DIR"
 # The controller parameters (agents.params.MpcParams as JSON) whose QP data the server builds
 # before it forks (orchestrator/swarm/warm.py): set when the server starts, read once.
 WARM_PARAMS_ENV = "RINGMPC_WARM_PARAMS"
+# A server started early (start_server_early, before the command's own imports) is handed the
+# parameters in this file instead, which it waits for after its own imports.
+WARM_PARAMS_FILE_ENV = "RINGMPC_WARM_PARAMS_FILE"
+WARM_COMMAND_ENV = "RINGMPC_WARM_COMMAND_PID"  # the command it waits for, while it lives
+_handover: Path | None = None  # the file a server started early waits for, until written
 
 
 def warm_context(params=None) -> multiprocessing.context.BaseContext:
     """The multiprocessing context whose processes fork from the warm server (started here,
     with ``SERVER_ENV``, unless it runs). ``params``: the agents.params.MpcParams whose QP
-    data a server started now builds for its children (a running server keeps its own)."""
+    data a server started now, or started early and waiting, builds for its children (a
+    server that runs and waits for nothing keeps its own)."""
+    if params is not None:
+        hand_over(params)
+    return _context({} if params is None else {WARM_PARAMS_ENV: _as_json(params)})
+
+
+def start_server_early() -> None:
+    """Start the warm server now, before this process imports numpy and the rest: the
+    server's imports (about 1 s) run beside ours. It then waits for the swarm's parameters
+    (:func:`hand_over`; a command that ends first hands over none, at its exit)."""
+    global _handover
+    folder = Path(tempfile.mkdtemp(prefix="ringmpc-warm-"))
+    _handover = folder / "params.json"
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    atexit.register(hand_over, None)  # runs first: the server stops waiting
+    _context({WARM_PARAMS_FILE_ENV: str(_handover), WARM_COMMAND_ENV: str(os.getpid())})
+
+
+def hand_over(params) -> None:
+    """Give a server started early, once, the parameters it waits for (None: none)."""
+    global _handover
+    if _handover is None:
+        return
+    path, _handover = _handover, None
+    part = path.with_suffix(".part")
+    part.write_text("" if params is None else _as_json(params))
+    part.replace(path)  # whole or not at all
+
+
+def _as_json(params) -> str:
+    return json.dumps(dataclasses.asdict(params))
+
+
+def _context(extra_env: dict[str, str]) -> multiprocessing.context.BaseContext:
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(PRELOAD)  # only read when the server starts: once per process
-    env = dict(SERVER_ENV)
-    if params is not None:
-        env[WARM_PARAMS_ENV] = json.dumps(dataclasses.asdict(params))
+    env = SERVER_ENV | extra_env
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     try:

@@ -59,6 +59,7 @@ class Swarm:
         )
         self.endpoint = ""
         self.secured: SecuredRun | None = None
+        self.commanded_s: float | None = None  # perf_counter at the command's start, if known
         self.launched_s: float | None = None  # perf_counter at the start of execute()
         self.started_s: float | None = None  # perf_counter when the nodes start (router up)
         self.own_counters: dict = {}  # the orchestrator's own bus (rejected truths, stats)

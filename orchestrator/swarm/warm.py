@@ -9,6 +9,9 @@ freeze the heap, so that every node forked after it starts warm.
   finds its model built and shares its pages with the server. Measured on the paper's
   scenario (benchmarks/bench_swarm.py): the nodes' part of the start-up 2.2-2.8 s -> 1.8-2.1 s,
   an agent's PSS 15.8 -> 12.7 MiB (docs/ARCHITECTURE.md).
+- A server started early (``launcher.start_server_early``) is handed those parameters in a file
+  (``launcher.WARM_PARAMS_FILE_ENV``) once the command knows them: it waits for it here, after
+  its own imports, while the command that started it lives.
 - ``gc.freeze()`` moves everything imported so far out of the collector's reach: a child's
   collections no longer write to (and so copy) the server's pages. Measured in a forked
   agent: a full collection 0.18 s and 3300 page copies before, far less after
@@ -20,13 +23,17 @@ from __future__ import annotations
 import gc
 import json
 import os
+import time
+from pathlib import Path
 
 from agents.controllers import CONTROLLERS, DMPC_IS, LocalController
 from agents.cooperative import CoopAgent
 from agents.params import MpcParams
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
-from orchestrator.swarm.launcher import WARM_PARAMS_ENV
+from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
+
+HANDOVER_WAIT_S = 120.0  # at most, for the parameters of a command that still runs
 
 
 def warm_up() -> None:
@@ -46,6 +53,33 @@ def build_swarm_model(raw: str | None) -> MpcParams | None:
     return params
 
 
+def handed_over(path: str | None, command_pid: int, wait_s: float = HANDOVER_WAIT_S):
+    """The text the command that started this server writes to ``path`` (launcher.hand_over),
+    once it is there; None without a path, or when the command is gone or took too long."""
+    if not path:
+        return None
+    until = time.monotonic() + wait_s
+    while _alive(command_pid) and time.monotonic() < until:
+        try:
+            return Path(path).read_text()
+        except FileNotFoundError:
+            time.sleep(0.005)
+    return None
+
+
+def _alive(pid: int) -> bool:
+    """Running, not a zombie: a command that exited stays one until its caller reaps it, and a
+    caller reading the command's output (which this server holds too) waits for us first."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
 warm_up()
-build_swarm_model(os.environ.get(WARM_PARAMS_ENV))
+build_swarm_model(
+    os.environ.get(WARM_PARAMS_ENV)
+    or handed_over(os.environ.get(WARM_PARAMS_FILE_ENV), int(os.environ.get(WARM_COMMAND_ENV, 0)))
+)
 gc.freeze()

@@ -1,0 +1,23 @@
+"""`ringmpc`: the entry point. For `ringmpc swarm` it first starts the warm server
+(orchestrator/swarm/launcher.py, ``start_server_early``), so that the server's imports run
+beside the command's own, then runs the command line (orchestrator/cli/main.py). Nothing heavy
+is imported before that: the server's start is what this module is for."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+STARTED_S = time.perf_counter()  # the command's start (the interpreter's: some 30 ms earlier)
+NO_SWARM = {"-h", "--help", "--dry-run"}  # a swarm command that starts no swarm
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
+    if args[:1] == ["swarm"] and not NO_SWARM & set(args):
+        from orchestrator.swarm.launcher import start_server_early
+
+        start_server_early()
+    from orchestrator.cli.main import main as run_command
+
+    return run_command(args, started_s=STARTED_S)
