@@ -325,8 +325,7 @@ def cmd_swarm(args) -> int:
         return dry_run("swarm", scenario, out_dir)
     try:
         with step_progress(scenario.run.steps, "swarm") as tick:
-            swarm = Swarm(scenario, out_dir, options, run_id=args.run)
-            swarm.commanded_s = args.started_s
+            swarm = Swarm(scenario, out_dir, options, run_id=args.run, commanded_s=args.started_s)
             result = run_swarm(scenario, out_dir, options, progress=tick, swarm=swarm)
     except SwarmInterrupted as exc:
         print(f"ringmpc swarm: {exc} before the first step; nothing to write", file=sys.stderr)

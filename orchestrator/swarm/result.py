@@ -68,7 +68,9 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         "startup_s": (first_truth - launched) if first_truth else None,
         # `ringmpc swarm`: from the command's start (its imports and checks come first)
         "startup_from_command_s": (
-            (first_truth - swarm.commanded_s) if first_truth and swarm.commanded_s else None
+            (first_truth - swarm.commanded_s)
+            if first_truth and swarm.commanded_s is not None
+            else None
         ),
         "startup_phases_s": {
             "server_and_router": (started - launched) if started is not None else None,

@@ -45,7 +45,11 @@ STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by
 
 
 class Swarm:
-    def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id=None):
+    def __init__(
+        self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id=None,
+        commanded_s: float | None = None,
+    ):  # fmt: skip
+        """``commanded_s``: perf_counter at the command's start, if known (`ringmpc swarm`)."""
         conflict = swarm_conflict(scenario, options)
         if conflict:
             raise ValueError(conflict)
@@ -59,7 +63,7 @@ class Swarm:
         )
         self.endpoint = ""
         self.secured: SecuredRun | None = None
-        self.commanded_s: float | None = None  # perf_counter at the command's start, if known
+        self.commanded_s = commanded_s
         self.launched_s: float | None = None  # perf_counter at the start of execute()
         self.started_s: float | None = None  # perf_counter when the nodes start (router up)
         self.own_counters: dict = {}  # the orchestrator's own bus (rejected truths, stats)
