@@ -3,6 +3,8 @@ agents.central_protocol.CentralProtocol. Every sensed state in, every command ou
 
 from __future__ import annotations
 
+import argparse
+import functools
 import time
 from dataclasses import dataclass
 
@@ -12,7 +14,7 @@ from agents.central_protocol import CentralProtocol
 from agents.params import MpcParams
 from agents.protocol import Outgoing
 from messages import keys
-from messages.blas import one_blas_thread
+from messages.blas import keep_one_blas_thread
 from messages.config_file import read_config
 from messages.names import Role
 from messages.node_args import node_parser
@@ -68,11 +70,16 @@ class CentralNodeConfig:
     planes: tuple = ()  # a Walker shell's satellite ids by plane; (): one ring
 
 
-def main(argv=None) -> int:
+@functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)
+def parser() -> argparse.ArgumentParser:
     ap = node_parser("python -m agents --central", __doc__)
     ap.add_argument("--central", action="store_true", required=True)
-    args = ap.parse_args(argv)
-    one_blas_thread()
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    keep_one_blas_thread()
     return run_central(read_config(args.config, CentralNodeConfig), args.run, args.connect)
 
 

@@ -25,7 +25,7 @@ from agents.node import AgentNode, claim_satellite, parse_args
 from agents.protocol import AgentConfig, AgentNodeConfig
 from agents.qp import scaled_model
 from messages import keys
-from messages.blas import one_blas_thread
+from messages.blas import keep_one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
@@ -164,7 +164,7 @@ class AgentHost:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    one_blas_thread()
+    keep_one_blas_thread()
     config = read_config(args.config, AgentNodeConfig)
     return run_host(config, args.run, args.connect, args.sats, args.from_step or 0)
 

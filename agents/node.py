@@ -9,6 +9,7 @@ The node knows its own id and its controller's parameters, never the number of s
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
 
@@ -19,7 +20,7 @@ from agents.coop_protocol import agent_protocol
 from agents.protocol import AgentConfig, AgentNodeConfig, Outgoing
 from agents.qp import scaled_model
 from messages import keys
-from messages.blas import one_blas_thread
+from messages.blas import keep_one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
@@ -103,7 +104,8 @@ class AgentNode:
         )  # fmt: skip
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+@functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py), for every agent
+def parser() -> argparse.ArgumentParser:
     ap = node_parser("python -m agents", __doc__)
     who = ap.add_mutually_exclusive_group()
     who.add_argument("--sat", type=int, help="this spacecraft's id (default: claim one)")
@@ -116,12 +118,16 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="the first step this agent will be asked about (a restart; default: 0, or the "
         "plant's step when claiming)",
     )  # fmt: skip
-    return ap.parse_args(argv)
+    return ap
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    return parser().parse_args(argv)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    one_blas_thread()
+    keep_one_blas_thread()
     config = read_config(args.config, AgentNodeConfig)
     if args.sats is not None:  # python -m agents hands --sats to agents.host_node
         print("agent: --sats is served by agents.host_node (python -m agents)", file=sys.stderr)

@@ -9,6 +9,7 @@ file is one ConfigError naming the file and the field, never a traceback.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import typing
 from pathlib import Path
@@ -33,7 +34,7 @@ def from_jsonable(cls, data, where: str):
         return cls.from_json(data)
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a table of {cls.__name__} fields")
-    hints = typing.get_type_hints(cls)
+    hints = field_types(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -55,6 +56,21 @@ def from_jsonable(cls, data, where: str):
         return cls(**values)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+@functools.cache
+def field_types(cls) -> dict:
+    """``cls``'s field types, resolved once per process image (typing.get_type_hints costs a
+    node about 1 ms per class; a fork server resolves them for its children: resolve_types)."""
+    return typing.get_type_hints(cls)
+
+
+def resolve_types(cls) -> None:
+    """Resolve the field types of ``cls`` and of every dataclass nested in it, now."""
+    if hasattr(cls, "from_json") or not dataclasses.is_dataclass(cls):
+        return
+    for kind in field_types(cls).values():
+        resolve_types(kind)
 
 
 def write_config(path: Path, config) -> Path:

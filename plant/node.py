@@ -7,6 +7,8 @@ a satellite. At the end (or on SIGTERM) it writes the traces and publishes "stop
 
 from __future__ import annotations
 
+import argparse
+import functools
 import threading
 import time
 from dataclasses import dataclass
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 import zenoh
 
 from messages import keys
-from messages.blas import one_blas_thread
+from messages.blas import keep_one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
@@ -140,9 +142,14 @@ class PlantNodeConfig:
     ready_s: float = 120.0  # wait for every controller at the start (and a restarting agent)
 
 
+@functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)
+def parser() -> argparse.ArgumentParser:
+    return node_parser("python -m plant", __doc__)
+
+
 def main(argv=None) -> int:
-    args = node_parser("python -m plant", __doc__).parse_args(argv)
-    one_blas_thread()
+    args = parser().parse_args(argv)
+    keep_one_blas_thread()
     return run_plant(read_config(args.config, PlantNodeConfig), args.run, args.connect)
 
 

@@ -1,7 +1,7 @@
 """`python -m tests.forked_probe MODE [ARG]`: a node stand-in for tests/test_launcher.py.
 
 Prints what a forked node sees (argv, environment, process group, stdin, whether numpy was
-already imported), then: ``exit N`` exits with status N, ``wait`` sleeps until a signal."""
+already imported, what the server did for every node: orchestrator/swarm/warm.py), then: ``exit N`` exits with status N, ``wait`` sleeps until a signal."""
 
 import os
 import sys
@@ -11,6 +11,11 @@ print("argv", sys.argv[1:])
 print("probe-env", os.environ.get("PROBE", "<unset>"))
 print("own-session", os.getsid(0) == os.getpid())
 print("stdin", os.path.realpath(f"/proc/self/fd/{sys.stdin.fileno()}"))
+print("warm-blas", getattr(sys.modules.get("messages.blas"), "_kept", None))
+agent_node = sys.modules.get("agents.node")
+print("warm-parser", agent_node is not None and agent_node.parser.cache_info().currsize == 1)
+config_file = sys.modules.get("messages.config_file")
+print("warm-types", config_file is not None and config_file.field_types.cache_info().currsize)
 print("preloaded-numpy", "numpy" in sys.modules, flush=True)
 print("to-stderr", file=sys.stderr, flush=True)
 if sys.argv[1] == "exit":

@@ -30,3 +30,19 @@ def test_the_run_is_the_same_whatever_blas_threads_the_caller_runs():
             assert blas_threads() == {threads}, "the caller's setting is back after the run"
     np.testing.assert_array_equal(runs[0].eci_m, runs[1].eci_m)
     np.testing.assert_array_equal(runs[0].accel_rtn_m_s2, runs[1].accel_rtn_m_s2)
+
+
+def test_keep_one_blas_thread_keeps_the_limit_and_is_done_once_per_process_image():
+    import messages.blas as blas
+
+    with threadpool_limits(limits=2, user_api="blas"):  # the limit is back after this test
+        saved = blas._kept
+        try:
+            blas._kept = False
+            blas.keep_one_blas_thread()
+            assert blas_threads() == {1} and blas._kept
+            threadpool_limits(limits=2, user_api="blas")
+            blas.keep_one_blas_thread()  # done already in this image: nothing scanned again
+            assert blas_threads() == {2}
+        finally:
+            blas._kept = saved

@@ -50,6 +50,16 @@ def test_a_forked_node_gets_its_argv_env_log_session_and_exit_status(tmp_path):
     assert seen["preloaded-numpy"] == "True", "the server imported numpy; the child did not"
 
 
+def test_a_forked_node_finds_its_first_steps_done_by_the_server(tmp_path):
+    """BLAS limited, the agent's parser built, the configs' field types resolved: warm_nodes."""
+    log = tmp_path / "probe.log"
+    assert ForkedProcess([*PROBE, "exit", "0"], {}, log).wait(30) == 0
+    seen = lines(log)
+    assert seen["warm-blas"] == "True" and seen["warm-parser"] == "True", seen
+    # AgentNodeConfig, its MpcParams and AgentSettings..., the plant's, the central node's
+    assert int(seen["warm-types"]) >= 6, seen
+
+
 def test_a_forked_node_has_the_environment_it_is_given_and_not_ours(tmp_path, monkeypatch):
     monkeypatch.setenv("PROBE", "the orchestrator's")
     log = tmp_path / "probe.log"

@@ -986,3 +986,17 @@ def test_check_run_rejects_everything_outside_the_pattern(run):
     else:
         with pytest.raises(ValueError):
             keys.check_run(run)
+
+
+def test_a_config_s_field_types_nested_too_are_resolved_once_and_reused():
+    from agents.protocol import AgentNodeConfig
+    from messages.config_file import field_types, from_jsonable, resolve_types, to_jsonable
+    from orchestrator.sim.scenario import Scenario
+
+    field_types.cache_clear()
+    resolve_types(AgentNodeConfig)
+    resolved = field_types.cache_info().currsize
+    assert resolved >= 2, "AgentNodeConfig and the MpcParams inside it"
+    config = AgentNodeConfig(kind="dmpc-is", neighbors=2, params=Scenario().mpc_params())
+    assert from_jsonable(AgentNodeConfig, to_jsonable(config), "agent.json") == config
+    assert field_types.cache_info().currsize == resolved, "read back with no type resolved again"

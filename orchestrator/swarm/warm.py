@@ -12,6 +12,10 @@ freeze the heap, so that every node forked after it starts warm.
 - A server started early (``launcher.start_server_early``) is handed those parameters in a file
   (``launcher.WARM_PARAMS_FILE_ENV``) once the command knows them: it waits for it here, after
   its own imports, while the command that started it lives.
+- What every node does first after its fork: its argument parser built (with the regular
+  expressions argparse compiles), BLAS limited to one thread, its configuration's field types
+  resolved. Measured under the profiler (bench_swarm.py --profile): 10-15 ms of an agent's
+  30-36 ms of CPU at its start (docs/ARCHITECTURE.md).
 - ``gc.freeze()`` moves everything imported so far out of the collector's reach: a child's
   collections no longer write to (and so copy) the server's pages. Measured in a forked
   agent: a full collection 0.18 s and 3300 page copies before, far less after
@@ -26,12 +30,19 @@ import os
 import time
 from pathlib import Path
 
+from agents import central_node
+from agents import node as agent_node
 from agents.controllers import CONTROLLERS, DMPC_IS, LocalController
 from agents.cooperative import CoopAgent
 from agents.params import MpcParams
+from agents.protocol import AgentNodeConfig
+from messages.blas import keep_one_blas_thread
+from messages.config_file import resolve_types
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
+from orchestrator.viewer.observer import ViewerNodeConfig
+from plant import node as plant_node
 
 HANDOVER_WAIT_S = 120.0  # at most, for the parameters of a command that still runs
 
@@ -40,6 +51,18 @@ def warm_up() -> None:
     small = Scenario().replace("ring", satellites=6, deorbit=1).replace("run", steps=1)
     for kind in CONTROLLERS:
         run_in_process(small.replace("controller", kind=kind))
+
+
+def warm_nodes() -> None:
+    """A node's first steps (agents/node.py main and the like), once, for all of them."""
+    keep_one_blas_thread()
+    argv = ["--run", "warm", "--connect", "tcp/127.0.0.1:7447", "--config", "warm.json"]
+    agent_node.parser().parse_args([*argv, "--sat", "0"])
+    central_node.parser().parse_args([*argv, "--central"])
+    plant_node.parser().parse_args(argv)
+    for config in (AgentNodeConfig, central_node.CentralNodeConfig, plant_node.PlantNodeConfig,
+                   ViewerNodeConfig):  # fmt: skip
+        resolve_types(config)
 
 
 def build_swarm_model(raw: str | None) -> MpcParams | None:
@@ -78,6 +101,7 @@ def _alive(pid: int) -> bool:
 
 
 warm_up()
+warm_nodes()
 build_swarm_model(
     os.environ.get(WARM_PARAMS_ENV)
     or handed_over(os.environ.get(WARM_PARAMS_FILE_ENV), int(os.environ.get(WARM_COMMAND_ENV, 0)))
