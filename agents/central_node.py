@@ -6,11 +6,11 @@ from __future__ import annotations
 import argparse
 import functools
 import time
-from dataclasses import dataclass
 
 import zenoh
 
 from agents.central_protocol import CentralProtocol
+from agents.configs import CentralNodeConfig
 from agents.params import MpcParams
 from agents.protocol import Outgoing
 from messages import keys
@@ -61,13 +61,6 @@ class CentralNode:
         counters = self.protocol.counts | self.bus.counters(self.protocol.rejected)
         step = max(self.protocol.last_step, 0)
         return NodeStats(step=step, role=Role.CENTRAL, node=0, counters=counters)
-
-
-@dataclass(frozen=True)
-class CentralNodeConfig:
-    params: MpcParams
-    neighbors: int
-    planes: tuple = ()  # a Walker shell's satellite ids by plane; (): one ring
 
 
 @functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)

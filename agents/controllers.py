@@ -12,15 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.kinds import DMPC_IS, FD_MPC
 from agents.model import INPUT_DIM, STATE_DIM, THETA, discrete_hcw, prediction_matrices
 from agents.neighbors import Neighbors, select_neighbors, setpoint_offset
 from agents.params import MpcParams
 from agents.qp import LocalQP, QpSolution, ScaledModel, scaled_model
-
-FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = "fd-mpc", "dmpc-is", "centmpc", "dmpc-coop"
-CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS, DMPC_COOP)
-PAPER_CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS)  # the paper's experiments (a sweep's default)
-LOCAL_CONTROLLERS = (FD_MPC, DMPC_IS, DMPC_COOP)  # one agent process per satellite
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.controllers import DMPC_COOP
 from agents.cooperative import CoopAgent, RoundValues
+from agents.kinds import DMPC_COOP
 from agents.protocol import AgentProtocol, Outgoing, command_for
 from agents.qp import ScaledModel
 from messages.schemas import MAX_AHEAD, CoopRound

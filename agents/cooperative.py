@@ -47,34 +47,12 @@ import scipy.linalg as la
 
 from agents.active_set import BoundSetShortcut
 from agents.controllers import Decision, PlanPredictor
+from agents.kinds import HOLDER
 from agents.model import THETA
 from agents.neighbors import neighbor_offsets, select_neighbors, wrap_angle
-from agents.params import MpcParams
+from agents.params import CoopSettings, MpcParams
 from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP, scaled_model
 from messages.names import QpPath
-
-HOLDER = "holder"
-# How the two ends of an edge stay one: "holder", the end that holds the copy is the truth
-# and the copy's owner adopts its edge from each message it gets (no drift after a lost
-# round); "each-end", both ends update alone from what they got (the textbook form, which
-# drifts apart under loss: docs/COOPERATIVE.md)
-COOP_EDGES = (HOLDER, "each-end")
-
-
-@dataclass(frozen=True)
-class CoopSettings:
-    """The distributed solver's settings (validated in the scenario)."""
-
-    iterations: int = 10  # exchanges per step at most
-    tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
-    rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
-    relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
-    edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)
-    # warm start: the fraction of each consensus value's predicted drift over a step that a
-    # step starts with (0: off), and the weight of the newest step's change in that
-    # prediction (an exponential filter: it keeps the ADMM's own oscillations out of it)
-    drift: float = 0.0
-    drift_filter: float = 0.1
 
 
 class RoundValues(NamedTuple):

@@ -21,8 +21,8 @@ import time
 
 import zenoh
 
+from agents.configs import AgentConfig, AgentNodeConfig
 from agents.node import AgentNode, claim_satellite, parse_args
-from agents.protocol import AgentConfig, AgentNodeConfig
 from agents.qp import scaled_model
 from messages import keys
 from messages.blas import keep_one_blas_thread

@@ -15,9 +15,10 @@ import time
 
 import zenoh
 
-from agents.controllers import DMPC_COOP, DMPC_IS
+from agents.configs import AgentConfig, AgentNodeConfig
 from agents.coop_protocol import agent_protocol
-from agents.protocol import AgentConfig, AgentNodeConfig, Outgoing
+from agents.kinds import DMPC_COOP, DMPC_IS
+from agents.protocol import Outgoing
 from agents.qp import scaled_model
 from messages import keys
 from messages.blas import keep_one_blas_thread

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from agents.kinds import HOLDER
+
 
 @dataclass(frozen=True)
 class MpcParams:
@@ -48,3 +50,20 @@ class MpcParams:
         for name in ("alpha_u", "alpha_theta", "alpha_rho", "alpha_end"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class CoopSettings:
+    """dmpc-coop's distributed solver's settings (agents/cooperative.py; validated in the
+    scenario)."""
+
+    iterations: int = 10  # exchanges per step at most
+    tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
+    rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
+    relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
+    edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)
+    # warm start: the fraction of each consensus value's predicted drift over a step that a
+    # step starts with (0: off), and the weight of the newest step's change in that
+    # prediction (an exponential filter: it keeps the ADMM's own oscillations out of it)
+    drift: float = 0.0
+    drift_filter: float = 0.1

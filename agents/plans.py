@@ -24,11 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.kinds import STALE_PLANS, TREND_STEPS
 from agents.model import THETA
 from agents.neighbors import wrap_angle
-
-STALE_PLANS = ("hold", "extrapolate")
-TREND_STEPS = 2  # default: the terminal trend is measured over at least this many steps
 
 
 def shift_plan(states: np.ndarray, by: int) -> np.ndarray:

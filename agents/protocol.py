@@ -19,59 +19,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.controllers import DMPC_IS, FD_MPC, LocalController
-from agents.cooperative import CoopSettings
+from agents.configs import AgentConfig
+from agents.controllers import LocalController
+from agents.kinds import DMPC_IS, FD_MPC
 from agents.model import THETA
 from agents.neighbors import select_neighbors
-from agents.params import MpcParams
-from agents.plans import TREND_STEPS, PlanMemory
+from agents.plans import PlanMemory
 from agents.qp import ScaledModel
-from messages.links import NO_FAULTS, LinkFaults, count_plan_fallbacks, fault_counters
+from messages.links import count_plan_fallbacks, fault_counters
 from messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
 
 RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
-
-
-@dataclass(frozen=True)
-class AgentConfig:
-    sat: int
-    kind: str
-    neighbors: int
-    params: MpcParams
-    plan_wait_s: float = 10.0  # how long to wait for a neighbor's plan before doing without
-    from_step: int = 0  # the first step this process may be asked about (a restart: later)
-    faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
-    max_plan_age: int = 3  # see agents.plans.PlanMemory
-    stale_plans: str = "hold"  # how a shifted plan's tail is filled (agents.plans)
-    extrapolate_steps: int = 0  # stale_plans "extrapolate": steps moved on at most (0: all)
-    trend_steps: int = TREND_STEPS  # stale_plans "extrapolate": the trend's baseline (steps)
-    coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
-
-
-@dataclass(frozen=True)
-class AgentNodeConfig:
-    """What an agent process is told, but which satellite it flies (given or claimed):
-    nothing here says how many satellites there are."""
-
-    kind: str
-    neighbors: int
-    params: MpcParams
-    plan_wait_s: float = 10.0
-    faults: LinkFaults = NO_FAULTS
-    max_plan_age: int = 3
-    stale_plans: str = "hold"
-    extrapolate_steps: int = 0
-    trend_steps: int = TREND_STEPS
-    coop: CoopSettings = CoopSettings()
-
-    def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
-        return AgentConfig(
-            sat=sat, kind=self.kind, neighbors=self.neighbors, params=self.params,
-            plan_wait_s=self.plan_wait_s, from_step=from_step, faults=self.faults,
-            max_plan_age=self.max_plan_age, stale_plans=self.stale_plans,
-            extrapolate_steps=self.extrapolate_steps, trend_steps=self.trend_steps,
-            coop=self.coop,
-        )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -3,20 +3,10 @@ plus any perturbing accelerations (plant/forces.py) added to the right-hand side
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.integrate import solve_ivp
 
-
-@dataclass(frozen=True)
-class IntegratorSettings:
-    """scipy solve_ivp settings; the defaults keep a one-orbit coast closed to well under 1 m."""
-
-    method: str = "DOP853"
-    rtol: float = 1e-10
-    atol: float = 1e-6  # m and m/s alike
-
+from plant.spec import IntegratorSettings
 
 DEFAULT_INTEGRATOR = IntegratorSettings()
 

@@ -11,7 +11,6 @@ import argparse
 import functools
 import threading
 import time
-from dataclasses import dataclass
 
 import zenoh
 
@@ -24,7 +23,8 @@ from messages.node_args import node_parser
 from messages.schemas import Command, NodeStats, RunControl
 from messages.signals import StopFlag
 from messages.transport import Bus, client_config, next_event
-from plant.protocol import PlantProtocol, Put, WorldSpec
+from plant.protocol import PlantProtocol, Put
+from plant.spec import PlantNodeConfig, WorldSpec
 from plant.trace_file import save_traces
 
 POLL_S = 0.1
@@ -132,14 +132,6 @@ class PlantNode:
         counters = meta["counters"] | {"deadline_misses": int(protocol.missed.sum())}
         stats = NodeStats(done, Role.PLANT, 0, counters)
         self.bus.put(keys.stats(self.run, Role.PLANT, 0), stats, once=True)
-
-
-@dataclass(frozen=True)
-class PlantNodeConfig:
-    world: WorldSpec
-    traces: str  # where to write the traces (.npz)
-    deadline_s: float = 30.0  # wait for a step's commands
-    ready_s: float = 120.0  # wait for every controller at the start (and a restarting agent)
 
 
 @functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)

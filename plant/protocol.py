@@ -16,69 +16,51 @@ times); no decision depends on it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from messages.names import QpPath, Role
 from messages.schemas import Command, RunControl, Sensing, Truth
-from plant.dynamics import IntegratorSettings
 from plant.events import RunEvents
 from plant.orbit import ReferenceOrbit
 from plant.record import Traces
 from plant.shell import Shell
+from plant.spec import IntegratorSettings, WorldSpec
 from plant.world import Plant, ring_plant
 
 ASK_AGAIN_S = 1.0  # no new command for this long: send the step again (lost to a router
 # restart, say); nodes that answered resend their answers, receivers keep one per step
 
 
-@dataclass(frozen=True)
-class WorldSpec:
-    """What the plant needs: the orbit, the ring, the clock."""
+def build_plant(spec: WorldSpec) -> Plant:
+    """The plant a WorldSpec describes."""
+    ref = ReferenceOrbit(**spec.orbit)
+    return ring_plant(
+        ref,
+        spec.dt_s,
+        spec.satellites,
+        spec.survivors,
+        IntegratorSettings(**spec.integrator),
+        perturbations(spec, ref.mu_m3_s2),
+        Shell(**spec.shell) if spec.shell else None,
+    )
 
-    orbit: dict  # ReferenceOrbit fields
-    dt_s: float
-    satellites: int
-    survivors: list[int]
-    steps: int
-    per_side: int  # satellites sensed on each side
-    integrator: dict  # IntegratorSettings fields
-    controller: str  # the role that answers: Role.CENTRAL (CentMPC) or Role.AGENT (one each)
-    observers: tuple[str, ...] = ()  # roles that should be listening before step 0 ("viewer")
-    # once the controllers are ready, how long step 0 waits for the observers: an observer is
-    # never the critical path, so one that failed to start cannot hold the run
-    observer_grace_s: float = 10.0
-    events: dict = field(default_factory=dict)  # plant.events.RunEvents as JSON
-    forces: dict = field(default_factory=dict)  # {"model": ForceModel, "craft": Spacecraft}
-    shell: dict = field(default_factory=dict)  # plant.shell.Shell fields; {}: one ring
 
-    def plant(self) -> Plant:
-        ref = ReferenceOrbit(**self.orbit)
-        return ring_plant(
-            ref,
-            self.dt_s,
-            self.satellites,
-            self.survivors,
-            IntegratorSettings(**self.integrator),
-            self.perturbations(ref.mu_m3_s2),
-            Shell(**self.shell) if self.shell else None,
-        )
+def perturbations(spec: WorldSpec, mu_m3_s2: float):
+    if not spec.forces:
+        return None
+    # brahe is imported only here, by a plant that has forces beyond two-body
+    from plant.forces import ForceModel, Perturbations, Spacecraft
 
-    def perturbations(self, mu_m3_s2: float):
-        if not self.forces:
-            return None
-        # brahe is imported only here, by a plant that has forces beyond two-body
-        from plant.forces import ForceModel, Perturbations, Spacecraft
+    model = spec.forces["model"]
+    model = ForceModel(**(model | {"forces": tuple(model["forces"])}))
+    craft = Spacecraft(**{k: tuple(v) for k, v in spec.forces["craft"].items()})
+    if model.backend == "brahe":
+        from plant.forces_library import LibraryPerturbations
 
-        model = self.forces["model"]
-        model = ForceModel(**(model | {"forces": tuple(model["forces"])}))
-        craft = Spacecraft(**{k: tuple(v) for k, v in self.forces["craft"].items()})
-        if model.backend == "brahe":
-            from plant.forces_library import LibraryPerturbations
-
-            return LibraryPerturbations(model, craft, mu_m3_s2)
-        return Perturbations(model, craft, mu_m3_s2)
+        return LibraryPerturbations(model, craft, mu_m3_s2)
+    return Perturbations(model, craft, mu_m3_s2)
 
 
 @dataclass(frozen=True)
@@ -96,7 +78,7 @@ class PlantProtocol:
         self, spec: WorldSpec, deadline_s: float, ready_s: float, timer: Callable[[], float]
     ):
         self.spec, self.deadline_s, self.ready_s, self.timer = spec, deadline_s, ready_s, timer
-        self.plant = spec.plant()
+        self.plant = build_plant(spec)
         self.ids = list(self.plant.ids)
         self.col = {sat: c for c, sat in enumerate(self.ids)}
         self.traces = Traces(self.ids, spec.steps)

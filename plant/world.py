@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.dynamics import DEFAULT_INTEGRATOR, IntegratorSettings, propagate
+from plant.dynamics import DEFAULT_INTEGRATOR, propagate
 from plant.frames import cylindrical_to_eci, eci_to_cylindrical
 from plant.orbit import ReferenceOrbit
 from plant.sensing import sensed_sets
 from plant.shell import PlaneRows, Shell, rows_by_plane
+from plant.spec import IntegratorSettings
 
 
 def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:

@@ -1,7 +1,8 @@
 """`python -m tests.forked_probe MODE [ARG]`: a node stand-in for tests/test_launcher.py.
 
 Prints what a forked node sees (argv, environment, process group, stdin, whether numpy was
-already imported, what the server did for every node: orchestrator/swarm/warm.py), then: ``exit N`` exits with status N, ``wait`` sleeps until a signal."""
+already imported, what the server did for every node: orchestrator/swarm/warm.py), then:
+``exit N`` exits with status N, ``wait`` sleeps until a signal."""
 
 import os
 import sys

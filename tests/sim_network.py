@@ -14,13 +14,14 @@ import itertools
 import random
 
 from agents.central_protocol import CentralProtocol
-from agents.controllers import CENTMPC
+from agents.kinds import CENTMPC
 from agents.protocol import AgentProtocol
 from messages import keys
 from messages.liveness import Presence
-from orchestrator.sim.runner import world_spec
 from orchestrator.sim.scenario import Scenario
-from plant.protocol import PlantProtocol, WorldSpec
+from orchestrator.sim.world import world_spec
+from plant.protocol import PlantProtocol
+from plant.spec import WorldSpec
 
 TICK_S = 0.1
 PLANT, CENTRAL, ORCHESTRATOR = "plant", "central", "orchestrator"

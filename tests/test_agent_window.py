@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import zenoh
 
+from agents.configs import AgentConfig
 from agents.node import AgentNode
-from agents.protocol import AgentConfig, AgentProtocol
+from agents.protocol import AgentProtocol
 from messages import codec
 from messages.schemas import NeighborPlan, RunControl, Sensing
 from messages.transport import MAX_AHEAD, Bus, client_config, free_loopback_port, router_config

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from agents.central import CentralController
-from agents.cooperative import CoopAgent, CoopSettings, numpy_sum, solve_together
+from agents.cooperative import CoopAgent, numpy_sum, solve_together
+from agents.params import CoopSettings
 from messages.names import PATH_CODES, QpPath
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario

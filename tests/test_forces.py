@@ -13,7 +13,7 @@ import pytest
 from orchestrator.sim.runner import make_plant, run_in_process
 from orchestrator.sim.scenario import Scenario, ScenarioError, scenario_from_dict
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-from plant.dynamics import IntegratorSettings, propagate
+from plant.dynamics import propagate
 from plant.forces import (
     ForceModel,
     Perturbations,
@@ -23,6 +23,7 @@ from plant.forces import (
     zonal_chief_rates,
 )  # fmt: skip
 from plant.forces_library import LibraryPerturbations
+from plant.spec import IntegratorSettings
 from plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_bad_input import assert_refused

@@ -4,7 +4,6 @@ imported the heavy modules once (orchestrator/swarm/launcher.py)."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -17,8 +16,8 @@ import pytest
 
 from agents.qp import scaled_model
 from orchestrator.sim.scenario import Scenario
-from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess
-from orchestrator.swarm.warm import build_swarm_model, handed_over
+from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess, _as_json
+from orchestrator.swarm.warm import build_swarm_model, handed_over, swarm_of
 
 PROBE = ["-m", "tests.forked_probe"]
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,15 +101,19 @@ def test_only_python_m_commands_can_be_forked(tmp_path):
         ForkedProcess(["tests/forked_probe.py"], {}, tmp_path / "x.log")
 
 
-def test_the_server_builds_the_model_of_the_parameters_it_is_given():
+def test_the_server_builds_the_model_of_the_swarm_it_is_given():
     params = Scenario().replace("controller", horizon=17, alpha_u=3e-3).mpc_params()
     built = scaled_model.cache_info().misses
-    assert build_swarm_model(json.dumps(dataclasses.asdict(params))) == params
+    sent, kind = swarm_of(_as_json(params, "fd-mpc"))
+    assert (sent, kind) == (params, "fd-mpc"), "the launcher's JSON brings both back equal"
+    build_swarm_model(sent)
     assert scaled_model.cache_info().misses == built + 1, "built once, as JSON brought it"
     model = scaled_model(params)
     assert scaled_model.cache_info().misses == built + 1, "then found, not built again"
     assert model.params == params and model.params.horizon == 17
-    assert build_swarm_model("") is None and build_swarm_model(None) is None
+    assert swarm_of("") == (None, None) and swarm_of(None) == (None, None)
+    build_swarm_model(None)
+    assert scaled_model.cache_info().misses == built + 1
 
 
 def test_a_fresh_swarm_s_agents_inherit_their_model_from_the_server(tmp_path):
@@ -176,3 +179,31 @@ def test_a_swarm_command_refused_for_bad_input_leaves_no_server_behind(tmp_path)
         time.sleep(0.1)
     assert not _early_servers() - before, "the server started early stopped by itself"
     assert not (tmp_path / "x").exists()
+
+
+LAUNCH_PATH = """
+import sys
+from pathlib import Path
+from orchestrator.cli.main import build_parser, scenario_from_args
+from orchestrator.swarm.supervisor import Swarm, SwarmOptions
+import orchestrator.cli.progress, orchestrator.viewer.node  # the viewer's modules, exec'ed cold
+args = build_parser().parse_args(["swarm", "--controller", sys.argv[1]])
+swarm = Swarm(scenario_from_args(args), Path(sys.argv[2]), SwarmOptions())
+swarm.nodes.write_configs()
+print(sorted({name.split(".")[0] for name in sys.modules} & {"scipy", "clarabel", "matplotlib"}))
+"""
+
+
+@pytest.mark.parametrize("controller", ["centmpc", "dmpc-is", "dmpc-coop"])
+def test_the_command_reaches_the_launch_and_the_viewer_starts_without_loading_a_solver(
+    tmp_path, controller
+):
+    """`ringmpc swarm` parses, validates and writes every node's config with numpy alone, so
+    its launch does not wait for scipy and Clarabel (the server loads them meanwhile); the
+    viewer, exec'ed at the launch, neither (docs/ARCHITECTURE.md, "Start-up")."""
+    proc = subprocess.run(
+        [sys.executable, "-c", LAUNCH_PATH, controller, str(tmp_path)],
+        capture_output=True, text=True, timeout=120, cwd=ROOT, check=True,
+    )  # fmt: skip
+    assert proc.stdout.strip() == "[]", proc.stdout
+    assert len(list(tmp_path.rglob("*.json"))) >= 2, "the plant's and the controllers' configs"

@@ -989,7 +989,7 @@ def test_check_run_rejects_everything_outside_the_pattern(run):
 
 
 def test_a_config_s_field_types_nested_too_are_resolved_once_and_reused():
-    from agents.protocol import AgentNodeConfig
+    from agents.configs import AgentNodeConfig
     from messages.config_file import field_types, from_jsonable, resolve_types, to_jsonable
     from orchestrator.sim.scenario import Scenario
 

@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from agents.model import discrete_hcw
-from plant.dynamics import IntegratorSettings, propagate
+from plant.dynamics import propagate
 from plant.frames import cylindrical_to_eci, eci_to_cylindrical
 from plant.orbit import ReferenceOrbit
 from plant.sensing import sensed_sets
+from plant.spec import IntegratorSettings
 from plant.world import Plant, ring_initial_state
 
 REF = ReferenceOrbit()

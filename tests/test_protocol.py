@@ -10,7 +10,8 @@ import random
 import numpy as np
 import pytest
 
-from agents.protocol import RESEND_EVERY_S, AgentConfig, AgentProtocol
+from agents.configs import AgentConfig
+from agents.protocol import RESEND_EVERY_S, AgentProtocol
 from messages.links import LinkFaults
 from messages.schemas import NeighborPlan, Sensing
 from orchestrator.sim.runner import make_plant, run_in_process

@@ -75,9 +75,15 @@ def test_a_killed_orchestrator_leaves_no_process_port_or_secret(tmp_path, when):
     orch = start_swarm(tmp_path / "run", "--secure", "--viewer", "save")
     marker = f"--run r{orch.pid}-"
     try:
-        # start-up: as soon as the router is up (the nodes are still importing)
+        # start-up: as soon as the router is up (the viewer, started first, is still importing)
         wanted = 1 if when == "start-up" else 9
-        assert wait_until(lambda: len(processes_with(marker)) >= wanted, 60)
+        assert wait_until(
+            lambda: (
+                len(processes_with(marker)) >= wanted
+                and secure_dir(processes_with(marker)) is not None
+            ),
+            60,
+        )
         children = processes_with(marker)
         port, secrets = router_port(children), secure_dir(children)
         assert secrets is not None and secrets.is_dir()

@@ -22,8 +22,9 @@ from agents.params import MpcParams
 from messages import keys
 from messages.schemas import Truth
 from messages.transport import Bus, client_config, free_loopback_port, next_event, router_config
-from orchestrator.sim.runner import run_in_process, world_spec
+from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
+from orchestrator.sim.world import world_spec
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 

@@ -6,9 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from agents.controllers import CONTROLLERS
-from agents.cooperative import COOP_EDGES
-from agents.plans import STALE_PLANS
+from agents.kinds import CONTROLLERS, COOP_EDGES, STALE_PLANS
 from messages.links import LOSS_MODELS
 from messages.names import Exit, ViewerMode
 from messages.node_args import run_id
@@ -292,7 +290,6 @@ def cmd_view(args) -> int:
 
 def cmd_swarm(args) -> int:
     from orchestrator.cli.progress import step_progress
-    from orchestrator.sim.results import human_summary
     from orchestrator.swarm.nodes import swarm_conflict
     from orchestrator.swarm.supervisor import (
         Swarm,
@@ -333,6 +330,8 @@ def cmd_swarm(args) -> int:
     except SwarmError as exc:
         print(f"ringmpc swarm: error: {exc}", file=sys.stderr)
         return Exit.FAILED
+    from orchestrator.sim.results import human_summary  # loaded by run_swarm, after the run
+
     msg = result["messaging"]
     print(human_summary(result))
     print(

@@ -164,7 +164,7 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
 
 def sweep_params_from_args(args):
     """SweepParams from the flags; raises ScenarioError for a bad --scenario file."""
-    from agents.controllers import PAPER_CONTROLLERS
+    from agents.kinds import PAPER_CONTROLLERS
     from orchestrator.experiments.sweep import SweepParams
     from orchestrator.sim.scenario import Scenario, load_scenario
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.plans import TREND_STEPS
+from agents.kinds import TREND_STEPS
 from messages.links import LOSS_MODELS, gilbert_elliott_rates
 from orchestrator.experiments.executors import executor_for
 from orchestrator.experiments.sweep import (

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents.controllers import CONTROLLERS, DMPC_COOP, PAPER_CONTROLLERS
+from agents.kinds import CONTROLLERS, DMPC_COOP, PAPER_CONTROLLERS
 from agents.neighbors import wrap_angle
 from orchestrator.experiments.paper_tables import PAPER, TABLE_METRICS
 from orchestrator.experiments.sweep import (

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.controllers import CONTROLLERS, PAPER_CONTROLLERS
+from agents.kinds import CONTROLLERS, PAPER_CONTROLLERS
 from orchestrator.experiments.executors import RUNS_DIR, executor_for, run_dir
 from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok, scenario_from_dict
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.controllers import DMPC_COOP
+from agents.kinds import DMPC_COOP
 from messages.names import PATH_CODES, PATH_NAMES, QpPath
 from orchestrator.sim.metrics import (
     input_totals,

@@ -11,7 +11,6 @@ before its restart step.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -19,57 +18,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.central_protocol import CentralProtocol
-from agents.controllers import CENTMPC, DMPC_IS
 from agents.coop_protocol import agent_protocol
+from agents.kinds import CENTMPC, DMPC_IS
 from agents.protocol import AgentProtocol
 from agents.qp import scaled_model
 from messages.blas import one_blas_thread
 from messages.links import fault_counters
 from messages.names import PATH_CODES, QpPath, Role
 from orchestrator.sim.scenario import Scenario
-from plant.protocol import PlantProtocol, Put, WorldSpec
+from orchestrator.sim.world import world_spec
+from plant.protocol import PlantProtocol, Put, build_plant
 from plant.record import Traces
+from plant.spec import WorldSpec
 from plant.world import Plant
 
 
-def world_spec(scenario: Scenario, observers=()) -> dict:
-    """The plant's world, as the swarm's plant gets it (JSON-ready)."""
-    ref = scenario.reference_orbit()
-    orbit = {f.name: getattr(ref, f.name) for f in dataclasses.fields(ref)}
-    return {
-        "orbit": orbit,
-        "dt_s": scenario.controller.dt_s,
-        "satellites": scenario.ring.satellites,
-        "survivors": scenario.survivor_ids(),
-        "steps": scenario.run.steps,
-        "per_side": scenario.controller.neighbors // 2,
-        "integrator": dataclasses.asdict(scenario.integrator()),
-        "controller": Role.CENTRAL if scenario.controller.kind == CENTMPC else Role.AGENT,
-        "observers": list(observers),
-        "events": scenario.events().to_json(),
-        "forces": forces_spec(scenario),
-        "shell": shell_spec(scenario),
-    }
-
-
-def shell_spec(scenario: Scenario) -> dict:
-    """The Walker shell's geometry (plant.shell.Shell fields); {} for the one ring."""
-    shell = scenario.walker()
-    if shell.planes == 1 and shell.phasing == 0:
-        return {}
-    return dataclasses.asdict(shell)
-
-
-def forces_spec(scenario: Scenario) -> dict:
-    """The plant's force model and the survivors' properties; {} for two-body alone."""
-    model = scenario.force_model()
-    if not model.perturbed:
-        return {}
-    return {"model": dataclasses.asdict(model), "craft": dataclasses.asdict(scenario.spacecraft())}
-
-
 def make_plant(scenario: Scenario) -> Plant:
-    return WorldSpec(**world_spec(scenario)).plant()
+    return build_plant(WorldSpec(**world_spec(scenario)))
 
 
 def show_step(view, k: int, traces: Traces, decided: dict, plans: dict | None) -> None:

@@ -14,11 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.controllers import CONTROLLERS, DMPC_COOP
-from agents.cooperative import COOP_EDGES, HOLDER, CoopSettings
-from agents.params import MpcParams
-from agents.plans import STALE_PLANS, TREND_STEPS
-from agents.protocol import AgentNodeConfig
+from agents.configs import AgentNodeConfig
+from agents.kinds import CONTROLLERS, COOP_EDGES, DMPC_COOP, HOLDER, STALE_PLANS, TREND_STEPS
+from agents.params import CoopSettings, MpcParams
 from messages.links import LOSS_MODELS, LinkFaults, gilbert_elliott_rates
 from orchestrator.sim.forces_config import (
     ForceSettingError,
@@ -27,8 +25,6 @@ from orchestrator.sim.forces_config import (
     uses_zonal_chief,
     validate_forces,
 )  # fmt: skip
-from plant.chief import zonal_mean_chief
-from plant.dynamics import IntegratorSettings
 from plant.events import Crash, RunEvents
 from plant.forces import (
     ForceModel,
@@ -39,6 +35,7 @@ from plant.forces import (
 )  # fmt: skip
 from plant.orbit import MU_EARTH_M3_S2, R_EARTH_M, ReferenceOrbit
 from plant.shell import Shell
+from plant.spec import IntegratorSettings
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")
 MODELS = ("hcw", "schweighart-sedwick")
@@ -100,7 +97,7 @@ class ControllerConfig:
     tolerance: float = 0.0  # 0: always ``iterations`` exchanges
     rho: float = 0.0
     relax: float = 1.8  # 1: plain ADMM
-    coop_edges: str = "holder"  # whose edge state counts (agents/cooperative.py COOP_EDGES)
+    coop_edges: str = "holder"  # whose edge state counts (agents/kinds.py COOP_EDGES)
     # the warm start's share of each edge's predicted drift (0: off), and that prediction's
     # filter weight (agents/cooperative.py, docs/COOPERATIVE.md)
     coop_drift: float = 0.0
@@ -207,6 +204,10 @@ class Scenario:
                 ref.radius_m, 0.0, ref.mu_m3_s2, degree, brahe_constants()
             )  # the node means nothing here: the frame turns at the whole rate about the pole
             return dataclasses.replace(ref, zonal_rate_rad_s=rate + raan_rate)
+        # scipy's integrator, loaded only for an inclined zonal chief: a scenario is read (by
+        # the command line, say) without it (orchestrator/cli/entry.py)
+        from plant.chief import zonal_mean_chief
+
         sma, rate, raan_rate = zonal_mean_chief(
             ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, degree
         )

@@ -18,7 +18,7 @@ from pathlib import Path
 from messages.names import Role
 from messages.signals import child_env
 from messages.transport import ENV_PASSWORD, ENV_USER, pss_mb
-from orchestrator.swarm.launcher import ForkedProcess
+from orchestrator.swarm.launcher import ForkedProcess, start_cold
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
 RESTARTED = "-restarted"  # the suffix of an agent started again after its crash
@@ -27,7 +27,7 @@ RESTARTED = "-restarted"  # the suffix of an agent started again after its crash
 @dataclass
 class Child:
     name: str  # the role, "agent-<sat>", "router", "router-<i>", "agent-<sat>-restarted"
-    proc: ForkedProcess
+    proc: ForkedProcess | subprocess.Popen
     log: Path
     killed: bool = False  # by the fault schedule: its death is not a failure
     usage: dict | None = None  # its CPU time and peak memory, read just before it was stopped
@@ -84,7 +84,8 @@ class Children:
         log = self.log_dir / f"{name}.log"
         env = {k: v for k, v in os.environ.items() if k not in (ENV_USER, ENV_PASSWORD)}
         env |= child_env() | self.env_for(name.removesuffix(RESTARTED))
-        proc = ForkedProcess(args, env, log)
+        cold = name == Role.VIEWER  # launcher.start_cold says why
+        proc = start_cold(args, env, log) if cold else ForkedProcess(args, env, log)
         child = Child(name, proc, log, reports=reports)
         self.all.append(child)
         return child

@@ -66,7 +66,8 @@ SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 # A folder in a node's environment: the node runs under cProfile and writes its main thread's
 # profile there at exit, as <module>-<pid>.prof (benchmarks/bench_swarm.py --profile).
 PROFILE_ENV = "RINGMPC_PROFILE_DIR"
-# The controller parameters (agents.params.MpcParams as JSON) whose QP data the server builds
+# The swarm the server is for, as JSON: its controller (the one kind the server warms up) and
+# that controller's parameters (agents.params.MpcParams), whose QP data the server builds
 # before it forks (orchestrator/swarm/warm.py): set when the server starts, read once.
 WARM_PARAMS_ENV = "RINGMPC_WARM_PARAMS"
 # A server started early (start_server_early, before the command's own imports) is handed the
@@ -76,14 +77,16 @@ WARM_COMMAND_ENV = "RINGMPC_WARM_COMMAND_PID"  # the command it waits for, while
 _handover: Path | None = None  # the file a server started early waits for, until written
 
 
-def warm_context(params=None) -> multiprocessing.context.BaseContext:
+def warm_context(params=None, controller: str | None = None) -> multiprocessing.context.BaseContext:
     """The multiprocessing context whose processes fork from the warm server (started here,
     with ``SERVER_ENV``, unless it runs). ``params``: the agents.params.MpcParams whose QP
-    data a server started now, or started early and waiting, builds for its children (a
-    server that runs and waits for nothing keeps its own)."""
+    data a server started now, or started early and waiting, builds for its children, and
+    ``controller`` the one kind it then warms up (None: every kind); a server that runs and
+    waits for nothing keeps its own."""
     if params is not None:
-        hand_over(params)
-    return _context({} if params is None else {WARM_PARAMS_ENV: _as_json(params)})
+        hand_over(params, controller)
+    extra = {} if params is None else {WARM_PARAMS_ENV: _as_json(params, controller)}
+    return _context(extra)
 
 
 def start_server_early() -> None:
@@ -98,19 +101,19 @@ def start_server_early() -> None:
     _context({WARM_PARAMS_FILE_ENV: str(_handover), WARM_COMMAND_ENV: str(os.getpid())})
 
 
-def hand_over(params) -> None:
-    """Give a server started early, once, the parameters it waits for (None: none)."""
+def hand_over(params, controller: str | None = None) -> None:
+    """Give a server started early, once, the swarm it waits for (params None: none)."""
     global _handover
     if _handover is None:
         return
     path, _handover = _handover, None
     part = path.with_suffix(".part")
-    part.write_text("" if params is None else _as_json(params))
+    part.write_text("" if params is None else _as_json(params, controller))
     part.replace(path)  # whole or not at all
 
 
-def _as_json(params) -> str:
-    return json.dumps(dataclasses.asdict(params))
+def _as_json(params, controller: str | None) -> str:
+    return json.dumps({"params": dataclasses.asdict(params), "controller": controller})
 
 
 def _context(extra_env: dict[str, str]) -> multiprocessing.context.BaseContext:
@@ -159,6 +162,23 @@ def _run_module(module: str, argv: list[str], env: dict[str, str], log: str) -> 
         profiler.runcall(run)
     finally:
         profiler.dump_stats(str(Path(profile_dir) / f"{module}-{os.getpid()}.prof"))
+
+
+def start_cold(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    """``python args...`` exec'ed, not forked, with what a forked node gets: this environment
+    (and ``SERVER_ENV``'s one BLAS thread), its own session, stdin from /dev/null, stdout and
+    stderr into ``log``. For the viewer: Rerun starts threads at import, so the server cannot
+    preload it, and a viewer forked from the server would start its 0.7 s of imports only once
+    the server is up. Exec'ed at the launch, it imports beside the server's own start instead
+    (its modules load no solver: tests/test_launcher.py)."""
+    profile_dir = env.get(PROFILE_ENV)
+    if profile_dir:  # as a forked node's (_run_module), under the profiler's command line
+        args = ["-m", "cProfile", "-o", str(Path(profile_dir) / f"{args[1]}-cold.prof"), *args]
+    with open(log, "wb") as out:
+        return subprocess.Popen(
+            [sys.executable, *args], stdin=subprocess.DEVNULL, stdout=out,
+            stderr=subprocess.STDOUT, env=env | SERVER_ENV, start_new_session=True,
+        )  # fmt: skip
 
 
 class ForkedProcess:

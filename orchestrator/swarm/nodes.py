@@ -11,16 +11,14 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
-from agents.central_node import CentralNodeConfig
-from agents.controllers import CENTMPC, DMPC_IS
-from agents.protocol import AgentNodeConfig
+from agents.configs import AgentNodeConfig, CentralNodeConfig
+from agents.kinds import CENTMPC, DMPC_IS
 from messages.config_file import write_config
 from messages.names import Role, ViewerMode
-from orchestrator.sim.runner import world_spec
 from orchestrator.sim.scenario import Scenario
+from orchestrator.sim.world import world_spec
 from orchestrator.viewer.observer import ViewerNodeConfig, ViewerTarget
-from plant.node import PlantNodeConfig
-from plant.protocol import WorldSpec
+from plant.spec import PlantNodeConfig, WorldSpec
 
 
 @dataclass

@@ -23,23 +23,14 @@ import zenoh
 from messages.names import Role, ViewerMode
 from messages.signals import StopFlag
 from messages.transport import Bus, client_config, free_loopback_port
-from orchestrator.sim.results import write_run
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
 from orchestrator.swarm.launcher import warm_context
 from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
-from orchestrator.swarm.result import (
-    messaging_section,
-    swarm_output,
-    traces_from_truths,
-    unknown_commands,
-    viewer_section,
-)
 from orchestrator.swarm.secured import SecuredRun
 from orchestrator.viewer.observer import keep_serving, prepare, warn
-from plant.trace_file import load_traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
 
@@ -109,12 +100,9 @@ class Swarm:
 
     def open_session(self) -> zenoh.Session:
         """The router (unless external; with its users when secured), then our own session."""
-        own = None
+        own = None if self.secured is None else self.secured.own_auth()
         try:
             if self.options.connect is None:
-                if self.options.secure:
-                    self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
-                    own = self.secured.own_auth()
                 self.start_router()
                 self.start_mesh()
             return zenoh.open(client_config(self.endpoint, own))
@@ -122,12 +110,22 @@ class Swarm:
             self.close()
             raise
 
+    def start_viewer(self) -> None:
+        """Every node's configuration file (and its users, when secured), then the viewer: first
+        of all, because it is the slowest to start (launcher.start_cold)."""
+        try:
+            if self.options.secure and self.options.connect is None:
+                self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
+            self.nodes.write_configs()
+            viewer = self.nodes.viewer_args(self.endpoint)
+            if viewer is not None:
+                self.children.spawn(Role.VIEWER, viewer)
+        except Exception:
+            self.close()
+            raise
+
     def launch(self):
-        """Every node's configuration file, then the viewer, the plant, the controllers."""
-        self.nodes.write_configs()
-        viewer = self.nodes.viewer_args(self.endpoint)
-        if viewer is not None:
-            self.children.spawn(Role.VIEWER, viewer)
+        """The plant, then the controllers (the viewer started first: start_viewer)."""
         plant = self.children.spawn(Role.PLANT, self.nodes.plant_args(self.endpoint))
         for name, args in self.nodes.controller_args(self.endpoint).items():
             self.children.spawn(name, args, reports=self.nodes.hosted.get(name, 1))
@@ -188,7 +186,9 @@ class Swarm:
             print(f"ringmpc swarm: {self.viewer.note}", file=sys.stderr)
         t_start = self.launched_s = time.perf_counter()
         self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
-        warm_context(self.scenario.mpc_params())  # a server started now builds our QP data
+        # a server started now (or waiting since the command's start) builds our QP data
+        warm_context(self.scenario.mpc_params(), self.scenario.controller.kind)
+        self.start_viewer()
         session = self.open_session()
         bus = Bus(session, publishers=False)  # it puts little, and may authenticate itself
         status = "failed"
@@ -220,6 +220,18 @@ def run_swarm(
     swarm = swarm or Swarm(scenario, out_dir, options)
     with StopFlag() as stop:
         status, wall_s = swarm.execute(stop, progress)
+    # What writes the result loads the solvers (its metrics share the in-process run's code):
+    # imported now, not before the launch, so that the swarm starts sooner (docs/ARCHITECTURE.md)
+    from orchestrator.sim.results import write_run
+    from orchestrator.swarm.result import (
+        messaging_section,
+        swarm_output,
+        traces_from_truths,
+        unknown_commands,
+        viewer_section,
+    )
+    from plant.trace_file import load_traces
+
     traces_path = out_dir / "swarm_traces.npz"
     from_truths = None if traces_path.exists() else traces_from_truths(swarm, status)
     if not traces_path.exists() and from_truths is None:

@@ -1,17 +1,20 @@
 """Imported last by the fork server (launcher.PRELOAD): pay the first-call costs once, then
 freeze the heap, so that every node forked after it starts warm.
 
-- One step of a small ring with each controller runs the code a node runs first: scipy's
-  lazily imported submodules, Clarabel's first solve, the integrator's first call. Measured in
-  a forked agent: building its controller 0.15-0.23 s cold, 0.03 s after this.
+- One step of a small ring with the swarm's controller (each controller, for a server that
+  knows no swarm) runs the code a node runs first: scipy's lazily imported submodules,
+  Clarabel's first solve, the integrator's first call. Measured in a forked agent: building
+  its controller 0.15-0.23 s cold, 0.03 s after this. One kind instead of four: 0.09 s
+  instead of 0.19 s, on the way to the swarm's first step.
 - The QP data of the swarm that started the server (``launcher.WARM_PARAMS_ENV``: its
-  controller parameters): agents.qp.scaled_model keeps it, so each agent forked after this
-  finds its model built and shares its pages with the server. Measured on the paper's
-  scenario (benchmarks/bench_swarm.py): the nodes' part of the start-up 2.2-2.8 s -> 1.8-2.1 s,
-  an agent's PSS 15.8 -> 12.7 MiB (docs/ARCHITECTURE.md).
-- A server started early (``launcher.start_server_early``) is handed those parameters in a file
-  (``launcher.WARM_PARAMS_FILE_ENV``) once the command knows them: it waits for it here, after
-  its own imports, while the command that started it lives.
+  controller and that controller's parameters): agents.qp.scaled_model keeps it, so each
+  agent forked after this finds its model built and shares its pages with the server.
+  Measured on the paper's scenario (benchmarks/bench_swarm.py): the nodes' part of the
+  start-up 2.2-2.8 s -> 1.8-2.1 s, an agent's PSS 15.8 -> 12.7 MiB (docs/ARCHITECTURE.md).
+- A server started early (``launcher.start_server_early``) is handed that swarm in a file
+  (``launcher.WARM_PARAMS_FILE_ENV``) once the command knows it: it waits for it here, after
+  its own imports, while the command that started it lives (`ringmpc swarm` hands it over
+  about 0.5 s after its start, before the server's imports end).
 - What every node does first after its fork: its argument parser built (with the regular
   expressions argparse compiles), BLAS limited to one thread, its configuration's field types
   resolved. Measured under the profiler (bench_swarm.py --profile): 10-15 ms of an agent's
@@ -32,10 +35,11 @@ from pathlib import Path
 
 from agents import central_node
 from agents import node as agent_node
-from agents.controllers import CONTROLLERS, DMPC_IS, LocalController
+from agents.configs import AgentNodeConfig
+from agents.controllers import LocalController
 from agents.cooperative import CoopAgent
+from agents.kinds import CONTROLLERS, DMPC_IS
 from agents.params import MpcParams
-from agents.protocol import AgentNodeConfig
 from messages.blas import keep_one_blas_thread
 from messages.config_file import resolve_types
 from orchestrator.sim.runner import run_in_process
@@ -47,9 +51,9 @@ from plant import node as plant_node
 HANDOVER_WAIT_S = 120.0  # at most, for the parameters of a command that still runs
 
 
-def warm_up() -> None:
+def warm_up(kinds=CONTROLLERS) -> None:
     small = Scenario().replace("ring", satellites=6, deorbit=1).replace("run", steps=1)
-    for kind in CONTROLLERS:
+    for kind in kinds:
         run_in_process(small.replace("controller", kind=kind))
 
 
@@ -65,15 +69,20 @@ def warm_nodes() -> None:
         resolve_types(config)
 
 
-def build_swarm_model(raw: str | None) -> MpcParams | None:
-    """The model (agents.qp.scaled_model) and the data every local controller shares, for
-    the parameters in ``raw`` (JSON; None or empty: none). Returns the parameters."""
+def swarm_of(raw: str | None) -> tuple[MpcParams | None, str | None]:
+    """The controller parameters and kind in ``raw`` (launcher's JSON; None or empty: none)."""
     if not raw:
-        return None
-    params = MpcParams(**json.loads(raw))
-    LocalController(params, DMPC_IS, neighbors=2)  # FD-MPC's and DMPC-IS's data
-    CoopAgent(0, params, neighbors=2)  # dmpc-coop's
-    return params
+        return None, None
+    swarm = json.loads(raw)
+    return MpcParams(**swarm["params"]), swarm["controller"]
+
+
+def build_swarm_model(params: MpcParams | None) -> None:
+    """The model (agents.qp.scaled_model) and the data every local controller shares, for
+    these parameters (None: none)."""
+    if params is not None:
+        LocalController(params, DMPC_IS, neighbors=2)  # FD-MPC's and DMPC-IS's data
+        CoopAgent(0, params, neighbors=2)  # dmpc-coop's
 
 
 def handed_over(path: str | None, command_pid: int, wait_s: float = HANDOVER_WAIT_S):
@@ -100,10 +109,11 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-warm_up()
-warm_nodes()
-build_swarm_model(
+swarm_params, swarm_controller = swarm_of(
     os.environ.get(WARM_PARAMS_ENV)
     or handed_over(os.environ.get(WARM_PARAMS_FILE_ENV), int(os.environ.get(WARM_COMMAND_ENV, 0)))
 )
+warm_up(CONTROLLERS if swarm_controller is None else (swarm_controller,))
+warm_nodes()
+build_swarm_model(swarm_params)
 gc.freeze()

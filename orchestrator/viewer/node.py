@@ -12,7 +12,6 @@ import numpy as np
 import zenoh
 
 from messages import keys
-from messages.blas import keep_one_blas_thread
 from messages.config_file import read_config
 from messages.names import Role
 from messages.node_args import node_parser
@@ -136,7 +135,6 @@ class ViewerNode:
 
 def main(argv=None) -> int:
     args = node_parser("python -m orchestrator.viewer.node", __doc__).parse_args(argv)
-    keep_one_blas_thread()
     return run_viewer(read_config(args.config, ViewerNodeConfig), args.run, args.connect)
 
 

@@ -19,7 +19,7 @@ from urllib.parse import quote
 
 from messages.names import ViewerMode
 from messages.transport import free_loopback_port
-from plant.protocol import WorldSpec
+from plant.spec import WorldSpec
 
 
 @dataclass(frozen=True)

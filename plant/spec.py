@@ -1,0 +1,46 @@
+"""What a plant is told: its world (orbit, ring, clock, forces) and its node's settings, as
+plain data that travels in a node's JSON config. Free of numerics: the command line writes
+these before it loads an integrator (orchestrator/cli/entry.py); plant/protocol.py builds the
+plant from them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class IntegratorSettings:
+    """scipy solve_ivp settings; the defaults keep a one-orbit coast closed to well under 1 m."""
+
+    method: str = "DOP853"
+    rtol: float = 1e-10
+    atol: float = 1e-6  # m and m/s alike
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """What the plant needs: the orbit, the ring, the clock."""
+
+    orbit: dict  # ReferenceOrbit fields
+    dt_s: float
+    satellites: int
+    survivors: list[int]
+    steps: int
+    per_side: int  # satellites sensed on each side
+    integrator: dict  # IntegratorSettings fields
+    controller: str  # the role that answers: Role.CENTRAL (CentMPC) or Role.AGENT (one each)
+    observers: tuple[str, ...] = ()  # roles that should be listening before step 0 ("viewer")
+    # once the controllers are ready, how long step 0 waits for the observers: an observer is
+    # never the critical path, so one that failed to start cannot hold the run
+    observer_grace_s: float = 10.0
+    events: dict = field(default_factory=dict)  # plant.events.RunEvents as JSON
+    forces: dict = field(default_factory=dict)  # {"model": ForceModel, "craft": Spacecraft}
+    shell: dict = field(default_factory=dict)  # plant.shell.Shell fields; {}: one ring
+
+
+@dataclass(frozen=True)
+class PlantNodeConfig:
+    world: WorldSpec
+    traces: str  # where to write the traces (.npz)
+    deadline_s: float = 30.0  # wait for a step's commands
+    ready_s: float = 120.0  # wait for every controller at the start (and a restarting agent)
