@@ -1,12 +1,14 @@
 """The paper's 35-agent 400-step swarm against the same run in one process (one script).
 
-Reports, side by side: both wall times and their ratio, the swarm's start-up (launch to step
-0) and stepping time, per-step wall time against the in-process step and its phases (the
-plant's preparing, publishing, waiting on commands and integrating; the agents' decisions and
-their waits for plans), messages and bytes per step (put, and delivered to the nodes), per
-process kind (agent, plant, viewer, router, and the orchestrator's own helpers: the fork server
-and its resource tracker) CPU seconds, peak RSS and PSS, with the tree's PSS, and the agents'
-controller set-up time and how many built their own model (0: all inherited the server's).
+Reports, side by side: both wall times and their ratio, the swarm's start-up (from `ringmpc
+swarm`'s start to step 0, measured on a 1-step run of the command itself, and from the launch
+of the swarm this script runs) and stepping time, per-step wall time against the in-process
+step and its phases (the plant's preparing, publishing, waiting on commands and integrating;
+the agents' decisions and their waits for plans), messages and bytes per step (put, and
+delivered to the nodes), per process kind (agent, plant, viewer, router, and the
+orchestrator's own helpers: the fork server and its resource tracker) CPU seconds, peak RSS
+and PSS, with the tree's PSS, and the agents' controller set-up time and how many built their
+own model (0: all inherited the server's).
 The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
 
 ``--profile DIR``: every node runs under cProfile (its main thread; the profiler slows it, so
@@ -17,9 +19,12 @@ output then adds the agents' heaviest functions, summed over the agents, per age
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +35,7 @@ from _common import emit  # noqa: E402
 from messages.transport import pss_mb  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
-from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
+from orchestrator.swarm.launcher import PROFILE_ENV, WARM_PARAMS_ENV  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 TARGETS = {
@@ -68,6 +73,7 @@ def main() -> None:
         options = SwarmOptions(viewer=args.viewer, agents_per_process=args.agents_per_process)
         result = run_swarm(scenario, Path(tmp) / "swarm", options)
         helpers = [pss_mb(pid) for pid in _children_of(os.getpid())]  # the fork server, ...
+    command = _command_startup(args)
     msg = result["messaging"]
     usage = msg["nodes"] | msg["routers"]
     processes = _per_process(usage)
@@ -92,7 +98,7 @@ def main() -> None:
     same = np.isclose(result["position_error_km"]["mean"], _pe(inproc), rtol=1e-9)
     measured = {
         "ratio": msg["swarm_wall_time_s"] / inproc.wall_time_s,
-        "swarm_startup_s": msg["startup_s"],
+        "swarm_startup_s": command["startup_from_command_s"],
         "step_ratio": msg["step_wall_ms"]["median"] / in_step_ms,
         "agent_pss_mb": kinds.get("agent", {}).get("pss_mb", {}).get("max"),
         "router_pss_mb": kinds["router"]["pss_mb"]["max"],
@@ -111,7 +117,9 @@ def main() -> None:
             "swarm_wall_s": msg["swarm_wall_time_s"],
             "swarm_stepping_s": msg["stepping_s"],
             "in_process_step_ms": in_step_ms,
+            "swarm_startup_from_launch_s": msg["startup_s"],
             "swarm_startup_phases_s": msg["startup_phases_s"],
+            "command": command,
             "swarm_step_wall_ms": msg["step_wall_ms"],
             "swarm_step_phases_ms": msg["step_phases_ms"],
             "messages_per_step": msg["messages_per_step"],
@@ -131,6 +139,39 @@ def main() -> None:
             "agent_profile": None if args.profile is None else _heaviest(args.profile, args.steps),
         }
     )
+
+
+def _command_startup(args) -> dict:
+    """`ringmpc swarm` itself, one step of the same swarm: its start-up from the command's
+    start (the fork server started early, the launch on numpy alone, the viewer exec'ed) and
+    the whole command's wall time, imports and result included."""
+    flags = [
+        "--controller",
+        args.controller,
+        "--iterations",
+        str(args.iterations),
+        "--viewer",
+        args.viewer,
+        "--agents-per-process",
+        str(args.agents_per_process),
+    ]
+    env = {k: v for k, v in os.environ.items() if k != WARM_PARAMS_ENV}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "command"
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "orchestrator", "swarm", *flags, "--steps", "1",
+             "--out", str(out)],
+            check=True, capture_output=True, env=env, cwd=Path(__file__).resolve().parents[1],
+        )  # fmt: skip
+        wall = time.perf_counter() - t0
+        msg = json.loads((out / "result.json").read_text())["messaging"]
+    launch = msg["startup_from_command_s"] - msg["startup_s"]
+    return {
+        "startup_from_command_s": msg["startup_from_command_s"],
+        "phases_s": {"to_launch": launch} | msg["startup_phases_s"],
+        "wall_s": wall,
+    }
 
 
 def _heaviest(folder: Path, steps: int, top: int = 25) -> list[dict]:
