@@ -68,7 +68,7 @@ class LocalPool:
         """Every spec of ``todo`` into ``out_dir``; re-raises the first failure."""
         workers = max(1, min(self.jobs or os.cpu_count() or 1, len(todo)))
         pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=warm_context(), initializer=exit_with,
+            max_workers=workers, mp_context=warm_context(sweep=True), initializer=exit_with,
             initargs=(os.getpid(),),
         )  # fmt: skip
         with pool:

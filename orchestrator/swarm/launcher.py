@@ -42,20 +42,21 @@ from pathlib import Path
 
 from setproctitle import setproctitle
 
-# The node programs' modules: with them numpy, scipy, Clarabel, msgpack and Zenoh. Nothing here
-# starts a thread at import (the viewer's Rerun is imported by the viewer node itself).
+# The forked node programs' modules: with them numpy, scipy, Clarabel, msgpack and Zenoh.
+# Nothing here starts a thread at import (the viewer, whose Rerun does, is exec'ed instead).
 PRELOAD = [
     "agents.node",
     "agents.host_node",
     "agents.central_node",
     "plant.node",
-    "orchestrator.viewer.observer",
-    "orchestrator.experiments.sweep",  # a sweep's workers (in-process runs)
     # multiprocessing re-imports the parent's main script in each child (as __mp_main__); for
     # the `ringmpc` console script that is the CLI: preloaded, it costs nothing
     "orchestrator.cli.main",
     "orchestrator.swarm.warm",  # last: first calls made once, then the heap frozen
 ]
+# A sweep's server preloads its workers' module too (in-process runs, its results and report:
+# 0.06-0.1 s of imports a swarm's server does not spend on the way to its first step).
+SWEEP_PRELOAD = [*PRELOAD[:-1], "orchestrator.experiments.sweep", PRELOAD[-1]]
 
 
 # One BLAS thread (messages/blas.py), from the server's start: no pool of idle OpenBLAS workers
@@ -77,16 +78,19 @@ WARM_COMMAND_ENV = "RINGMPC_WARM_COMMAND_PID"  # the command it waits for, while
 _handover: Path | None = None  # the file a server started early waits for, until written
 
 
-def warm_context(params=None, controller: str | None = None) -> multiprocessing.context.BaseContext:
+def warm_context(
+    params=None, controller: str | None = None, sweep: bool = False
+) -> multiprocessing.context.BaseContext:
     """The multiprocessing context whose processes fork from the warm server (started here,
     with ``SERVER_ENV``, unless it runs). ``params``: the agents.params.MpcParams whose QP
     data a server started now, or started early and waiting, builds for its children, and
     ``controller`` the one kind it then warms up (None: every kind); a server that runs and
-    waits for nothing keeps its own."""
+    waits for nothing keeps its own. ``sweep``: a server started now preloads a sweep's
+    workers too (SWEEP_PRELOAD)."""
     if params is not None:
         hand_over(params, controller)
     extra = {} if params is None else {WARM_PARAMS_ENV: _as_json(params, controller)}
-    return _context(extra)
+    return _context(extra, SWEEP_PRELOAD if sweep else PRELOAD)
 
 
 def start_server_early() -> None:
@@ -116,9 +120,11 @@ def _as_json(params, controller: str | None) -> str:
     return json.dumps({"params": dataclasses.asdict(params), "controller": controller})
 
 
-def _context(extra_env: dict[str, str]) -> multiprocessing.context.BaseContext:
+def _context(
+    extra_env: dict[str, str], preload: list[str] = PRELOAD
+) -> multiprocessing.context.BaseContext:
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(PRELOAD)  # only read when the server starts: once per process
+    ctx.set_forkserver_preload(preload)  # only read when the server starts: once per process
     env = SERVER_ENV | extra_env
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)

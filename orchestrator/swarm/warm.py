@@ -35,7 +35,7 @@ from pathlib import Path
 
 from agents import central_node
 from agents import node as agent_node
-from agents.configs import AgentNodeConfig
+from agents.configs import AgentNodeConfig, CentralNodeConfig
 from agents.controllers import LocalController
 from agents.cooperative import CoopAgent
 from agents.kinds import CONTROLLERS, DMPC_IS
@@ -45,8 +45,8 @@ from messages.config_file import resolve_types
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
-from orchestrator.viewer.observer import ViewerNodeConfig
 from plant import node as plant_node
+from plant.spec import PlantNodeConfig
 
 HANDOVER_WAIT_S = 120.0  # at most, for the parameters of a command that still runs
 
@@ -64,8 +64,7 @@ def warm_nodes() -> None:
     agent_node.parser().parse_args([*argv, "--sat", "0"])
     central_node.parser().parse_args([*argv, "--central"])
     plant_node.parser().parse_args(argv)
-    for config in (AgentNodeConfig, central_node.CentralNodeConfig, plant_node.PlantNodeConfig,
-                   ViewerNodeConfig):  # fmt: skip
+    for config in (AgentNodeConfig, CentralNodeConfig, PlantNodeConfig):  # the forked nodes'
         resolve_types(config)
 
 
