@@ -8,13 +8,15 @@ a server process, started by exec (so it inherits no Zenoh session, no thread of
 opens its own Zenoh session after the fork, which is what makes the fork safe.
 
 Nothing that starts threads at import is preloaded: Rerun does (four of them), so the viewer
-imports it after its fork; the server runs BLAS on one thread from its start (``SERVER_ENV``),
-so there is no OpenBLAS pool to fork either.
+is the one node exec'ed instead (``start_cold``), at the launch, its imports beside the
+server's; the server runs BLAS on one thread from its start (``SERVER_ENV``), so there is no
+OpenBLAS pool to fork either.
 
-The server also builds the QP data of the first swarm that starts it (``warm_context(params)``,
-orchestrator/swarm/warm.py): its agents inherit the model instead of each building it. `ringmpc
-swarm` starts the server before its own imports (``start_server_early``, from
-orchestrator/cli/entry.py) and hands it the parameters once it knows them.
+The server also builds the QP data of the first swarm that starts it (``warm_context(params,
+controller)``, orchestrator/swarm/warm.py): its agents inherit the model instead of each
+building it. `ringmpc swarm` starts the server before its own imports (``start_server_early``,
+from orchestrator/cli/entry.py) and hands it the swarm once it knows it, about 0.5 s later:
+the command reaches its launch without scipy or Clarabel (docs/ARCHITECTURE.md, "Start-up").
 
 As with any multiprocessing program, a script that starts nodes must guard its entry with
 ``if __name__ == "__main__":`` (multiprocessing imports the parent's main module in each child).
