@@ -7,7 +7,6 @@ from __future__ import annotations
 FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = "fd-mpc", "dmpc-is", "centmpc", "dmpc-coop"
 CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS, DMPC_COOP)
 PAPER_CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS)  # the paper's experiments (a sweep's default)
-LOCAL_CONTROLLERS = (FD_MPC, DMPC_IS, DMPC_COOP)  # one agent process per satellite
 
 HOLDER = "holder"
 # How the two ends of an edge stay one (dmpc-coop, agents/cooperative.py): "holder", the end

@@ -11,9 +11,11 @@ and PSS, with the tree's PSS, and the agents' controller set-up time and how man
 own model (0: all inherited the server's).
 The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
 
-``--profile DIR``: every node runs under cProfile (its main thread; the profiler slows it, so
-the times of such a run are not the benchmark's) and writes DIR/<module>-<pid>.prof; the
-output then adds the agents' heaviest functions, summed over the agents, per agent and step.
+``--profile DIR``: every node of the 400-step swarm runs under cProfile (its main thread; the
+profiler slows it, so the times of such a run are not the benchmark's) and writes
+DIR/<module>-<pid>.prof (the exec'ed viewer: <module>-cold.prof); the output then adds the
+agents' heaviest functions, summed over the agents, per agent and step. The 1-step command
+that measures the start-up runs unprofiled.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from _common import emit  # noqa: E402
 from messages.transport import pss_mb  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
-from orchestrator.swarm.launcher import PROFILE_ENV, WARM_PARAMS_ENV  # noqa: E402
+from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 TARGETS = {
@@ -155,7 +157,7 @@ def _command_startup(args) -> dict:
         "--agents-per-process",
         str(args.agents_per_process),
     ]
-    env = {k: v for k, v in os.environ.items() if k != WARM_PARAMS_ENV}
+    env = {k: v for k, v in os.environ.items() if k != PROFILE_ENV}  # its own, unprofiled
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "command"
         t0 = time.perf_counter()

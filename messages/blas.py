@@ -8,11 +8,11 @@ and the swarm's nodes must agree on it to stay bit-identical; one is also the fa
 
 from __future__ import annotations
 
+import functools
+
 import numpy  # noqa: F401  (threadpoolctl limits only the BLAS libraries loaded when called:
 import scipy.linalg  # noqa: F401  numpy's and scipy's, each bundling its own OpenBLAS)
 from threadpoolctl import threadpool_limits
-
-_kept = False  # keep_one_blas_thread was called in this process image (a fork inherits it)
 
 
 def one_blas_thread() -> threadpool_limits:
@@ -20,13 +20,11 @@ def one_blas_thread() -> threadpool_limits:
     return threadpool_limits(limits=1, user_api="blas")
 
 
+@functools.cache  # once per process image: a fork inherits the cache with the limit
 def keep_one_blas_thread() -> None:
     """One BLAS thread for the rest of this process and of every process forked from it (the
     limit is the libraries' own state, which a fork copies): a node's first call. Only the first
     call in a process image does the work: threadpoolctl's scan of the loaded libraries costs
     3-4 ms of CPU, which each of a swarm's nodes would pay again after its fork from a server
     that paid it already (orchestrator/swarm/warm.py)."""
-    global _kept
-    if not _kept:
-        threadpool_limits(limits=1, user_api="blas")
-        _kept = True
+    one_blas_thread()

@@ -36,13 +36,13 @@ def test_keep_one_blas_thread_keeps_the_limit_and_is_done_once_per_process_image
     import messages.blas as blas
 
     with threadpool_limits(limits=2, user_api="blas"):  # the limit is back after this test
-        saved = blas._kept
+        blas.keep_one_blas_thread.cache_clear()
         try:
-            blas._kept = False
             blas.keep_one_blas_thread()
-            assert blas_threads() == {1} and blas._kept
+            assert blas_threads() == {1}
             threadpool_limits(limits=2, user_api="blas")
             blas.keep_one_blas_thread()  # done already in this image: nothing scanned again
             assert blas_threads() == {2}
         finally:
-            blas._kept = saved
+            blas.keep_one_blas_thread.cache_clear()
+            blas.keep_one_blas_thread()  # as conftest leaves it: limited, and remembered

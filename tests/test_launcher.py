@@ -16,7 +16,7 @@ import pytest
 
 from agents.qp import scaled_model
 from orchestrator.sim.scenario import Scenario
-from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess, _as_json
+from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess, _as_json, start_node
 from orchestrator.swarm.warm import build_swarm_model, handed_over, swarm_of
 
 PROBE = ["-m", "tests.forked_probe"]
@@ -55,7 +55,8 @@ def test_a_forked_node_finds_its_first_steps_done_by_the_server(tmp_path):
     assert ForkedProcess([*PROBE, "exit", "0"], {}, log).wait(30) == 0
     seen = lines(log)
     assert seen["warm-blas"] == "True" and seen["warm-parser"] == "True", seen
-    # AgentNodeConfig, its MpcParams and AgentSettings..., the plant's, the central node's
+    # AgentNodeConfig with its MpcParams and CoopSettings, CentralNodeConfig, PlantNodeConfig
+    # with its WorldSpec
     assert int(seen["warm-types"]) >= 6, seen
 
 
@@ -207,3 +208,16 @@ def test_the_command_reaches_the_launch_and_the_viewer_starts_without_loading_a_
     )  # fmt: skip
     assert proc.stdout.strip() == "[]", proc.stdout
     assert len(list(tmp_path.rglob("*.json"))) >= 2, "the plant's and the controllers' configs"
+
+
+def test_a_node_that_cannot_be_preloaded_is_execed_and_the_others_forked(tmp_path):
+    """The viewer's Rerun starts threads at import (launcher.COLD_MODULES): exec'ed, as
+    `python -m`, with the log and the exit status a forked node has."""
+    log = tmp_path / "viewer.log"
+    cold = start_node(["-m", "orchestrator.viewer.node", "--help"], dict(os.environ), log)
+    assert isinstance(cold, subprocess.Popen) and cold.wait(60) == 0
+    assert "usage: python -m orchestrator.viewer.node" in log.read_text()
+    forked = start_node([*PROBE, "exit", "4"], {}, tmp_path / "probe.log")
+    assert isinstance(forked, ForkedProcess) and forked.wait(30) == 4
+    with pytest.raises(ValueError, match="-m"):
+        start_node(["orchestrator/viewer/node.py"], {}, tmp_path / "x.log")

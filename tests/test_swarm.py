@@ -135,7 +135,8 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
         router = result["messaging"]["routers"]["router"]  # the router reports no stats itself
         assert router["cpu_s"] > 0 and router["max_rss_mb"] > 10
         for name, usage in [("router", router), *result["messaging"]["nodes"].items()]:
-            # forked from the server, a node shares its imports: PSS well below RSS
+            # forked from the server, a node shares its imports (and the exec'ed viewer its
+            # libraries' pages): PSS well below RSS
             assert 1 < usage["pss_mb"] < usage["max_rss_mb"], (name, usage)
             if name != "router":  # a node's main loop is one of its threads
                 assert 0 < usage["cpu_main_thread_s"] <= usage["cpu_s"], (name, usage)

@@ -61,10 +61,10 @@ def scenario_and_run(args):
 
 def cmd_node(args) -> int:
     """The node's typed configuration, built from the scenario as the swarm builds it."""
-    from messages.blas import one_blas_thread
+    from messages.blas import keep_one_blas_thread
     from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
 
-    one_blas_thread()  # as every node the swarm starts: the same numbers, bit for bit
+    keep_one_blas_thread()  # as every node the swarm starts: the same numbers, bit for bit
 
     scenario, run = scenario_and_run(args)
     out = getattr(args, "out", None) or Path(".")

@@ -1,8 +1,9 @@
 """The swarm's OS processes: started, watched, stopped and reaped, by name.
 
-Children are forked from a warm server that holds no Zenoh session (launcher.py), each in its
-own session and process group, so a signal reaches them only through the orchestrator, in order;
-each one watches the orchestrator and stops by itself when it dies (messages/signals.py).
+Children are forked from a warm server that holds no Zenoh session (launcher.py; the viewer,
+which cannot be preloaded, is exec'ed), each in its own session and process group, so a
+signal reaches them only through the orchestrator, in order; each one watches the
+orchestrator and stops by itself when it dies (messages/signals.py).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 from messages.names import Role
 from messages.signals import child_env
 from messages.transport import ENV_PASSWORD, ENV_USER, pss_mb
-from orchestrator.swarm.launcher import ForkedProcess, start_cold
+from orchestrator.swarm.launcher import ForkedProcess, start_node
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
 RESTARTED = "-restarted"  # the suffix of an agent started again after its crash
@@ -84,8 +85,7 @@ class Children:
         log = self.log_dir / f"{name}.log"
         env = {k: v for k, v in os.environ.items() if k not in (ENV_USER, ENV_PASSWORD)}
         env |= child_env() | self.env_for(name.removesuffix(RESTARTED))
-        cold = name == Role.VIEWER  # launcher.start_cold says why
-        proc = start_cold(args, env, log) if cold else ForkedProcess(args, env, log)
+        proc = start_node(args, env, log)
         child = Child(name, proc, log, reports=reports)
         self.all.append(child)
         return child

@@ -46,7 +46,7 @@ from setproctitle import setproctitle
 
 # The forked node programs' modules: with them numpy, scipy, Clarabel, msgpack and Zenoh.
 # Nothing here starts a thread at import (the viewer, whose Rerun does, is exec'ed instead).
-PRELOAD = [
+NODE_MODULES = [
     "agents.node",
     "agents.host_node",
     "agents.central_node",
@@ -54,27 +54,32 @@ PRELOAD = [
     # multiprocessing re-imports the parent's main script in each child (as __mp_main__); for
     # the `ringmpc` console script that is the CLI: preloaded, it costs nothing
     "orchestrator.cli.main",
-    "orchestrator.swarm.warm",  # last: first calls made once, then the heap frozen
 ]
+WARM = "orchestrator.swarm.warm"  # imported last: first calls made once, then the heap frozen
+PRELOAD = [*NODE_MODULES, WARM]
 # A sweep's server preloads its workers' module too (in-process runs, its results and report:
 # 0.06-0.1 s of imports a swarm's server does not spend on the way to its first step).
-SWEEP_PRELOAD = [*PRELOAD[:-1], "orchestrator.experiments.sweep", PRELOAD[-1]]
+SWEEP_PRELOAD = [*NODE_MODULES, "orchestrator.experiments.sweep", WARM]
+# Node programs that start threads at import, so that no server can preload them: exec'ed.
+COLD_MODULES = {"orchestrator.viewer.node"}  # Rerun starts four
 
 
 # One BLAS thread (messages/blas.py), from the server's start: no pool of idle OpenBLAS workers
 # that spin after each call (measured in a forked agent: building its controller took 0.20 s of
 # CPU with numpy's default pool of two, 0.05 s with one). Read when numpy loads, so it must be
-# in the server's environment; each node limits itself again (one_blas_thread) in its main.
+# in the server's environment; each node limits itself in its main (keep_one_blas_thread), which
+# a forked node finds done already and an exec'ed one (the viewer) does not need.
 SERVER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
 # A folder in a node's environment: the node runs under cProfile and writes its main thread's
-# profile there at exit, as <module>-<pid>.prof (benchmarks/bench_swarm.py --profile).
+# profile there at exit, as <module>-<pid>.prof (benchmarks/bench_swarm.py --profile); an
+# exec'ed node (start_cold) as <module>-cold.prof, its imports included.
 PROFILE_ENV = "RINGMPC_PROFILE_DIR"
 # The swarm the server is for, as JSON: its controller (the one kind the server warms up) and
 # that controller's parameters (agents.params.MpcParams), whose QP data the server builds
 # before it forks (orchestrator/swarm/warm.py): set when the server starts, read once.
 WARM_PARAMS_ENV = "RINGMPC_WARM_PARAMS"
 # A server started early (start_server_early, before the command's own imports) is handed the
-# parameters in this file instead, which it waits for after its own imports.
+# swarm in this file instead, which it waits for after its own imports.
 WARM_PARAMS_FILE_ENV = "RINGMPC_WARM_PARAMS_FILE"
 WARM_COMMAND_ENV = "RINGMPC_WARM_COMMAND_PID"  # the command it waits for, while it lives
 _handover: Path | None = None  # the file a server started early waits for, until written
@@ -87,8 +92,9 @@ def warm_context(
     with ``SERVER_ENV``, unless it runs). ``params``: the agents.params.MpcParams whose QP
     data a server started now, or started early and waiting, builds for its children, and
     ``controller`` the one kind it then warms up (None: every kind); a server that runs and
-    waits for nothing keeps its own. ``sweep``: a server started now preloads a sweep's
-    workers too (SWEEP_PRELOAD)."""
+    waits for nothing keeps its own: a later swarm of another kind in the same process pays
+    its first calls in each node (0.15-0.2 s of CPU, warm.py). ``sweep``: a server started now
+    preloads a sweep's workers too (SWEEP_PRELOAD)."""
     if params is not None:
         hand_over(params, controller)
     extra = {} if params is None else {WARM_PARAMS_ENV: _as_json(params, controller)}
@@ -170,6 +176,14 @@ def _run_module(module: str, argv: list[str], env: dict[str, str], log: str) -> 
         profiler.runcall(run)
     finally:
         profiler.dump_stats(str(Path(profile_dir) / f"{module}-{os.getpid()}.prof"))
+
+
+def start_node(args: list[str], env: dict[str, str], log: Path) -> ForkedProcess | subprocess.Popen:
+    """A node, ``args`` being ``['-m', module, ...]``: forked from the warm server, or exec'ed
+    if its module is one of COLD_MODULES."""
+    if len(args) < 2 or args[0] != "-m":
+        raise ValueError(f"a node is started as ['-m', module, ...], not {args}")
+    return (start_cold if args[1] in COLD_MODULES else ForkedProcess)(args, env, log)
 
 
 def start_cold(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:

@@ -63,8 +63,9 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         "step_wall_ms": quantiles(walls),
         "step_phases_ms": step_phases(meta, per_node, traces),
         "swarm_wall_time_s": wall_s,
-        # from the launch to step 0: the fork server's start (its imports and warm-up), the
-        # router and our session, then the nodes (forked, connected, ready)
+        # from the launch to step 0: the configs (and users), the viewer's exec, the fork
+        # server's start if it runs no earlier (its imports and warm-up), the router and our
+        # session; then the nodes (forked, connected, ready)
         "startup_s": (first_truth - launched) if first_truth else None,
         # `ringmpc swarm`: from the command's start (its imports and checks come first)
         "startup_from_command_s": (

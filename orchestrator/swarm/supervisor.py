@@ -98,34 +98,28 @@ class Swarm:
             self.children.spawn(f"router-host-{i}", self.nodes.router_args(ends[i], None, ends[:i]))
         self.nodes.endpoints = ends if len(ends) > 1 else []
 
-    def open_session(self) -> zenoh.Session:
-        """The router (unless external; with its users when secured), then our own session."""
-        own = None if self.secured is None else self.secured.own_auth()
-        try:
-            if self.options.connect is None:
-                self.start_router()
-                self.start_mesh()
-            return zenoh.open(client_config(self.endpoint, own))
-        except Exception:
-            self.close()
-            raise
+    def prepare_nodes(self) -> None:
+        """The run's users (when secured) and every node's configuration file."""
+        if self.options.secure and self.options.connect is None:
+            self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
+        self.nodes.write_configs()
 
     def start_viewer(self) -> None:
-        """Every node's configuration file (and its users, when secured), then the viewer: first
-        of all, because it is the slowest to start (launcher.start_cold)."""
-        try:
-            if self.options.secure and self.options.connect is None:
-                self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
-            self.nodes.write_configs()
-            viewer = self.nodes.viewer_args(self.endpoint)
-            if viewer is not None:
-                self.children.spawn(Role.VIEWER, viewer)
-        except Exception:
-            self.close()
-            raise
+        """The viewer, first of all: it is the slowest to start (launcher.start_cold)."""
+        viewer = self.nodes.viewer_args(self.endpoint)
+        if viewer is not None:
+            self.children.spawn(Role.VIEWER, viewer)
+
+    def open_session(self) -> zenoh.Session:
+        """The router (unless external; with its users when secured), then our own session."""
+        if self.options.connect is None:
+            self.start_router()
+            self.start_mesh()
+        own = None if self.secured is None else self.secured.own_auth()
+        return zenoh.open(client_config(self.endpoint, own))
 
     def launch(self):
-        """The plant, then the controllers (the viewer started first: start_viewer)."""
+        """The plant, then the controllers (the viewer was started first)."""
         plant = self.children.spawn(Role.PLANT, self.nodes.plant_args(self.endpoint))
         for name, args in self.nodes.controller_args(self.endpoint).items():
             self.children.spawn(name, args, reports=self.nodes.hosted.get(name, 1))
@@ -188,8 +182,14 @@ class Swarm:
         self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
         # a server started now (or waiting since the command's start) builds our QP data
         warm_context(self.scenario.mpc_params(), self.scenario.controller.kind)
-        self.start_viewer()
-        session = self.open_session()
+        try:
+            self.prepare_nodes()
+            self.start_viewer()
+            session = self.open_session()
+        except BaseException:  # nothing is left running, and the run's secrets are deleted
+            self.close()
+            self.viewer.stop()
+            raise
         bus = Bus(session, publishers=False)  # it puts little, and may authenticate itself
         status = "failed"
         try:

@@ -41,14 +41,14 @@ from agents.cooperative import CoopAgent
 from agents.kinds import CONTROLLERS, DMPC_IS
 from agents.params import MpcParams
 from messages.blas import keep_one_blas_thread
-from messages.config_file import resolve_types
+from messages.config_file import from_jsonable, resolve_types
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
 from plant import node as plant_node
 from plant.spec import PlantNodeConfig
 
-HANDOVER_WAIT_S = 120.0  # at most, for the parameters of a command that still runs
+HANDOVER_WAIT_S = 120.0  # at most, for the swarm of a command that still runs
 
 
 def warm_up(kinds=CONTROLLERS) -> None:
@@ -73,7 +73,7 @@ def swarm_of(raw: str | None) -> tuple[MpcParams | None, str | None]:
     if not raw:
         return None, None
     swarm = json.loads(raw)
-    return MpcParams(**swarm["params"]), swarm["controller"]
+    return from_jsonable(MpcParams, swarm["params"], "the swarm's params"), swarm["controller"]
 
 
 def build_swarm_model(params: MpcParams | None) -> None:
