@@ -188,26 +188,25 @@ from pathlib import Path
 from orchestrator.cli.main import build_parser, scenario_from_args
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions
 import orchestrator.cli.progress, orchestrator.viewer.node  # the viewer's modules, exec'ed cold
-args = build_parser().parse_args(["swarm", "--controller", sys.argv[1]])
-swarm = Swarm(scenario_from_args(args), Path(sys.argv[2]), SwarmOptions())
-swarm.nodes.write_configs()
+for kind in ("centmpc", "dmpc-is", "dmpc-coop"):
+    args = build_parser().parse_args(["swarm", "--controller", kind])
+    swarm = Swarm(scenario_from_args(args), Path(sys.argv[1]) / kind, SwarmOptions())
+    swarm.nodes.write_configs()
 print(sorted({name.split(".")[0] for name in sys.modules} & {"scipy", "clarabel", "matplotlib"}))
 """
 
 
-@pytest.mark.parametrize("controller", ["centmpc", "dmpc-is", "dmpc-coop"])
-def test_the_command_reaches_the_launch_and_the_viewer_starts_without_loading_a_solver(
-    tmp_path, controller
-):
+def test_the_command_reaches_the_launch_and_the_viewer_starts_without_loading_a_solver(tmp_path):
     """`ringmpc swarm` parses, validates and writes every node's config with numpy alone, so
     its launch does not wait for scipy and Clarabel (the server loads them meanwhile); the
     viewer, exec'ed at the launch, neither (docs/ARCHITECTURE.md, "Start-up")."""
     proc = subprocess.run(
-        [sys.executable, "-c", LAUNCH_PATH, controller, str(tmp_path)],
+        [sys.executable, "-c", LAUNCH_PATH, str(tmp_path)],
         capture_output=True, text=True, timeout=120, cwd=ROOT, check=True,
     )  # fmt: skip
     assert proc.stdout.strip() == "[]", proc.stdout
-    assert len(list(tmp_path.rglob("*.json"))) >= 2, "the plant's and the controllers' configs"
+    for kind in ("centmpc", "dmpc-is", "dmpc-coop"):  # the plant's and the controllers' configs
+        assert len(list((tmp_path / kind).rglob("*.json"))) >= 2, kind
 
 
 def test_a_node_that_cannot_be_preloaded_is_execed_and_the_others_forked(tmp_path):
