@@ -995,8 +995,10 @@ def test_a_config_s_field_types_nested_too_are_resolved_once_and_reused():
 
     field_types.cache_clear()
     resolve_types(AgentNodeConfig)
-    resolved = field_types.cache_info().currsize
-    assert resolved >= 2, "AgentNodeConfig and the MpcParams inside it"
+    resolved = field_types.cache_info()
+    assert resolved.currsize >= 2, "AgentNodeConfig and the MpcParams inside it"
     config = AgentNodeConfig(kind="dmpc-is", neighbors=2, params=Scenario().mpc_params())
     assert from_jsonable(AgentNodeConfig, to_jsonable(config), "agent.json") == config
-    assert field_types.cache_info().currsize == resolved, "read back with no type resolved again"
+    read = field_types.cache_info()
+    assert read.misses == resolved.misses, "read back with no type resolved again"
+    assert read.hits >= resolved.hits + 2, "the resolved types were the ones used"
