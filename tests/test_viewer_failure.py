@@ -120,3 +120,25 @@ def test_swarm_whose_viewer_is_killed_mid_run_runs_to_the_end(tmp_path, capfd):
     assert watcher.acted_at is not None, "the viewer was never seen"
     assert_complete_without_the_viewer(result, scenario, 30, "signal 9", capfd.readouterr().err)
     assert not processes_with(swarm.run_id)
+
+
+def test_a_swarm_that_fails_before_its_launch_leaves_no_viewer_server_child_or_secret(tmp_path):
+    """Its viewer server (``--viewer serve``) is stopped with the children, and a secured run's
+    passwords are deleted, whichever start-up step fails (here: the configs cannot be written)."""
+    from messages.signals import StopFlag
+    from tests.test_swarm import small
+
+    out = tmp_path / "run"
+    (out / "logs").mkdir(parents=True)
+    (out / "nodes").write_text("a file where the configs' folder goes")
+    swarm = Swarm(small("dmpc-is", steps=3), out, SwarmOptions(viewer="serve", secure=True))
+    try:
+        with StopFlag() as stop, pytest.raises(OSError):
+            swarm.execute(stop)
+        server = swarm.viewer.server
+        assert server is not None and server.poll() is not None, "the viewer server is stopped"
+        assert swarm.secured is not None and not Path(swarm.secured.dir).exists(), "deleted"
+        assert not any(child.running for child in swarm.children)
+    finally:  # whatever failed above, nothing of ours outlives the test
+        swarm.close()
+        swarm.viewer.stop()
