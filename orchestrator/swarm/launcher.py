@@ -181,9 +181,14 @@ def _run_module(module: str, argv: list[str], env: dict[str, str], log: str) -> 
 def start_node(args: list[str], env: dict[str, str], log: Path) -> ForkedProcess | subprocess.Popen:
     """A node, ``args`` being ``['-m', module, ...]``: forked from the warm server, or exec'ed
     if its module is one of COLD_MODULES."""
+    return (start_cold if _module_of(args) in COLD_MODULES else ForkedProcess)(args, env, log)
+
+
+def _module_of(args: list[str]) -> str:
+    """The module a node's ``['-m', module, ...]`` runs; anything else is refused."""
     if len(args) < 2 or args[0] != "-m":
         raise ValueError(f"a node is started as ['-m', module, ...], not {args}")
-    return (start_cold if args[1] in COLD_MODULES else ForkedProcess)(args, env, log)
+    return args[1]
 
 
 def start_cold(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
@@ -195,7 +200,8 @@ def start_cold(args: list[str], env: dict[str, str], log: Path) -> subprocess.Po
     (its modules load no solver: tests/test_launcher.py)."""
     profile_dir = env.get(PROFILE_ENV)
     if profile_dir:  # as a forked node's (_run_module), under the profiler's command line
-        args = ["-m", "cProfile", "-o", str(Path(profile_dir) / f"{args[1]}-cold.prof"), *args]
+        profile = Path(profile_dir) / f"{_module_of(args)}-cold.prof"
+        args = ["-m", "cProfile", "-o", str(profile), *args]
     with open(log, "wb") as out:
         return subprocess.Popen(
             [sys.executable, *args], stdin=subprocess.DEVNULL, stdout=out,
@@ -209,12 +215,11 @@ class ForkedProcess:
     (negative: the signal that ended it, as Popen says)."""
 
     def __init__(self, args: list[str], env: dict[str, str], log: Path):
-        if len(args) < 2 or args[0] != "-m":
-            raise ValueError(f"a forked node is started as ['-m', module, ...], not {args}")
+        module = _module_of(args)
         self._process = warm_context().Process(
             target=_run_module,
-            args=(args[1], args[2:], env, str(log)),
-            name=args[1],
+            args=(module, args[2:], env, str(log)),
+            name=module,
             daemon=True,  # if one is still running when we exit, multiprocessing stops it
         )
         self._process.start()
