@@ -8,7 +8,10 @@ the agents' decisions and their waits for plans), messages and bytes per step (p
 delivered to the nodes), per process kind (agent, plant, viewer, router, and the
 orchestrator's own helpers: the fork server and its resource tracker) CPU seconds, peak RSS
 and PSS, with the tree's PSS, and the agents' controller set-up time and how many built their
-own model (0: all inherited the server's).
+own model (0: all inherited the server's). ``cpu_per_step`` puts the step on the cores: each
+kind's CPU per step, the agents' split into their decisions and the rest (messaging, event
+loops, Zenoh's threads), the step the cores allow at full use (the tree's CPU over the cores)
+and the CPU a step may use to meet the step target.
 The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
 
 ``--profile DIR``: every node of the 400-step swarm runs under cProfile (its main thread; the
@@ -135,6 +138,7 @@ def main() -> None:
             "orchestrator_pss_mb": own,
             "fork_server_and_helpers_pss_mb": helpers,
             "same_result_as_in_process": bool(same),
+            "cpu_per_step": _cpu_per_step(kinds, args.steps, in_step_ms, msg["step_phases_ms"]),
             "measured": measured,
             "targets": TARGETS,
             "met": {k: v is not None and v <= TARGETS[k] for k, v in measured.items()},
@@ -196,6 +200,26 @@ def _heaviest(folder: Path, steps: int, top: int = 25) -> list[dict]:
         }
         for (file, line, name), (_cc, nc, tt, ct, _callers) in rows
     ]
+
+
+def _cpu_per_step(kinds: dict, steps: int, in_step_ms: float, phases: dict) -> dict:
+    """Where a step's CPU goes (ms a step, averaged over the run) against what the cores
+    allow: a lockstep step on a saturated machine takes at least the tree's CPU over the cores."""
+    cpus = os.cpu_count() or 1
+    per_kind = {k: v["cpu_s"]["sum"] / steps * 1e3 for k, v in kinds.items() if v.get("cpu_s")}
+    tree = sum(per_kind.values())
+    decide = phases.get("agents_decide_total", {}).get("median")  # one BLAS thread: ~its CPU
+    out = {
+        "cpus": cpus,
+        "per_kind_ms": per_kind,
+        "tree_ms": tree,
+        "cpu_bound_step_ms": tree / cpus,
+        "step_target_budget_ms": TARGETS["step_ratio"] * in_step_ms * cpus,
+    }
+    if decide is not None and "agent" in per_kind:
+        out["agents_decide_ms"] = decide
+        out["agents_rest_ms"] = per_kind["agent"] - decide
+    return out
 
 
 def _children_of(pid: int) -> list[int]:
