@@ -28,6 +28,7 @@ from agents.plans import PlanMemory
 from agents.qp import ScaledModel
 from messages.links import count_plan_fallbacks, fault_counters
 from messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
+from messages.stats import quantiles
 
 RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
 
@@ -269,15 +270,3 @@ class AgentProtocol:
             ms = np.asarray(self.waits_s) * 1e3
             waits = {"plan_wait_ms": quantiles(ms)}
         return self.counts | self.faults | waits
-
-
-def quantiles(values) -> dict[str, float | None]:
-    """Median, p95 and max of ``values`` (None for each when there are none)."""
-    values = np.asarray(values, dtype=float)
-    if values.size == 0:
-        return {"median": None, "p95": None, "max": None}
-    return {
-        "median": float(np.median(values)),
-        "p95": float(np.percentile(values, 95)),
-        "max": float(np.max(values)),
-    }

@@ -192,19 +192,24 @@ for kind in ("centmpc", "dmpc-is", "dmpc-coop"):
     args = build_parser().parse_args(["swarm", "--controller", kind])
     swarm = Swarm(scenario_from_args(args), Path(sys.argv[1]) / kind, SwarmOptions())
     swarm.nodes.write_configs()
-print(sorted({name.split(".")[0] for name in sys.modules} & {"scipy", "clarabel", "matplotlib"}))
+SOLVERS = {"scipy", "clarabel", "matplotlib"}
+print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
+# what the command imports once the nodes are gone, to write the result (supervisor.run_swarm)
+import orchestrator.sim.results, orchestrator.swarm.result, plant.trace_file
+print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
 """
 
 
-def test_the_command_reaches_the_launch_and_the_viewer_starts_without_loading_a_solver(tmp_path):
+def test_the_command_launches_writes_its_result_and_the_viewer_starts_without_a_solver(tmp_path):
     """`ringmpc swarm` parses, validates and writes every node's config with numpy alone, so
     its launch does not wait for scipy and Clarabel (the server loads them meanwhile); the
-    viewer, exec'ed at the launch, neither (docs/ARCHITECTURE.md, "Start-up")."""
+    viewer, exec'ed at the launch, neither (docs/ARCHITECTURE.md, "Start-up"); nor what writes
+    the result once the nodes are gone ("The command's end")."""
     proc = subprocess.run(
         [sys.executable, "-c", LAUNCH_PATH, str(tmp_path)],
         capture_output=True, text=True, timeout=120, cwd=ROOT, check=True,
     )  # fmt: skip
-    assert proc.stdout.strip() == "[]", proc.stdout
+    assert proc.stdout.split() == ["[]", "[]"], proc.stdout
     for kind in ("centmpc", "dmpc-is", "dmpc-coop"):  # the plant's and the controllers' configs
         assert len(list((tmp_path / kind).rglob("*.json"))) >= 2, kind
 

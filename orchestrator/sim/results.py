@@ -17,7 +17,7 @@ from orchestrator.sim.metrics import (
     shell_position_error_km,
     timing_stats,
 )  # fmt: skip
-from orchestrator.sim.runner import RunOutput
+from orchestrator.sim.output import RunOutput
 from plant.shell import rows_by_plane
 
 TRACE_COLUMNS = (

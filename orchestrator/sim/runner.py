@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,6 +24,7 @@ from agents.qp import scaled_model
 from messages.blas import one_blas_thread
 from messages.links import fault_counters
 from messages.names import PATH_CODES, QpPath, Role
+from orchestrator.sim.output import RunOutput
 from orchestrator.sim.scenario import Scenario
 from orchestrator.sim.world import world_spec
 from plant.protocol import PlantProtocol, Put, build_plant
@@ -186,17 +186,6 @@ class CentralStation:
 
     def plans(self) -> None:
         return None
-
-
-@dataclass
-class RunOutput:
-    scenario: Scenario
-    deorbited: list[int]
-    traces: Traces
-    wall_time_s: float
-    rhs_evaluations: int
-    faults: dict | None = None  # per satellite fault counters (see messages.links)
-    run_faults: dict | None = None  # run-wide ones (the swarm: router restarts, re-asks)
 
 
 class LockstepStalled(RuntimeError):

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.protocol import quantiles
 from messages.names import PATH_CODES, QpPath, Role, ViewerMode
-from orchestrator.sim.runner import RunOutput
+from messages.stats import quantiles
+from orchestrator.sim.output import RunOutput
 from orchestrator.viewer.observer import viewer_report, warn
 from plant.record import Traces
 
