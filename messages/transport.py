@@ -92,6 +92,9 @@ def client_config(connect: str, extra: dict | None = None) -> zenoh.Config:
 PUBLISHERS_KEPT = 4096  # a plant's sensing keys for thousands of satellites, an agent's few
 
 
+LINGER_S = 0.1  # a bus's close waits this long after its last put (Bus.close)
+
+
 class Bus:
     """One node's view of the swarm: counted puts, queued subscriptions, liveliness."""
 
@@ -112,6 +115,7 @@ class Bus:
         self.events = queue.SimpleQueue() if events is None else events  # (tag, key, bytes)
         self.sent_messages = 0
         self.sent_bytes = 0
+        self._last_put_s: float | None = None  # monotonic, for close's linger
         self.received_messages = 0
         self.rejected: dict[str, int] = {}
         self._keep = []  # declared entities, undeclared on close
@@ -133,6 +137,7 @@ class Bus:
             self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         self.sent_messages += 1
         self.sent_bytes += len(payload)
+        self._last_put_s = time.monotonic()
 
     def publisher(self, key: str) -> zenoh.Publisher:
         """A declared publisher per key, kept (the newest PUBLISHERS_KEPT): the router then
@@ -242,10 +247,18 @@ class Bus:
             **(usage or process_usage()),
         }
 
-    def close(self, linger_s: float = 0.1) -> None:
-        """Undeclare everything; first give the last puts time to leave (a session closed
-        right after a put can lose it, measured: the plant's final truth, now and then)."""
-        time.sleep(linger_s)
+    def linger_left_s(self, now: float, linger_s: float = LINGER_S) -> float:
+        """How long a close at ``now`` (monotonic s) waits for the last put to leave: what is
+        left of ``linger_s`` since it, nothing when there was none."""
+        if self._last_put_s is None:
+            return 0.0
+        return max(linger_s - (now - self._last_put_s), 0.0)
+
+    def close(self, linger_s: float = LINGER_S) -> None:
+        """Undeclare everything; first give the last put ``linger_s`` to leave (a session
+        closed right after a put can lose it, measured: the plant's final truth, now and then).
+        A bus that put nothing for that long closes at once (the orchestrator's, at its end)."""
+        time.sleep(self.linger_left_s(time.monotonic(), linger_s))
         for entity in [*reversed(self._keep), *self._publishers.values()]:
             try:
                 entity.undeclare()

@@ -20,8 +20,15 @@ import zenoh
 
 from agents.params import MpcParams
 from messages import keys
-from messages.schemas import Truth
-from messages.transport import Bus, client_config, free_loopback_port, next_event, router_config
+from messages.schemas import RunControl, Truth
+from messages.transport import (
+    LINGER_S,
+    Bus,
+    client_config,
+    free_loopback_port,
+    next_event,
+    router_config,
+)
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.sim.world import world_spec
@@ -234,6 +241,24 @@ def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
         assert msg["nodes"]["agent-2"]["plan_timeouts"] >= 1
     finally:
         kill_all(processes_with(run_id))
+
+
+def test_a_bus_waits_at_its_close_only_for_a_recent_put():
+    """close() gives the last put LINGER_S to leave (a session closed right after a put can
+    lose it); a bus that put nothing, or nothing for that long, closes at once."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    with zenoh.open(router_config(endpoint)) as session:
+        bus = Bus(session)
+        assert bus.linger_left_s(time.monotonic()) == 0.0
+        before = time.monotonic()
+        bus.put("ringmpc-test/linger", RunControl(step=0, action="stop"))
+        after = time.monotonic()
+        assert LINGER_S - (after - before) <= bus.linger_left_s(after) <= LINGER_S
+        assert bus.linger_left_s(after + LINGER_S / 2) <= LINGER_S / 2
+        assert bus.linger_left_s(after + LINGER_S) == 0.0
+        t0 = time.monotonic()
+        bus.close()
+        assert time.monotonic() - t0 >= bus.linger_left_s(t0)  # it waited what was left
 
 
 def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
