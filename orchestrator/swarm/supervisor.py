@@ -33,6 +33,7 @@ from orchestrator.swarm.secured import SecuredRun
 from orchestrator.viewer.observer import keep_serving, prepare, warn
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
+LAST_WORDS_S = 0.2  # once they are stopped, how long the stats still missing may take to come
 
 
 class Swarm:
@@ -163,14 +164,23 @@ class Swarm:
     def collect_reports(self, bus: Bus) -> None:
         """After the plant: every node's stats, and the nodes' own exits, within the grace."""
         until = time.monotonic() + STOP_GRACE_S
-        while (
-            len(self.stats) < self.children.expected_reports(self.viewer_failure is not None)
-            and time.monotonic() < until
-        ):
+        while self.reports_missing() and time.monotonic() < until:
             self.follower.pump(bus, 0.05)
             self.watch_viewer()
         while time.monotonic() < until and self.children.nodes_running():
             self.follower.pump(bus, 0.05)
+
+    def last_words(self, bus: Bus) -> None:
+        """Once every child is stopped: the stats queued, and those stopped nodes sent on their
+        way out while any are missing, for at most LAST_WORDS_S (a complete run has them all:
+        no wait)."""
+        until = time.monotonic() + LAST_WORDS_S
+        self.follower.pump(bus, 0.0)
+        while self.reports_missing() and time.monotonic() < until:
+            self.follower.pump(bus, min(0.02, max(until - time.monotonic(), 0.0)))
+
+    def reports_missing(self) -> bool:
+        return len(self.stats) < self.children.expected_reports(self.viewer_failure is not None)
 
     # The run ---------------------------------------------------------------------------
     def execute(self, stop: StopFlag, progress=None) -> tuple[str, float]:
@@ -201,7 +211,7 @@ class Swarm:
                 self.collect_reports(bus)
         finally:
             self.close()
-            self.follower.pump(bus, 0.2)  # stats that stopped nodes sent on their way out
+            self.last_words(bus)
             self.own_counters = bus.counters()
             bus.close()
             if self.options.viewer == ViewerMode.SERVE and not stop.stopped:
