@@ -1,7 +1,7 @@
 """The paper's 35-agent 400-step swarm against the same run in one process (one script).
 
 Reports, side by side: both wall times and their ratio, the swarm's start-up (from `ringmpc
-swarm`'s start to step 0, measured on a 1-step run of the command itself, and from the launch
+swarm`'s start to step 0, the median of 1-step runs of the command itself, and from the launch
 of the swarm this script runs) and stepping time, per-step wall time against the in-process
 step and its phases (the plant's preparing, publishing, waiting on commands and integrating;
 the agents' decisions and their waits for plans), messages and bytes per step (put, and
@@ -64,7 +64,13 @@ def main() -> None:
         "--agents-per-process", type=int, default=1, metavar="K",
         help="agents hosted per process (1, the default: every spacecraft its own process)",
     )  # fmt: skip
+    ap.add_argument(
+        "--startup-runs", type=int, default=3, metavar="N",
+        help="1-step `ringmpc swarm` runs that measure the start-up (their median is reported)",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.startup_runs < 1:
+        ap.error(f"--startup-runs: expected an integer >= 1, got {args.startup_runs}")
     if args.profile is not None:
         args.profile.mkdir(parents=True, exist_ok=True)
         os.environ[PROFILE_ENV] = str(args.profile.resolve())
@@ -148,9 +154,17 @@ def main() -> None:
 
 
 def _command_startup(args) -> dict:
-    """`ringmpc swarm` itself, one step of the same swarm: its start-up from the command's
-    start (the fork server started early, the launch on numpy alone, the viewer exec'ed) and
-    the whole command's wall time, imports and result included."""
+    """`ringmpc swarm` itself, one step of the same swarm, ``--startup-runs`` times: the run
+    with the median start-up from the command's start (the fork server started early, the
+    launch on numpy alone, the viewer exec'ed), its phases and the whole command's wall time
+    (imports and result included), and every run's start-up."""
+    runs = sorted((_one_command(args) for _ in range(args.startup_runs)),
+                  key=lambda r: r["startup_from_command_s"])  # fmt: skip
+    median = runs[(len(runs) - 1) // 2]
+    return median | {"runs": len(runs), "startups_s": [r["startup_from_command_s"] for r in runs]}
+
+
+def _one_command(args) -> dict:
     flags = [
         "--controller",
         args.controller,
