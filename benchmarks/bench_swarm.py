@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from messages.transport import pss_mb  # noqa: E402
+from messages.transport import proc_stat, pss_mb  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
 from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
@@ -238,12 +238,9 @@ def _cpu_per_step(kinds: dict, steps: int, in_step_ms: float, phases: dict) -> d
 
 def _children_of(pid: int) -> list[int]:
     found = []
-    for entry in os.listdir("/proc"):
-        try:
-            stat = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if entry.isdigit() and int(stat[1]) == pid:
+    for entry in filter(str.isdigit, os.listdir("/proc")):
+        stat = proc_stat(entry)
+        if stat is not None and int(stat[1]) == pid:  # its parent
             found.append(int(entry))
     return found
 

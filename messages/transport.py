@@ -375,6 +375,16 @@ class Lifecycle:
             event = next_event(self.bus, 0.0)
 
 
+def proc_stat(pid: int | str) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command's name, the state first ("R", "S", "Z"
+    ...; ``man 5 proc`` numbers them from 3); None where it cannot be read (gone, not Linux)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
 def pss_mb(pid: int | str) -> float | None:
     """A process's proportional set size in MiB: its private pages plus its share of the pages
     it shares (with the fork server it came from, say); summed over processes it is what they

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from messages.names import Role
 from messages.signals import child_env
-from messages.transport import ENV_PASSWORD, ENV_USER, pss_mb
+from messages.transport import ENV_PASSWORD, ENV_USER, proc_stat, pss_mb
 from orchestrator.swarm.launcher import ForkedProcess, start_node
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
@@ -45,8 +45,10 @@ class Child:
     def sample_usage(self) -> None:
         """CPU seconds, peak RSS and PSS from /proc while it still runs (a node reports its own
         at exit; this is for the router, which reports nothing). Linux only: else None."""
+        stat = proc_stat(self.proc.pid)
+        if stat is None:
+            return
         try:
-            stat = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
             status = Path(f"/proc/{self.proc.pid}/status").read_text()
         except OSError:
             return

@@ -42,6 +42,7 @@ from agents.kinds import CONTROLLERS, DMPC_IS
 from agents.params import MpcParams
 from messages.blas import keep_one_blas_thread
 from messages.config_file import from_jsonable, resolve_types
+from messages.transport import proc_stat
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
@@ -101,11 +102,8 @@ def handed_over(path: str | None, command_pid: int, wait_s: float = HANDOVER_WAI
 def _alive(pid: int) -> bool:
     """Running, not a zombie: a command that exited stays one until its caller reaps it, and a
     caller reading the command's output (which this server holds too) waits for us first."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"
+    stat = proc_stat(pid)
+    return stat is not None and stat[0] != "Z"
 
 
 swarm_params, swarm_controller = swarm_of(
