@@ -194,7 +194,7 @@ for kind in ("centmpc", "dmpc-is", "dmpc-coop"):
     swarm.nodes.write_configs()
 SOLVERS = {"scipy", "clarabel", "matplotlib"}
 print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
-# what the command imports once the nodes are gone, to write the result (supervisor.run_swarm)
+# what writes the result once the nodes are gone (supervisor.run_swarm), named on its own
 import orchestrator.sim.results, orchestrator.swarm.result, plant.trace_file
 print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
 """

@@ -330,7 +330,7 @@ def cmd_swarm(args) -> int:
     except SwarmError as exc:
         print(f"ringmpc swarm: error: {exc}", file=sys.stderr)
         return Exit.FAILED
-    from orchestrator.sim.results import human_summary  # loaded by run_swarm, after the run
+    from orchestrator.sim.results import human_summary  # loaded with the swarm's supervisor
 
     msg = result["messaging"]
     print(human_summary(result))

@@ -23,14 +23,23 @@ import zenoh
 from messages.names import Role, ViewerMode
 from messages.signals import StopFlag
 from messages.transport import Bus, client_config, free_loopback_port
+from orchestrator.sim.results import write_run
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
 from orchestrator.swarm.launcher import warm_context
 from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
+from orchestrator.swarm.result import (
+    messaging_section,
+    swarm_output,
+    traces_from_truths,
+    unknown_commands,
+    viewer_section,
+)
 from orchestrator.swarm.secured import SecuredRun
 from orchestrator.viewer.observer import keep_serving, prepare, warn
+from plant.trace_file import load_traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
 LAST_WORDS_S = 0.2  # once they are stopped, how long the stats still missing may take to come
@@ -230,18 +239,6 @@ def run_swarm(
     swarm = swarm or Swarm(scenario, out_dir, options)
     with StopFlag() as stop:
         status, wall_s = swarm.execute(stop, progress)
-    # What writes the result loads the solvers (its metrics share the in-process run's code):
-    # imported now, not before the launch, so that the swarm starts sooner (docs/ARCHITECTURE.md)
-    from orchestrator.sim.results import write_run
-    from orchestrator.swarm.result import (
-        messaging_section,
-        swarm_output,
-        traces_from_truths,
-        unknown_commands,
-        viewer_section,
-    )
-    from plant.trace_file import load_traces
-
     traces_path = out_dir / "swarm_traces.npz"
     from_truths = None if traces_path.exists() else traces_from_truths(swarm, status)
     if not traces_path.exists() and from_truths is None:
