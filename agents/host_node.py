@@ -29,6 +29,7 @@ from messages.blas import keep_one_blas_thread
 from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
+from messages.procfs import process_usage
 from messages.signals import StopFlag
 from messages.transport import (
     POLL_S,
@@ -36,7 +37,6 @@ from messages.transport import (
     Lifecycle,
     client_config,
     next_event,
-    process_usage,
 )
 
 SEP = "@"  # a hosted agent's event tags: "<tag>@<sat>"

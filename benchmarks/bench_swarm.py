@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from messages.transport import proc_stat, pss_mb  # noqa: E402
+from messages.procfs import proc_stat, pss_mb  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
 from orchestrator.sim.scenario import Scenario  # noqa: E402
 from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402

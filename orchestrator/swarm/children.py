@@ -17,8 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from messages.names import Role
+from messages.procfs import proc_stat, pss_mb
 from messages.signals import child_env
-from messages.transport import ENV_PASSWORD, ENV_USER, proc_stat, pss_mb
+from messages.transport import ENV_PASSWORD, ENV_USER
 from orchestrator.swarm.launcher import ForkedProcess, start_node
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL

@@ -42,7 +42,7 @@ from agents.kinds import CONTROLLERS, DMPC_IS
 from agents.params import MpcParams
 from messages.blas import keep_one_blas_thread
 from messages.config_file import from_jsonable, resolve_types
-from messages.transport import proc_stat
+from messages.procfs import proc_stat
 from orchestrator.sim.runner import run_in_process
 from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
