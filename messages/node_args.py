@@ -30,6 +30,14 @@ def id_list(text: str) -> list[int]:
     return ids
 
 
+def endpoint(text: str) -> str:
+    if not text.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
+        raise argparse.ArgumentTypeError(
+            f"must be a Zenoh endpoint such as tcp/HOST:PORT, got {text!r}"
+        )
+    return text
+
+
 def node_parser(prog: str, description: str | None) -> argparse.ArgumentParser:
     """A node's parser with --run, --connect and --config; the node adds its identity."""
     ap = argparse.ArgumentParser(prog=prog, description=description)

@@ -9,7 +9,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("agents", "plant", "messages", "orchestrator")
-CONCERNS = {"cli", "sim", "swarm", "viewer", "experiments"}
+CONCERNS = {"cli", "sim", "swarm", "viewer", "experiments", "scenario"}
+# orchestrator's layers, top to bottom: a module imports its own layer's and those below only
+LAYERS = ("cli", "experiments", "swarm", "viewer", "sim", "scenario")
 
 
 def module_name(path: Path) -> str:
@@ -42,6 +44,56 @@ def import_graph() -> dict[str, set[str]]:
     modules = our_modules()
     known = set(modules)
     return {name: imports_of(path, known) - {name} for name, path in modules.items()}
+
+
+def modules_named_in_strings(path: Path, known: set[str]) -> set[str]:
+    """Our modules that ``path`` names in a string, as a process will import them: the
+    module after ``"-m"`` in a command line's list, and in orchestrator/swarm/launcher.py
+    every name in its module-level lists (what the fork server preloads, the cold nodes)."""
+    tree = ast.parse(path.read_text())
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.List | ast.Tuple):
+            items = node.elts
+            for before, item in zip(items, items[1:], strict=False):
+                if isinstance(before, ast.Constant) and before.value == "-m":
+                    found.add(getattr(item, "value", None))
+    if path == ROOT / "orchestrator" / "swarm" / "launcher.py":
+        for stmt in tree.body:
+            if isinstance(stmt, ast.Assign | ast.AnnAssign) and stmt.value is not None:
+                for node in ast.walk(stmt.value):
+                    if isinstance(node, ast.Constant):
+                        found.add(node.value)
+    return {name for name in found if name in known}
+
+
+def layer_graph() -> dict[str, set[str]]:
+    """The import graph plus the modules named in strings (modules_named_in_strings)."""
+    modules = our_modules()
+    known = set(modules)
+    graph = import_graph()
+    for name, path in modules.items():
+        graph[name] |= modules_named_in_strings(path, known) - {name}
+    return graph
+
+
+def layer_of(module: str) -> int | None:
+    """The index in LAYERS of an orchestrator.<layer> module; None for any other."""
+    parts = module.split(".")
+    if len(parts) > 1 and parts[0] == "orchestrator" and parts[1] in LAYERS:
+        return LAYERS.index(parts[1])
+    return None
+
+
+def upward_edges(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge from a layer's module to a module of a layer above it."""
+    return [
+        f"{module} imports {target}"
+        for module, targets in sorted(graph.items())
+        if (here := layer_of(module)) is not None
+        for target in sorted(targets)
+        if (there := layer_of(target)) is not None and there < here
+    ]
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -78,6 +130,29 @@ def test_the_cycle_finder_finds_a_planted_cycle():
     graph = {"a.x": {"a.y"}, "a.y": {"a.z"}, "a.z": {"a.x"}, "a.w": set()}
     assert find_cycle(graph) == ["a.x", "a.y", "a.z", "a.x"]
     assert find_cycle({"a.x": {"a.y"}, "a.y": set()}) is None
+
+
+def test_no_layer_of_the_orchestrator_imports_one_above_it():
+    bad = upward_edges(layer_graph())
+    assert bad == [], f"upward imports (layers top to bottom: {', '.join(LAYERS)}): {bad}"
+
+
+def test_the_layer_check_finds_a_planted_upward_import(tmp_path):
+    graph = {
+        "orchestrator.sim.x": {"orchestrator.cli.y", "orchestrator.scenario.z", "plant.w"},
+        "orchestrator.cli.y": {"orchestrator.sim.x", "orchestrator.cli.v"},
+        "agents.u": {"orchestrator.cli.y"},  # not a layer's (the purity test's concern)
+    }
+    assert upward_edges(graph) == ["orchestrator.sim.x imports orchestrator.cli.y"]
+    planted = tmp_path / "planted.py"
+    planted.write_text('CMD = ["-m", "orchestrator.cli.y", "-m"]\nname = "orchestrator.sim.x"\n')
+    known = {"orchestrator.cli.y", "orchestrator.sim.x"}
+    assert modules_named_in_strings(planted, known) == {"orchestrator.cli.y"}
+    preloads = modules_named_in_strings(ROOT / "orchestrator" / "swarm" / "launcher.py", known)
+    assert preloads == set()  # what it names is the nodes' and its own layer's
+    graph = layer_graph()
+    assert "orchestrator.viewer.node" in graph["orchestrator.swarm.launcher"]  # COLD_MODULES
+    assert "orchestrator.viewer.node" in graph["orchestrator.swarm.nodes"]  # ["-m", ...]
 
 
 def test_the_old_cli_cycle_is_gone():

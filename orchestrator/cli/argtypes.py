@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from messages.node_args import id_list  # noqa: F401  (one rule for every id list)
+from messages.node_args import endpoint, id_list  # noqa: F401  (one rule for every node, too)
 
 
 def integer(text: str) -> int:
@@ -34,14 +34,6 @@ def number(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
     return value
-
-
-def endpoint(text: str) -> str:
-    if not text.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
-        raise argparse.ArgumentTypeError(
-            f"must be a Zenoh endpoint such as tcp/HOST:PORT, got {text!r}"
-        )
-    return text
 
 
 def seconds(max_s: float):

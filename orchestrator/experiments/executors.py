@@ -20,6 +20,9 @@ from tqdm import tqdm
 from messages.signals import exit_with
 from orchestrator.swarm.launcher import warm_context
 
+# A sweep's server preloads its workers' module too (in-process runs, its results and report:
+# 0.06-0.1 s of imports a swarm's server does not spend on the way to its first step).
+SWEEP_PRELOAD = ("orchestrator.experiments.sweep",)
 EXECUTORS = ("local", "dask")
 RUNS_DIR = "runs"
 CONNECT_TIMEOUT_S = 10.0
@@ -68,7 +71,7 @@ class LocalPool:
         """Every spec of ``todo`` into ``out_dir``; re-raises the first failure."""
         workers = max(1, min(self.jobs or os.cpu_count() or 1, len(todo)))
         pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=warm_context(sweep=True), initializer=exit_with,
+            max_workers=workers, mp_context=warm_context(also=SWEEP_PRELOAD), initializer=exit_with,
             initargs=(os.getpid(),),
         )  # fmt: skip
         with pool:

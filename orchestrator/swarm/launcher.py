@@ -51,15 +51,11 @@ NODE_MODULES = [
     "agents.host_node",
     "agents.central_node",
     "plant.node",
-    # multiprocessing re-imports the parent's main script in each child (as __mp_main__); for
-    # the `ringmpc` console script that is the CLI: preloaded, it costs nothing
-    "orchestrator.cli.main",
 ]
 WARM = "orchestrator.swarm.warm"  # imported last: first calls made once, then the heap frozen
 PRELOAD = [*NODE_MODULES, WARM]
-# A sweep's server preloads its workers' module too (in-process runs, its results and report:
-# 0.06-0.1 s of imports a swarm's server does not spend on the way to its first step).
-SWEEP_PRELOAD = [*NODE_MODULES, "orchestrator.experiments.sweep", WARM]
+# A layer above adds its own modules to a server it starts (``also``: the CLI its main, a
+# sweep its workers'), between NODE_MODULES and WARM; this layer names none of them.
 # Node programs that start threads at import, so that no server can preload them: exec'ed.
 COLD_MODULES = {"orchestrator.viewer.node"}  # Rerun starts four
 
@@ -86,31 +82,32 @@ _handover: Path | None = None  # the file a server started early waits for, unti
 
 
 def warm_context(
-    params=None, controller: str | None = None, sweep: bool = False
+    params=None, controller: str | None = None, also: tuple[str, ...] = ()
 ) -> multiprocessing.context.BaseContext:
     """The multiprocessing context whose processes fork from the warm server (started here,
     with ``SERVER_ENV``, unless it runs). ``params``: the agents.params.MpcParams whose QP
     data a server started now, or started early and waiting, builds for its children, and
     ``controller`` the one kind it then warms up (None: every kind); a server that runs and
     waits for nothing keeps its own: a later swarm of another kind in the same process pays
-    its first calls in each node (0.15-0.2 s of CPU, warm.py). ``sweep``: a server started now
-    preloads a sweep's workers too (SWEEP_PRELOAD)."""
+    its first calls in each node (0.15-0.2 s of CPU, warm.py). ``also``: modules a server
+    started now preloads too (a sweep's workers', orchestrator/experiments/executors.py)."""
     if params is not None:
         hand_over(params, controller)
     extra = {} if params is None else {WARM_PARAMS_ENV: _as_json(params, controller)}
-    return _context(extra, SWEEP_PRELOAD if sweep else PRELOAD)
+    return _context(extra, also)
 
 
-def start_server_early() -> None:
+def start_server_early(also: tuple[str, ...] = ()) -> None:
     """Start the warm server now, before this process imports numpy and the rest: the
     server's imports (about 1 s) run beside ours. It then waits for the swarm's parameters
-    (:func:`hand_over`; a command that ends first hands over none, at its exit)."""
+    (:func:`hand_over`; a command that ends first hands over none, at its exit). ``also``:
+    modules it preloads too (the command line's, orchestrator/cli/entry.py)."""
     global _handover
     folder = Path(tempfile.mkdtemp(prefix="ringmpc-warm-"))
     _handover = folder / "params.json"
     atexit.register(shutil.rmtree, folder, ignore_errors=True)
     atexit.register(hand_over, None)  # runs first: the server stops waiting
-    _context({WARM_PARAMS_FILE_ENV: str(_handover), WARM_COMMAND_ENV: str(os.getpid())})
+    _context({WARM_PARAMS_FILE_ENV: str(_handover), WARM_COMMAND_ENV: str(os.getpid())}, also)
 
 
 def hand_over(params, controller: str | None = None) -> None:
@@ -129,10 +126,11 @@ def _as_json(params, controller: str | None) -> str:
 
 
 def _context(
-    extra_env: dict[str, str], preload: list[str] = PRELOAD
+    extra_env: dict[str, str], also: tuple[str, ...] = ()
 ) -> multiprocessing.context.BaseContext:
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(preload)  # only read when the server starts: once per process
+    # only read when the server starts: once per process
+    ctx.set_forkserver_preload([*NODE_MODULES, *also, WARM])
     env = SERVER_ENV | extra_env
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)

@@ -18,10 +18,10 @@ import time
 import zenoh
 
 from messages import keys
+from messages.node_args import endpoint, id_list
 from messages.security import ROLES, acl_config, router_auth
 from messages.signals import StopFlag
 from messages.transport import router_config
-from orchestrator.cli.argtypes import endpoint, id_list
 
 
 def parse_args(argv=None) -> argparse.Namespace:
