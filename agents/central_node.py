@@ -7,20 +7,17 @@ import argparse
 import functools
 import time
 
-import zenoh
-
 from agents.central_protocol import CentralProtocol
 from agents.configs import CentralNodeConfig
 from agents.params import MpcParams
 from agents.protocol import Outgoing
 from messages import keys
-from messages.blas import keep_one_blas_thread
-from messages.config_file import read_config
 from messages.names import Role
 from messages.node_args import node_parser
+from messages.run_node import client_bus, node_main
 from messages.schemas import NodeStats, Sensing, Truth
 from messages.signals import StopFlag
-from messages.transport import Bus, Lifecycle, client_config
+from messages.transport import Bus, Lifecycle
 
 
 class CentralNode:
@@ -71,20 +68,17 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    keep_one_blas_thread()
-    return run_central(read_config(args.config, CentralNodeConfig), args.run, args.connect)
+    return node_main(parser(), CentralNodeConfig, start, argv)
+
+
+def start(config: CentralNodeConfig, args: argparse.Namespace) -> int:
+    return run_central(config, args.run, args.connect)
 
 
 def run_central(config: CentralNodeConfig, run: str, connect: str) -> int:
-    stop = StopFlag().install()
-    with zenoh.open(client_config(connect)) as session:
-        bus = Bus(session)
-        try:
-            node = CentralNode(bus, run, config.params, config.neighbors, config.planes)
-            node.declare()
-            node.serve(stop)
-            bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats(), once=True)
-        finally:
-            bus.close()
+    with client_bus(connect) as (bus, stop):
+        node = CentralNode(bus, run, config.params, config.neighbors, config.planes)
+        node.declare()
+        node.serve(stop)
+        bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats(), once=True)
     return 0

@@ -16,20 +16,20 @@ per message the process receives.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import time
 
 import zenoh
 
 from agents.configs import AgentConfig, AgentNodeConfig
-from agents.node import AgentNode, claim_satellite, parse_args
+from agents.node import AgentNode, claim_satellite, parser
 from agents.qp import scaled_model
 from messages import keys
-from messages.blas import keep_one_blas_thread
-from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
 from messages.procfs import process_usage
+from messages.run_node import client_bus, node_main
 from messages.signals import StopFlag
 from messages.transport import (
     POLL_S,
@@ -163,9 +163,10 @@ class AgentHost:
 
 
 def main(argv=None) -> int:
-    args = parse_args(argv)
-    keep_one_blas_thread()
-    config = read_config(args.config, AgentNodeConfig)
+    return node_main(parser(), AgentNodeConfig, start, argv)
+
+
+def start(config: AgentNodeConfig, args: argparse.Namespace) -> int:
     return run_host(config, args.run, args.connect, args.sats, args.from_step or 0)
 
 
@@ -174,24 +175,19 @@ def run_host(
 ) -> int:
     """The spacecraft ``sats`` in this process until the run ends; ``sats`` None: claim up
     to ``count`` from the plant (as many as it has left)."""
-    stop = StopFlag().install()
-    with zenoh.open(client_config(connect)) as session:
-        bus = Bus(session)
+    with client_bus(connect) as (bus, stop):
+        if sats is None:
+            configs = claim_many(bus, run, config, count, stop)
+        else:
+            configs = [config.for_sat(sat, from_step) for sat in sats]
+        if not configs:
+            return Exit.INCOMPLETE
+        host = AgentHost(bus, run, configs, connect)
         try:
-            if sats is None:
-                configs = claim_many(bus, run, config, count, stop)
-            else:
-                configs = [config.for_sat(sat, from_step) for sat in sats]
-            if not configs:
-                return Exit.INCOMPLETE
-            host = AgentHost(bus, run, configs, connect)
-            try:
-                host.declare()
-                host.serve(stop)
-            finally:
-                host.close()
+            host.declare()
+            host.serve(stop)
         finally:
-            bus.close()
+            host.close()
     return 0
 
 

@@ -13,22 +13,19 @@ import functools
 import sys
 import time
 
-import zenoh
-
 from agents.configs import AgentConfig, AgentNodeConfig
 from agents.coop_protocol import agent_protocol
 from agents.kinds import DMPC_COOP, DMPC_IS
 from agents.protocol import Outgoing
 from agents.qp import scaled_model
 from messages import keys
-from messages.blas import keep_one_blas_thread
-from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
 from messages.node_args import id_list, node_parser
+from messages.run_node import client_bus, node_main
 from messages.schemas import CoopRound, NeighborPlan, NodeStats, Sensing
 from messages.signals import StopFlag
-from messages.transport import Bus, Lifecycle, client_config
+from messages.transport import Bus, Lifecycle
 
 
 class AgentNode:
@@ -122,14 +119,11 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    return parser().parse_args(argv)
-
-
 def main(argv=None) -> int:
-    args = parse_args(argv)
-    keep_one_blas_thread()
-    config = read_config(args.config, AgentNodeConfig)
+    return node_main(parser(), AgentNodeConfig, start, argv)
+
+
+def start(config: AgentNodeConfig, args: argparse.Namespace) -> int:
     if args.sats is not None:  # python -m agents hands --sats to agents.host_node
         print("agent: --sats is served by agents.host_node (python -m agents)", file=sys.stderr)
         return Exit.USAGE
@@ -140,17 +134,12 @@ def run_agent(
     config: AgentNodeConfig, run: str, connect: str, sat: int | None, from_step: int | None
 ) -> int:
     """One spacecraft until the run ends; ``sat`` None: claim one from the plant."""
-    stop = StopFlag().install()
-    with zenoh.open(client_config(connect)) as session:
-        bus = Bus(session)
-        try:
-            sat, step = (sat, 0) if sat is not None else claim_satellite(bus, run, stop)
-            if sat is None:
-                return Exit.INCOMPLETE
-            first = from_step if from_step is not None else step
-            serve_agent(bus, run, config.for_sat(sat, first), stop)
-        finally:
-            bus.close()
+    with client_bus(connect) as (bus, stop):
+        sat, step = (sat, 0) if sat is not None else claim_satellite(bus, run, stop)
+        if sat is None:
+            return Exit.INCOMPLETE
+        first = from_step if from_step is not None else step
+        serve_agent(bus, run, config.for_sat(sat, first), stop)
     return 0
 
 

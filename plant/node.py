@@ -12,17 +12,14 @@ import functools
 import threading
 import time
 
-import zenoh
-
 from messages import keys
-from messages.blas import keep_one_blas_thread
-from messages.config_file import read_config
 from messages.liveness import Presence
 from messages.names import Exit, Role
 from messages.node_args import node_parser
+from messages.run_node import client_bus, node_main
 from messages.schemas import Command, NodeStats, RunControl
 from messages.signals import StopFlag
-from messages.transport import Bus, client_config, next_event
+from messages.transport import Bus, next_event
 from plant.protocol import PlantProtocol, Put
 from plant.spec import PlantNodeConfig, WorldSpec
 from plant.trace_file import save_traces
@@ -140,25 +137,22 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
-    keep_one_blas_thread()
-    return run_plant(read_config(args.config, PlantNodeConfig), args.run, args.connect)
+    return node_main(parser(), PlantNodeConfig, start, argv)
+
+
+def start(config: PlantNodeConfig, args: argparse.Namespace) -> int:
+    return run_plant(config, args.run, args.connect)
 
 
 def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
-    stop = StopFlag().install()
-    with zenoh.open(client_config(connect)) as session:
-        bus = Bus(session)
+    with client_bus(connect) as (bus, stop):
+        node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s)
+        node.declare()
+        status = "failed"
         try:
-            node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s)
-            node.declare()
-            status = "failed"
-            try:
-                status = node.serve(stop)
-            finally:
-                if not node.protocol.status:  # an exception: say so in the traces
-                    node.protocol.status = status
-                node.finish(config.traces)
+            status = node.serve(stop)
         finally:
-            bus.close()
+            if not node.protocol.status:  # an exception: say so in the traces
+                node.protocol.status = status
+            node.finish(config.traces)
     return Exit.OK if status == "complete" else Exit.INCOMPLETE

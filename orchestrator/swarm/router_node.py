@@ -19,8 +19,8 @@ import zenoh
 
 from messages import keys
 from messages.node_args import endpoint, id_list
+from messages.run_node import node_session
 from messages.security import ROLES, acl_config, router_auth
-from messages.signals import StopFlag
 from messages.transport import router_config
 
 
@@ -55,8 +55,7 @@ PARENT_GONE_GRACE_S = 2.0  # the orchestrator died: the nodes' last words still 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    stop = StopFlag().install()
-    with zenoh.open(config_from(args)):
+    with node_session(lambda: config_from(args)) as (_, stop):
         print(f"router: listening on {args.listen}", file=sys.stderr, flush=True)
         while not stop.stopped:
             time.sleep(0.1)

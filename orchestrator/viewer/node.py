@@ -8,16 +8,17 @@ so a command that never came in time counts as a deadline miss.
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
-import zenoh
 
 from messages import keys
-from messages.config_file import read_config
 from messages.names import Role
 from messages.node_args import node_parser
+from messages.run_node import client_bus, node_main
 from messages.schemas import NeighborPlan, NodeStats, Truth
 from messages.signals import StopFlag
-from messages.transport import MAX_AHEAD, Bus, Lifecycle, client_config
+from messages.transport import MAX_AHEAD, Bus, Lifecycle
 from orchestrator.viewer.observer import ViewerNodeConfig
 from orchestrator.viewer.ring_view import RingLogger, open_recording
 from plant.orbit import ReferenceOrbit
@@ -134,8 +135,12 @@ class ViewerNode:
 
 
 def main(argv=None) -> int:
-    args = node_parser("python -m orchestrator.viewer.node", __doc__).parse_args(argv)
-    return run_viewer(read_config(args.config, ViewerNodeConfig), args.run, args.connect)
+    parser = node_parser("python -m orchestrator.viewer.node", __doc__)
+    return node_main(parser, ViewerNodeConfig, start, argv, one_blas_thread=False)
+
+
+def start(config: ViewerNodeConfig, args: argparse.Namespace) -> int:
+    return run_viewer(config, args.run, args.connect)
 
 
 def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
@@ -145,9 +150,7 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
     view = RingLogger(rec, ref, world.dt_s, Shell(**world.shell) if world.shell else None)
     deorbited = sorted(set(range(world.satellites)) - set(world.survivors))
     view.log_static(world.satellites, world.survivors, deorbited)
-    stop = StopFlag().install()
-    with zenoh.open(client_config(connect)) as session:
-        bus = Bus(session)
+    with client_bus(connect) as (bus, stop):
         try:
             node = ViewerNode(bus, run, view, world.steps)
             node.declare(config.plans)
@@ -161,7 +164,6 @@ def run_viewer(config: ViewerNodeConfig, run: str, connect: str) -> int:
                 once=True,
             )
         finally:
-            bus.close()
             rec.flush()
             rec.disconnect()
     return 0
