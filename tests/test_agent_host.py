@@ -42,6 +42,7 @@ def fly_hosted_as_in_process(scenario: Scenario, out, k: int) -> dict:
     return result
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize(("kind", "k"), [("dmpc-is", 3), ("dmpc-is", 4), ("dmpc-coop", 4)])
 def test_hosted_agents_fly_the_in_process_run(tmp_path, kind, k):
     scenario = small(kind)
@@ -61,6 +62,7 @@ def test_hosted_agents_fly_the_in_process_run(tmp_path, kind, k):
     assert msg["deadline_misses"] == 0 and msg["rejected"] == 0
 
 
+@pytest.mark.swarm
 def test_a_host_of_more_agents_than_a_session_takes_splits_them_and_flies_the_run(tmp_path):
     """34 agents in one process: a session for the first AGENTS_PER_SESSION, one for the
     rest, so round messages go both inside a session and through the router between two."""
@@ -80,6 +82,7 @@ def test_a_host_of_more_agents_than_a_session_takes_splits_them_and_flies_the_ru
     assert msg["deadline_misses"] == 0 and msg["rejected"] == 0
 
 
+@pytest.mark.swarm
 def test_a_hosted_agent_that_deorbits_leaves_alone(tmp_path):
     """Satellite 4 leaves at step 6 under lossy links; its host's other agents fly on."""
     scenario = small("dmpc-is", steps=14).replace("faults", deorbits=[[4, 6]], link_drop=0.2)
@@ -89,6 +92,7 @@ def test_a_hosted_agent_that_deorbits_leaves_alone(tmp_path):
     assert result["messaging"]["nodes"]["agent-4"]["steps"] == 6
 
 
+@pytest.mark.swarm
 def test_agents_the_schedule_crashes_are_hosted_alone_and_the_rest_fly_on(tmp_path):
     """With K = 4, satellite 3 crashes at step 4 and restarts at 8, satellite 6 crashes for
     good at 5: each is a process of its own, SIGKILLed alone; the hosts of the others fly
@@ -138,6 +142,7 @@ def test_hosting_that_cannot_work_is_refused_before_anything_starts(tmp_path, fl
     assert not out.exists()
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("k", [1, 2])
 def test_a_shell_over_three_hosts_in_a_router_mesh_flies_the_one_host_run(tmp_path, k):
     """Three routers on loopback as three hosts, a plane on each (the plant and the viewer

@@ -9,11 +9,14 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from messages.transport import free_loopback_port, router_config
 from plant.trace_file import load_traces
 from tests.test_swarm import stop_processes, wait_for_step
+
+pytestmark = pytest.mark.swarm  # every test here starts processes
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = """

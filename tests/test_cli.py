@@ -138,6 +138,7 @@ def test_a_missing_scenario_file_is_a_clear_error(tmp_path):
     assert proc.returncode == 2 and "--scenario" in proc.stderr
 
 
+@pytest.mark.swarm
 def test_the_entry_point_as_a_real_process_exits_2_with_one_line(tmp_path):
     out = tmp_path / "never"
     proc = ringmpc_process("run", "--neighbors", "3", "--out", str(out), timeout=120)

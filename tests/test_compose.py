@@ -57,6 +57,7 @@ def option(command: list[str], flag: str) -> list[str]:
     return [command[i + 1] for i, word in enumerate(command[:-1]) if word == flag]
 
 
+@pytest.mark.swarm
 def test_compose_matches_the_compose_spec_schema():
     assert importlib.util.find_spec("check_jsonschema"), "pip install -e '.[test]'"
     proc = subprocess.run(

@@ -141,6 +141,7 @@ deorbit = 2
 """
 
 
+@pytest.mark.swarm
 def test_a_sweep_runs_every_run_on_the_base_scenario(tmp_path):
     path = tmp_path / "base.toml"
     path.write_text(BASE_TOML)

@@ -8,6 +8,7 @@ import stat
 import subprocess
 import sys
 
+import pytest
 import zenoh
 
 from messages.transport import free_loopback_port
@@ -21,6 +22,7 @@ def env_file(path) -> dict[str, str]:
     return dict(line.split("=", 1) for line in path.read_text().splitlines())
 
 
+@pytest.mark.swarm
 def test_generated_credentials_run_a_secured_swarm_by_hand(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text(SCENARIO.format(steps=6))

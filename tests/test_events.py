@@ -74,6 +74,7 @@ def test_a_mid_run_deorbit_takes_the_satellite_out_of_the_ring_and_the_metrics()
     assert result["position_error_km"]["max"] < before
 
 
+@pytest.mark.swarm
 def test_swarm_equals_the_in_process_run_with_crash_restart_and_deorbit(tmp_path):
     scenario = scheduled(crashes=[[5, 4, 9], [1, 6]], deorbits=[[6, 12]], link_drop=0.2)
     expected = run_in_process(scenario)
@@ -142,6 +143,7 @@ def test_bad_event_flags_exit_2_naming_the_flag(tmp_path, flags, named):
     assert not out.exists()
 
 
+@pytest.mark.swarm
 def test_sigterm_during_a_faulty_run_leaves_no_process_and_flushes_partial_results(tmp_path):
     out = tmp_path / "run"
     orch = subprocess.Popen(
@@ -186,6 +188,7 @@ def _text(path) -> str:
         return ""
 
 
+@pytest.mark.swarm
 def test_a_router_restart_mid_run_loses_nothing(tmp_path):
     """SIGKILL the router twice (plus a crash): the clients reconnect, the plant asks again
     for the step in flight, and the run equals the in-process one bit for bit."""
@@ -213,6 +216,7 @@ def test_a_router_restart_mid_run_loses_nothing(tmp_path):
     assert not port_open(port)
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("secure", [False, True])
 def test_a_crash_at_a_router_restart_is_still_a_crash_and_a_restart(tmp_path, secure):
     """The dead agent's token loss falls within the grace period of the router outage one

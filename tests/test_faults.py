@@ -86,6 +86,7 @@ def swarm_equals_run(scenario: Scenario, tmp_path) -> dict:
     return result["faults"]["total"]
 
 
+@pytest.mark.swarm
 def test_run_and_swarm_agree_under_link_faults(tmp_path):
     scenario = faulty(
         link_drop=0.3, link_delay_steps=1, link_cuts=[[0, 1, 3, 9]], partitions=[[5, 8, 6, 7]]
@@ -94,6 +95,7 @@ def test_run_and_swarm_agree_under_link_faults(tmp_path):
     assert total["dropped"] > 0 and total["delayed"] > 0 and total["plan_shifted"] > 0
 
 
+@pytest.mark.swarm
 def test_dmpc_coop_rounds_under_link_faults_are_the_same_in_run_and_swarm(tmp_path):
     scenario = faulty(
         kind="dmpc-coop", link_drop=0.3, link_cuts=[[0, 1, 3, 9]], partitions=[[5, 8, 6, 7]]
@@ -113,6 +115,7 @@ def test_dmpc_coop_rounds_under_link_faults_are_the_same_in_run_and_swarm(tmp_pa
     assert not np.array_equal(clean.traces.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("crash", [[3, 2], [3, 2, 5]], ids=["for-good", "restart-at-5"])
 def test_a_dmpc_coop_crash_is_the_same_in_run_and_swarm(tmp_path, crash):
     """Satellite 3's agent dies at step 2: its neighbors expect none of its rounds while it
@@ -141,6 +144,7 @@ def early_stopping_under_loss(sats: int, seed: int) -> Scenario:
     return ring.replace("controller", coop_drift=0.6, tolerance=1e-3)
 
 
+@pytest.mark.swarm
 def test_a_last_update_a_neighbor_would_not_hear_is_not_the_last(tmp_path):
     """A satellite the tolerance lets stop, whose last message a neighbor still iterating
     loses, goes on one more round: else that neighbor would wait for a round that never
@@ -165,6 +169,7 @@ def test_a_round_whose_messages_are_all_lost_does_not_end_the_in_process_step(sa
     assert out.traces.steps == 12 and (decided >= 3).all() and (decided <= 10).all()
 
 
+@pytest.mark.swarm
 def test_dmpc_is_with_30_percent_link_drop_completes_and_converges(tmp_path):
     scenario = faulty(steps=48, sats=16, ids=(5,), link_drop=0.3)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))

@@ -303,6 +303,7 @@ def test_the_brahe_backend_flies_the_same_ring_as_the_compiled_one():
     np.testing.assert_allclose(slow.traces.eci_m, fast.traces.eci_m, rtol=0, atol=1e-3)
 
 
+@pytest.mark.swarm
 def test_the_swarm_with_every_force_equals_the_in_process_run(tmp_path):
     scenario = short(list(ALL), ballistic_spread=0.2)
     expected = run_in_process(scenario)

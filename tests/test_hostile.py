@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 import zenoh
 
 from messages import keys
@@ -19,6 +20,8 @@ from plant.trace_file import load_traces
 from tests.hostile import MUTATIONS, payload
 from tests.swarm_watch import run_beside
 from tests.test_swarm import small
+
+pytestmark = pytest.mark.swarm  # every test here starts processes
 
 KINDS = ("sense", "plan", "cmd", "truth", "control", "stats")
 NO_STEP_WINDOW = {("stats", "stale"), ("stats", "future")}  # end-of-run reports: any step

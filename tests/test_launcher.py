@@ -36,6 +36,7 @@ def wait_for_output(log: Path, timeout_s: float = 30.0) -> None:
     raise AssertionError(f"no output in {log} within {timeout_s} s")
 
 
+@pytest.mark.swarm
 def test_a_forked_node_gets_its_argv_env_log_session_and_exit_status(tmp_path):
     log = tmp_path / "probe.log"
     proc = ForkedProcess([*PROBE, "exit", "3"], {"PROBE": "yes"}, log)
@@ -49,6 +50,7 @@ def test_a_forked_node_gets_its_argv_env_log_session_and_exit_status(tmp_path):
     assert seen["preloaded-numpy"] == "True", "the server imported numpy; the child did not"
 
 
+@pytest.mark.swarm
 def test_a_forked_node_finds_its_first_steps_done_by_the_server(tmp_path):
     """BLAS limited, the agent's parser built, the configs' field types resolved: warm_nodes."""
     log = tmp_path / "probe.log"
@@ -60,6 +62,7 @@ def test_a_forked_node_finds_its_first_steps_done_by_the_server(tmp_path):
     assert int(seen["warm-types"]) >= 6, seen
 
 
+@pytest.mark.swarm
 def test_a_forked_node_has_the_environment_it_is_given_and_not_ours(tmp_path, monkeypatch):
     monkeypatch.setenv("PROBE", "the orchestrator's")
     log = tmp_path / "probe.log"
@@ -67,6 +70,7 @@ def test_a_forked_node_has_the_environment_it_is_given_and_not_ours(tmp_path, mo
     assert lines(log)["probe-env"] == "<unset>"
 
 
+@pytest.mark.swarm
 def test_ps_shows_the_command_line_it_would_have_had(tmp_path):
     log = tmp_path / "probe.log"
     proc = ForkedProcess([*PROBE, "wait", "--run", "r1-x"], {}, log)
@@ -79,6 +83,7 @@ def test_ps_shows_the_command_line_it_would_have_had(tmp_path):
         proc.wait(30)
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_a_signal_ends_it_with_popens_negative_status(tmp_path, sig):
     log = tmp_path / "probe.log"
@@ -117,6 +122,7 @@ def test_the_server_builds_the_model_of_the_swarm_it_is_given():
     assert scaled_model.cache_info().misses == built + 1
 
 
+@pytest.mark.swarm
 def test_a_fresh_swarm_s_agents_inherit_their_model_from_the_server(tmp_path):
     """A new orchestrator starts the server with its swarm's controller parameters (not the
     default's: a horizon of its own here): no forked agent builds its model."""
@@ -139,6 +145,7 @@ def test_a_fresh_swarm_s_agents_inherit_their_model_from_the_server(tmp_path):
     assert messaging["startup_from_command_s"] > messaging["startup_s"] > 0
 
 
+@pytest.mark.swarm
 def test_the_handed_over_parameters_are_read_once_written_and_not_waited_for_forever(tmp_path):
     path = tmp_path / "params.json"
     me = os.getpid()
@@ -166,6 +173,7 @@ def _early_servers() -> set[int]:
     return found
 
 
+@pytest.mark.swarm
 def test_a_swarm_command_refused_for_bad_input_leaves_no_server_behind(tmp_path):
     before = _early_servers()
     proc = subprocess.run(
@@ -200,6 +208,7 @@ print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
 """
 
 
+@pytest.mark.swarm
 def test_the_command_launches_writes_its_result_and_the_viewer_starts_without_a_solver(tmp_path):
     """`ringmpc swarm` parses, validates and writes every node's config with numpy alone, so
     its launch does not wait for scipy and Clarabel (the server loads them meanwhile); the
@@ -214,6 +223,7 @@ def test_the_command_launches_writes_its_result_and_the_viewer_starts_without_a_
         assert len(list((tmp_path / kind).rglob("*.json"))) >= 2, kind
 
 
+@pytest.mark.swarm
 def test_a_node_that_cannot_be_preloaded_is_execed_and_the_others_forked(tmp_path):
     """The viewer's Rerun starts threads at import (launcher.COLD_MODULES): exec'ed, as
     `python -m`, with the log and the exit status a forked node has."""

@@ -371,6 +371,7 @@ def test_the_early_stopping_variant_is_the_shipped_coop_scenario_under_loss():
     )
 
 
+@pytest.mark.swarm
 def test_the_study_runs_resumes_and_reports_what_its_runs_say(tmp_path):
     out = tmp_path / "study"
     total, ran = run_study(TINY_STUDY, out, jobs=2)
@@ -415,6 +416,7 @@ def test_a_bad_study_is_refused_naming_the_flag_and_writes_nothing(tmp_path):
         expand(LinkStudyParams(drops=(0.0, 0.9), burst_steps=1.0))
 
 
+@pytest.mark.swarm
 def test_the_swarm_flies_the_bursty_loss_and_the_remedy_as_the_run_does(tmp_path):
     from tests.test_faults import swarm_equals_run
 

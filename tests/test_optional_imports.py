@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.swarm  # every test here starts processes
+
 ROOT = Path(__file__).resolve().parents[1]
 BROKEN = ("matplotlib", "daqp", "hypothesis", "check_jsonschema", "pytest")
 FLAGS = ["--sats", "6", "--deorbit-ids", "2", "--steps", "4", "--controller", "dmpc-is"]

@@ -9,9 +9,13 @@ import secrets
 import subprocess
 import sys
 
+import pytest
+
 from messages.transport import free_loopback_port
 from orchestrator.sim.results import read_traces
 from tests.test_swarm import ROOT, kill_all, processes_with
+
+pytestmark = pytest.mark.swarm  # every test here starts processes
 
 # Written from docs/PROTOCOL.md alone.
 CLIENT = r"""

@@ -11,6 +11,8 @@ import tomllib
 from fnmatch import fnmatch
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 CORE_PACKAGES = ("agents", "plant")
 CORE_MESSAGES = (
@@ -79,6 +81,7 @@ def test_the_core_is_found_on_disk_and_includes_the_protocols():
     assert not {"agents.node", "plant.node", "plant.trace_file"} & set(core)
 
 
+@pytest.mark.swarm
 def test_importing_the_whole_core_imports_no_transport_clock_or_io_transitively():
     """A clean interpreter imports every core module through an import tracer: no module of
     ours that the core loads imports a forbidden module, and no transport is loaded at all."""
@@ -134,11 +137,13 @@ def ruff(*args) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+@pytest.mark.swarm
 def test_ruff_finds_no_banned_call_in_the_core():
     proc = ruff(*(str(module_path(name).relative_to(ROOT)) for name in core_modules()))
     assert proc.returncode == 0, proc.stdout
 
 
+@pytest.mark.swarm
 def test_ruff_catches_io_planted_in_core_code(tmp_path):
     planted = tmp_path / "planted.py"
     planted.write_text(

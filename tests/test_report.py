@@ -90,6 +90,7 @@ def png_size(path: Path) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize(
     ("table", "column"),
     [("Table 2", "position_error_mean_km"), ("Table 3", "total_input")],
@@ -108,6 +109,7 @@ def test_tables_give_mean_and_sample_std_over_scenarios_per_cell(sweep_dir, writ
             assert parse_cell(cell) == (shown_as(mean), shown_as(std))
 
 
+@pytest.mark.swarm
 def test_table_4_is_the_mean_optimization_time_per_run_of_each_controller(sweep_dir, written):
     header, *body = markdown_tables((sweep_dir / "report" / "tables.md").read_text())["Table 4"]
     assert header[0] == "Controller" and [r[0] for r in body] == LABELS
@@ -118,6 +120,7 @@ def test_table_4_is_the_mean_optimization_time_per_run_of_each_controller(sweep_
         assert line[3] == "-", "the paper's controllers do not iterate"
 
 
+@pytest.mark.swarm
 def test_report_json_sets_each_cell_beside_the_papers(sweep_dir, written):
     report = json.loads((sweep_dir / "report" / "report.json").read_text())
     rows = runs_csv(sweep_dir)
@@ -138,6 +141,7 @@ def test_report_json_sets_each_cell_beside_the_papers(sweep_dir, written):
     assert all(c["ours"] is None and c["within_1_sigma"] is None for c in missing)
 
 
+@pytest.mark.swarm
 def test_the_report_draws_three_real_png_figures(sweep_dir, written):
     assert [p.name for p in written] == ["tables.md", "report.json", *FIGURES]
     for name in FIGURES:
@@ -147,6 +151,7 @@ def test_the_report_draws_three_real_png_figures(sweep_dir, written):
         assert 10_000 < path.stat().st_size < 300_000
 
 
+@pytest.mark.swarm
 def test_a_partial_sweep_shows_missing_cells_as_dashes(sweep_dir, tmp_path):
     partial = tmp_path / "partial"
     shutil.copytree(sweep_dir, partial, ignore=shutil.ignore_patterns("report"))
@@ -193,6 +198,7 @@ def test_report_on_a_folder_that_is_no_sweep_exits_2_with_one_line(tmp_path, cap
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.swarm
 def test_a_sweep_with_dmpc_coop_gets_a_fourth_column_and_panel(tmp_path):
     params = SweepParams(
         scenarios=1, neighbors=(2,), controllers=("dmpc-coop", "dmpc-is"),
@@ -216,6 +222,7 @@ def test_a_sweep_with_dmpc_coop_gets_a_fourth_column_and_panel(tmp_path):
     assert float(rows[0]["exchanges_per_step"]) == 10.0 and coop_time[3] == "10.00"
 
 
+@pytest.mark.swarm
 def test_a_shell_sweep_reports_each_planes_metrics_over_scenarios(tmp_path):
     base = scenario_from_dict({
         "orbit": {"inclination_deg": 53.0},

@@ -56,6 +56,7 @@ def run_with_rogue(tmp_path, secure: bool):
     return scenario, swarm, result, rogue
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("secure", [False, True])
 def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
     scenario, swarm, result, rogue = run_with_rogue(tmp_path, secure)
@@ -82,6 +83,7 @@ def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
     assert not port_open(int(swarm.endpoint.rsplit(":", 1)[1]))
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("kind", ["centmpc", "fd-mpc", "dmpc-coop"])
 def test_the_secured_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind, steps=12)

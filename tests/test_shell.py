@@ -188,6 +188,7 @@ def test_shell_plane_orbits_turn_only_the_node():
     )
 
 
+@pytest.mark.swarm
 def test_a_shell_swarm_equals_the_in_process_run(tmp_path):
     """Real processes over a real router: one agent per satellite of every plane."""
     from orchestrator.swarm.supervisor import SwarmOptions, run_swarm

@@ -70,6 +70,7 @@ def wait_until(condition, timeout_s: float) -> bool:
     return condition()
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("when", ["start-up", "mid-run"])
 def test_a_killed_orchestrator_leaves_no_process_port_or_secret(tmp_path, when):
     orch = start_swarm(tmp_path / "run", "--secure", "--viewer", "save")
@@ -113,6 +114,7 @@ def test_a_killed_orchestrator_leaves_no_process_port_or_secret(tmp_path, when):
         kill_all(processes_with(marker))
 
 
+@pytest.mark.swarm
 def test_the_parent_watch_stops_a_node_whose_parent_dies(tmp_path):
     """The watch itself, on a bare child: its parent (a shell) exits, the flag is set."""
     script = (
@@ -140,6 +142,7 @@ def test_without_the_variable_nothing_is_watched(monkeypatch):
         assert not stop.stopped and not stop.parent_gone
 
 
+@pytest.mark.swarm
 def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_path):
     scenario = small("dmpc-is", steps=400)
     out = tmp_path / "swarm"
@@ -164,6 +167,7 @@ def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_p
     assert not processes_with(swarm.run_id)
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize(
     ("freeze_s", "ahead", "steps"),
     # shorter than the Zenoh lease (10 s); longer, and until the plant is beyond the window

@@ -123,6 +123,7 @@ def port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("kind", ["dmpc-is", "fd-mpc", "centmpc", "dmpc-coop"])
 def test_swarm_equals_the_in_process_run(tmp_path, kind):
     scenario = small(kind)
@@ -216,6 +217,7 @@ def _metrics(out):
     }
 
 
+@pytest.mark.swarm
 def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
     scenario = small("dmpc-is", steps=5, sats=6, ids=(4,))
     options = SwarmOptions(
@@ -261,6 +263,7 @@ def test_a_bus_waits_at_its_close_only_for_a_recent_put():
         assert time.monotonic() - t0 >= bus.linger_left_s(t0)  # it waited what was left
 
 
+@pytest.mark.swarm
 def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
     scenario = small("fd-mpc", steps=3, sats=3, ids=())
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -289,6 +292,7 @@ def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
             bus.close()
 
 
+@pytest.mark.swarm
 def test_sigterm_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     out = tmp_path / "run"
     orch = subprocess.Popen(
@@ -349,6 +353,7 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
     assert world_spec(scenario)["satellites"] == 11, "only the plant knows the ring"
 
 
+@pytest.mark.swarm
 def test_swarm_through_an_external_router_equals_the_embedded_one(tmp_path):
     scenario = small("fd-mpc", steps=5, sats=6, ids=(1,))
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
@@ -365,6 +370,7 @@ def test_swarm_through_an_external_router_equals_the_embedded_one(tmp_path):
     assert not port_open(int(endpoint.rsplit(":", 1)[1]))
 
 
+@pytest.mark.swarm
 def test_a_profiled_swarm_writes_each_node_s_profile_and_flies_as_before(tmp_path, monkeypatch):
     """RINGMPC_PROFILE_DIR (benchmarks/bench_swarm.py --profile): every node runs under
     cProfile and leaves a readable profile of its main loop; the flight is the run's."""

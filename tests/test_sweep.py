@@ -186,6 +186,7 @@ def _fake_half_written_run(out: Path, done: dict) -> Path:
     return folder
 
 
+@pytest.mark.swarm
 def test_a_killed_sweep_resumes_without_redoing_completed_runs(tmp_path):
     out = tmp_path / "sweep"
     _kill_after_first_run(out)
@@ -274,6 +275,7 @@ def test_a_sweep_without_out_is_a_usage_error(capsys):
     assert err.count("\n") == 1 and "--out" in err
 
 
+@pytest.mark.swarm
 def test_the_command_line_reports_bad_flags_in_one_line_as_a_real_process(tmp_path):
     out = tmp_path / "never"
     proc = subprocess.run(
@@ -299,6 +301,7 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+@pytest.mark.swarm
 def test_the_pool_dies_with_a_sweep_killed_alone(tmp_path):
     """SIGKILL to the sweep process only (not its group): its fork server and workers leave
     too, instead of idling on as orphans."""

@@ -69,6 +69,7 @@ def results(out) -> dict[str, dict]:
     return found
 
 
+@pytest.mark.swarm
 def test_a_dask_cluster_runs_the_same_sweep_as_the_local_pool_and_resumes(cluster, tmp_path):
     local, remote = tmp_path / "local", tmp_path / "dask"
     run_sweep(PARAMS, local, jobs=2)

@@ -95,6 +95,7 @@ def test_run_recording_matches_the_traces(tmp_path):
     check_against_traces(tmp_path / "run" / "recording.rrd", tmp_path / "run" / "traces.csv", 6)
 
 
+@pytest.mark.swarm
 def test_swarm_recording_matches_the_traces_and_the_run(tmp_path):
     proc = ringmpc("swarm", *FLAGS, "--out", str(tmp_path / "swarm"))
     assert proc.returncode == 0, proc.stderr
@@ -130,6 +131,7 @@ def test_bad_viewer_mode_is_a_one_line_error(tmp_path, mode):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.swarm
 def test_a_satellite_deorbited_mid_run_leaves_the_recorded_ring(tmp_path):
     out = tmp_path / "swarm"
     flags = ["--sats", "8", "--deorbit-ids", "2", "--steps", "8", "--deorbit-at", "4@5"]

@@ -21,6 +21,8 @@ from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import kill_all, processes_with
 
+pytestmark = pytest.mark.swarm  # every test here starts processes
+
 ROOT = Path(__file__).resolve().parents[1]
 FLAGS = ["--sats", "8", "--deorbit-ids", "2,5", "--steps", "6", "--controller", "dmpc-is"]
 
