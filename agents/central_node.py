@@ -10,9 +10,9 @@ import time
 from agents.central_protocol import CentralProtocol
 from agents.configs import CentralNodeConfig
 from agents.params import MpcParams
-from agents.protocol import Outgoing
+from agents.protocol import SendCommand
 from messages import keys
-from messages.names import Role
+from messages.names import MessageKind, Role
 from messages.node_args import node_parser
 from messages.run_node import client_bus, node_main
 from messages.schemas import NodeStats, Sensing, Truth
@@ -29,25 +29,25 @@ class CentralNode:
         self.life = Lifecycle(bus, run, step_now=lambda: self.protocol.last_step)
 
     def declare(self) -> None:
-        self.bus.subscribe(keys.sense_all(self.run), "sense")
-        self.bus.subscribe(keys.truth(self.run), "truth")
+        self.bus.subscribe(keys.sense_all(self.run), MessageKind.SENSE)
+        self.bus.subscribe(keys.truth(self.run), MessageKind.TRUTH)
         self.life.declare()
         self.bus.declare_token(keys.alive(self.run, Role.CENTRAL, 0))
 
     def handle(self, tag: str, key: str, data) -> None:
-        if tag == "truth":
-            msg = self.bus.decode(data, Truth, "truth")
+        if tag == MessageKind.TRUTH:
+            msg = self.bus.decode(data, Truth, MessageKind.TRUTH)
             if msg is not None:
                 self.protocol.on_truth(msg)
-        elif tag == "sense":
-            msg = self.bus.decode(data, Sensing, "sense")
+        elif tag == MessageKind.SENSE:
+            msg = self.bus.decode(data, Sensing, MessageKind.SENSE)
             if msg is not None:
                 self.send(self.protocol.on_sense(msg, keys.sat_of(key), time.monotonic()))
 
     def decide(self) -> None:
         self.send(self.protocol.poll())
 
-    def send(self, out: list[Outgoing]) -> None:
+    def send(self, out: list[SendCommand]) -> None:
         for o in out:
             self.bus.put(keys.command(self.run, o.to), o.message)
 

@@ -12,7 +12,8 @@ from collections.abc import Callable
 
 from agents.central import CentralController
 from agents.params import MpcParams
-from agents.protocol import RESEND_EVERY_S, Outgoing, command_for
+from agents.protocol import RESEND_EVERY_S, SendCommand, command_for
+from messages.names import MessageKind
 from messages.schemas import MAX_AHEAD, Sensing, Truth
 
 
@@ -28,7 +29,7 @@ class CentralProtocol:
         self.last_step = -1
         self.counts = {"steps": 0, "stale": 0, "resent": 0}
         self.rejected: dict[str, int] = {}
-        self.last_commands: list[Outgoing] = []  # for a resend
+        self.last_commands: list[SendCommand] = []  # for a resend
         self.resent_at = -1.0
         self.decisions: dict = {}  # the latest step's, for an in-process observer
 
@@ -39,11 +40,11 @@ class CentralProtocol:
         if self.last_step < msg.step <= self.last_step + MAX_AHEAD:
             self.expected[msg.step] = msg.ids
         elif msg.step > self.last_step:
-            self.reject("truth")
+            self.reject(MessageKind.TRUTH)
 
-    def on_sense(self, msg: Sensing, key_sat: int, now_s: float) -> list[Outgoing]:
+    def on_sense(self, msg: Sensing, key_sat: int | None, now_s: float) -> list[SendCommand]:
         if key_sat != msg.sat or msg.step > self.last_step + MAX_AHEAD:
-            self.reject("sense")
+            self.reject(MessageKind.SENSE)
         elif msg.step == self.last_step:
             return self.resend(now_s)  # the plant asks again: our commands may have been lost
         elif msg.step < self.last_step:
@@ -52,7 +53,7 @@ class CentralProtocol:
             self.sensed.setdefault(msg.step, {})[msg.sat] = msg
         return []
 
-    def poll(self) -> list[Outgoing]:
+    def poll(self) -> list[SendCommand]:
         """The commands of the newest step whose every ring member's sensing is in."""
         for step in sorted(self.expected, reverse=True):
             ids = self.expected[step]
@@ -73,7 +74,7 @@ class CentralProtocol:
             return list(self.last_commands)
         return []
 
-    def resend(self, now_s: float) -> list[Outgoing]:
+    def resend(self, now_s: float) -> list[SendCommand]:
         """Once per round of repeated sensing (every satellite's comes again)."""
         if now_s - self.resent_at < RESEND_EVERY_S:
             return []

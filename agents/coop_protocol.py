@@ -22,8 +22,9 @@ import numpy as np
 
 from agents.cooperative import CoopAgent, RoundValues
 from agents.kinds import DMPC_COOP
-from agents.protocol import AgentProtocol, Outgoing, command_for
+from agents.protocol import AgentProtocol, Outgoing, SendRound, command_for
 from agents.qp import ScaledModel
+from messages.names import MessageKind
 from messages.schemas import MAX_AHEAD, CoopRound
 
 
@@ -50,11 +51,11 @@ class CoopProtocol(AgentProtocol):
     def on_round(self, msg: CoopRound, key_sender: int | None) -> None:
         """A neighbor's round message, as published on the round key of ``key_sender``."""
         if key_sender != msg.sender or msg.sender == self.cfg.sat:
-            self.reject("round")
+            self.reject(MessageKind.ROUND)
         elif msg.step < self.last_step - 1 or msg.step > self.newest() + MAX_AHEAD:
-            self.reject("round")
+            self.reject(MessageKind.ROUND)
         elif msg.round > self.cfg.coop.iterations:
-            self.reject("round")
+            self.reject(MessageKind.ROUND)
         else:
             self.rounds.setdefault((msg.step, msg.round), {}).setdefault(msg.sender, msg)
 
@@ -144,7 +145,7 @@ class CoopProtocol(AgentProtocol):
             edge_dual=np.array([values.edges[j][1] for j in ids]), settled=values.settled,
             final=values.final,
         )  # fmt: skip
-        out = [Outgoing("round", tuple(sorted(set(to))), msg)] if to else []
+        out: list[Outgoing] = [SendRound(tuple(sorted(set(to))), msg)] if to else []
         if values.final:
             decision = self.controller.decision()
             out.append(command_for(k, sat, decision, self.solve_s))

@@ -49,7 +49,7 @@ from agents.active_set import BoundSetShortcut
 from agents.controllers import Decision, PlanPredictor
 from agents.kinds import HOLDER
 from agents.model import THETA
-from agents.neighbors import neighbor_offsets, select_neighbors, wrap_angle
+from agents.neighbors import Neighbors, neighbor_offsets, select_neighbors, wrap_angle
 from agents.params import CoopSettings, MpcParams
 from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP, scaled_model
 from messages.names import QpPath
@@ -78,7 +78,7 @@ class _Edge:
     z_own: float = 0.0
     u_own: float = 0.0
     theta: float = math.nan  # the neighbor's sensed angle when z_copy was last set (rad)
-    # the drift prediction (CoopSettings.drift): z_copy and z_own at the end of the last
+    # the drift prediction (CoopSettings.coop_drift): z_copy and z_own at the end of the last
     # step, each in its frame then, and their filtered change per step (rad)
     z_ends: tuple[float, float] | None = None
     drift_copy: float = 0.0
@@ -97,7 +97,7 @@ class _Step:
     t_free: float  # the terminal angle with no thrust, phi . s0 (rad)
     c: float  # mean neighbor offset now (rad)
     ids: tuple[int, ...]
-    neighbors: object
+    neighbors: Neighbors
     rounds: int = 0  # local updates so far
     residual: float = 0.0  # rad: the last absorbed exchange's, max(primal, change)
     settled: bool = False  # residuals within tolerance after the last exchange
@@ -155,7 +155,7 @@ class CoopAgent:
     def _carry_over(self, theta: float, sensed_theta: dict, ids: tuple) -> None:
         """Keep the edges of neighbors still chosen, their z moved to this step's frames
         (a terminal angle is measured from its owner's current angle, which moved), and on
-        by their predicted drift when ``settings.drift`` is set."""
+        by their predicted drift when ``settings.coop_drift`` is set."""
         own_moved = float(wrap_angle(theta - self.own_theta)) if self.edges else 0.0
         # a step whose update hit the thrust box says nothing of the box-free optimum's drift
         saturated = self.step is not None and self.step.path != QpPath.UNCONSTRAINED
@@ -168,7 +168,7 @@ class CoopAgent:
                 moved = float(wrap_angle(sensed_theta[j] - edge.theta))
                 edge.z_copy -= moved
                 edge.z_own -= own_moved
-                if self.settings.drift:
+                if self.settings.coop_drift:
                     self._predict(edge, moved, own_moved, saturated)
             edge.theta = sensed_theta[j]
             kept[j] = edge
@@ -185,7 +185,7 @@ class CoopAgent:
         if edge.z_ends is None or saturated:
             edge.drift_copy = edge.drift_own = 0.0
         else:
-            eta, gain = self.settings.drift_filter, self.settings.drift
+            eta, gain = self.settings.coop_drift_filter, self.settings.coop_drift
             change_copy = edge.z_copy - (edge.z_ends[0] - moved)
             change_own = edge.z_own - (edge.z_ends[1] - own_moved)
             edge.drift_copy += eta * (change_copy - edge.drift_copy)
@@ -198,6 +198,7 @@ class CoopAgent:
         """The local minimisation with the edges as they are: the step's last when the
         iterations are used up or everyone around has settled."""
         st = self.step
+        assert st is not None, "begin() first"
         p = len(st.ids)
         w, rho = self.w, self.rho
         around = [self.edges[j] for j in st.ids]
@@ -224,12 +225,14 @@ class CoopAgent:
         """The last update was to be final, but a neighbor not known to have stopped will not
         hear of it (the link lost it), and may wait for our next round: iterate one more."""
         st = self.step
+        assert st is not None, "begin() first"
         st.done = st.finish = False
         return values._replace(final=False)
 
     def _minimise(self, alpha: float, beta: float) -> tuple[np.ndarray, float]:
         """min f_i(v) + alpha/2 t^2 - beta t over the box, t = g.v + phi.s0."""
         st, m = self.step, self.model
+        assert st is not None, "begin() first"
         t = (st.t0 + beta * self.gamma) / (1.0 + alpha * self.gamma)
         v = st.v0 - (alpha * t - beta) * self.kappa
         if np.abs(v).max() <= 1.0 + BOX_TOL:
@@ -264,6 +267,7 @@ class CoopAgent:
         from ``values`` leaves its edge as it was); ``settled``: neighbors done with the step
         whose residuals were within tolerance (they count as settled)."""
         st, relax = self.step, self.settings.relax
+        assert st is not None, "begin() first"
         primal = change = 0.0
         everyone = all(j in values or j in settled for j in st.ids)
         for j in st.ids:
@@ -271,7 +275,7 @@ class CoopAgent:
             if got is None:
                 continue
             edge = self.edges[j]
-            if self.settings.edges == HOLDER and self.sat in got.edges:
+            if self.settings.coop_edges == HOLDER and self.sat in got.edges:
                 # j holds the copy of our t: its edge is the truth, ours a replica (equal
                 # unless one of us missed a round: then the duals would drift apart for good)
                 edge.z_own, u_copy = got.edges[self.sat]
@@ -298,6 +302,7 @@ class CoopAgent:
 
     def decision(self) -> Decision:
         st = self.step
+        assert st is not None and st.v is not None, "update() first"
         vi = st.v.reshape(-1, NV)
         return Decision(
             accel_rtn_m_s2=self.predictor.accel(vi),
@@ -333,14 +338,20 @@ def solve_together(agents: Mapping[int, CoopAgent], states: Mapping[int, np.ndar
     for sat, agent in agents.items():
         others = {j: x for j, x in states.items() if j != sat}
         values[sat] = agent.begin(states[sat], others)
-    while not all(a.step.done for a in agents.values()):
+    while not all(_begun(a).done for a in agents.values()):
         finished |= {sat for sat, v in values.items() if v.final}
         inbox = {
-            sat: {j: values[j] for j in a.step.ids if j in values} for sat, a in agents.items()
+            sat: {j: values[j] for j in _begun(a).ids if j in values} for sat, a in agents.items()
         }
         values = {}
         for sat, agent in agents.items():
-            if not agent.step.done:
+            if not _begun(agent).done:
                 agent.absorb(inbox[sat], settled=finished)
                 values[sat] = agent.update()
     return {sat: a.decision() for sat, a in agents.items()}
+
+
+def _begun(agent: CoopAgent) -> _Step:
+    """The step ``agent`` has begun."""
+    assert agent.step is not None, "begin() first"
+    return agent.step

@@ -27,7 +27,7 @@ from agents.node import AgentNode, claim_satellite, parser
 from agents.qp import scaled_model
 from messages import keys
 from messages.liveness import Presence
-from messages.names import Exit, Role
+from messages.names import Exit, MessageKind, Role
 from messages.procfs import process_usage
 from messages.run_node import client_bus, node_main
 from messages.signals import StopFlag
@@ -102,9 +102,10 @@ class AgentHost:
             node = self.presence.update(key, data)
             peer, alive = keys.last_int(node), node in self.presence.nodes
             answers_from = keys.token_answers_from(key)
-            for agent in self.agents.values():
-                agent.protocol.on_peer(peer, bool(data), alive, answers_from)
-        elif tag in ("control", Role.PLANT):  # each agent reads the run's controls itself
+            if peer is not None:  # a token under no satellite id names no peer
+                for agent in self.agents.values():
+                    agent.protocol.on_peer(peer, bool(data), alive, answers_from)
+        elif tag in (MessageKind.CONTROL, Role.PLANT):  # each agent reads the run's controls itself
             self.life.handle(tag, data)
             for agent in self.agents.values():
                 agent.life.handle(tag, data)
@@ -194,7 +195,7 @@ def run_host(
 def claim_many(bus: Bus, run: str, config: AgentNodeConfig, count: int, stop: StopFlag):
     """Up to ``count`` satellites claimed one by one; the first refusal ends the claims (the
     plant has none left), a refusal before any claim is waited out as one agent waits."""
-    configs = []
+    configs: list[AgentConfig] = []
     while len(configs) < count and not stop.stopped:
         timeout_s = CLAIM_MORE_S if configs else 120.0
         sat, step = claim_satellite(bus, run, stop, timeout_s)

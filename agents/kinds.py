@@ -4,8 +4,12 @@ a solver (orchestrator/cli/entry.py)."""
 
 from __future__ import annotations
 
-FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = "fd-mpc", "dmpc-is", "centmpc", "dmpc-coop"
-CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS, DMPC_COOP)
+from messages.names import Controller
+
+FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = (
+    Controller.FD_MPC, Controller.DMPC_IS, Controller.CENTMPC, Controller.DMPC_COOP
+)  # fmt: skip
+CONTROLLERS = tuple(Controller)
 PAPER_CONTROLLERS = (CENTMPC, FD_MPC, DMPC_IS)  # the paper's experiments (a sweep's default)
 
 HOLDER = "holder"
@@ -18,3 +22,7 @@ COOP_EDGES = (HOLDER, "each-end")
 # How a shifted plan's tail is filled (agents/plans.py)
 STALE_PLANS = ("hold", "extrapolate")
 TREND_STEPS = 2  # default: the terminal trend is measured over at least this many steps
+
+# The prediction model (agents/model.py): HCW (the paper), or Schweighart and Sedwick's form
+# with J2's mean radial pull (docs/FIDELITY.md)
+MODELS = ("hcw", "schweighart-sedwick")

@@ -14,13 +14,13 @@ import sys
 import time
 
 from agents.configs import AgentConfig, AgentNodeConfig
-from agents.coop_protocol import agent_protocol
+from agents.coop_protocol import CoopProtocol, agent_protocol
 from agents.kinds import DMPC_COOP, DMPC_IS
-from agents.protocol import Outgoing
+from agents.protocol import Outgoing, SendCommand, SendRound
 from agents.qp import scaled_model
 from messages import keys
 from messages.liveness import Presence
-from messages.names import Exit, Role
+from messages.names import Exit, MessageKind, Role
 from messages.node_args import id_list, node_parser
 from messages.run_node import client_bus, node_main
 from messages.schemas import CoopRound, NeighborPlan, NodeStats, Sensing
@@ -36,7 +36,7 @@ class AgentNode:
         self.bus, self.run, self.cfg = bus, run, cfg
         started, builds = time.perf_counter(), scaled_model.cache_info().misses
         self.protocol = agent_protocol(cfg, time.perf_counter, model)
-        # 0 when the model came built (from the warm server, or the host's): docs/ARCHITECTURE.md
+        # 0 when the model came built (from the warm server, or the host's): docs/PERFORMANCE.md
         self.setup = {
             "model_built": scaled_model.cache_info().misses - builds,
             "controller_setup_s": time.perf_counter() - started,
@@ -52,29 +52,31 @@ class AgentNode:
     def declare_own(self) -> None:
         """This satellite's keys, then its token (last: the readiness barrier)."""
         run, sat = self.run, self.cfg.sat
-        self.bus.subscribe(keys.sense(run, sat), "sense")
+        self.bus.subscribe(keys.sense(run, sat), MessageKind.SENSE)
         if self.cfg.kind == DMPC_IS:
-            self.bus.subscribe(keys.plans_to(run, sat), "plan")
+            self.bus.subscribe(keys.plans_to(run, sat), MessageKind.PLAN)
         if self.cfg.kind == DMPC_COOP:
-            self.bus.subscribe(keys.coop_rounds_to(run, sat), "round")
+            self.bus.subscribe(keys.coop_rounds_to(run, sat), MessageKind.ROUND)
         self.bus.declare_token(keys.alive(run, Role.AGENT, sat), self.cfg.from_step)
 
     def handle(self, tag: str, key: str, data) -> None:
         if tag == "peer":
             node = self.presence.update(key, data)
             alive, answers_from = node in self.presence.nodes, keys.token_answers_from(key)
-            self.protocol.on_peer(keys.last_int(node), bool(data), alive, answers_from)
-        elif tag == "sense":
-            msg = self.bus.decode(data, Sensing, "sense")
+            peer = keys.last_int(node)
+            if peer is not None:  # a token under no satellite id names no peer
+                self.protocol.on_peer(peer, bool(data), alive, answers_from)
+        elif tag == MessageKind.SENSE:
+            msg = self.bus.decode(data, Sensing, MessageKind.SENSE)
             if msg is not None:
                 self.send(self.protocol.on_sense(msg, keys.sat_of(key), time.monotonic()))
-        elif tag == "plan":
-            msg = self.bus.decode(data, NeighborPlan, "plan")
+        elif tag == MessageKind.PLAN:
+            msg = self.bus.decode(data, NeighborPlan, MessageKind.PLAN)
             if msg is not None:
                 self.protocol.on_plan(msg, keys.sat_of(key))
-        elif tag == "round":
-            msg = self.bus.decode(data, CoopRound, "round")
-            if msg is not None:
+        elif tag == MessageKind.ROUND:
+            msg = self.bus.decode(data, CoopRound, MessageKind.ROUND)
+            if msg is not None and isinstance(self.protocol, CoopProtocol):  # its subscriber
                 self.protocol.on_round(msg, keys.sat_of(key))
 
     def decide(self) -> None:
@@ -82,9 +84,9 @@ class AgentNode:
 
     def send(self, out: list[Outgoing]) -> None:
         for o in out:
-            if o.kind == "cmd":
+            if isinstance(o, SendCommand):
                 self.bus.put(keys.command(self.run, o.to), o.message)
-            elif o.kind == "round":
+            elif isinstance(o, SendRound):
                 self.bus.put(keys.coop_round(self.run, self.cfg.sat, o.to), o.message)
             else:
                 self.bus.put(keys.plan(self.run, self.cfg.sat, o.to), o.message)

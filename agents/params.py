@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agents.kinds import HOLDER
+from agents.kinds import HOLDER, STALE_PLANS, TREND_STEPS
 
 
 @dataclass(frozen=True)
@@ -54,16 +54,27 @@ class MpcParams:
 
 @dataclass(frozen=True)
 class CoopSettings:
-    """dmpc-coop's distributed solver's settings (agents/cooperative.py; validated in the
-    scenario)."""
+    """dmpc-coop's distributed solver's settings (agents/cooperative.py): the scenario's
+    controller fields of the same names (orchestrator/scenario/schema.py), which checks them."""
 
     iterations: int = 10  # exchanges per step at most
     tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
     rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
     relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
-    edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)
+    coop_edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)
     # warm start: the fraction of each consensus value's predicted drift over a step that a
     # step starts with (0: off), and the weight of the newest step's change in that
     # prediction (an exponential filter: it keeps the ADMM's own oscillations out of it)
-    drift: float = 0.0
-    drift_filter: float = 0.1
+    coop_drift: float = 0.0
+    coop_drift_filter: float = 0.1
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """How a satellite uses its neighbors' plans: the scenario's fields of the same names
+    (orchestrator/scenario/schema.py), which checks them."""
+
+    max_plan_age: int = 3  # steps a late plan is still used, shifted (faults.max_plan_age)
+    stale_plans: str = STALE_PLANS[0]  # how its tail is filled: "hold" or "extrapolate"
+    extrapolate_steps: int = 0  # "extrapolate": steps past a plan's end moved on (0: all)
+    trend_steps: int = TREND_STEPS  # "extrapolate": the trend's baseline, steps at least

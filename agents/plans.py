@@ -22,11 +22,13 @@ How the shifted plan's missing tail is filled (``stale``, docs/LINKS.md):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-from agents.kinds import STALE_PLANS, TREND_STEPS
 from agents.model import THETA
 from agents.neighbors import wrap_angle
+from agents.params import PlanSettings
 
 
 def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
@@ -55,21 +57,11 @@ def extrapolate_plan(
 
 
 class PlanMemory:
-    def __init__(
-        self,
-        max_age: int,
-        delay_steps: int = 0,
-        stale: str = "hold",
-        extrapolate_steps: int = 0,
-        trend_steps: int = TREND_STEPS,
-    ):
-        if stale not in STALE_PLANS:
-            raise ValueError(f"stale must be one of {', '.join(STALE_PLANS)}; got {stale!r}")
-        if trend_steps < 2:
-            raise ValueError(f"trend_steps must be >= 2; got {trend_steps!r}")
-        self.max_age, self.delay, self.stale = max_age, delay_steps, stale
-        self.extrapolate_steps = extrapolate_steps  # see extrapolate_plan's limit
-        self.trend_steps = trend_steps
+    def __init__(self, settings: PlanSettings = PlanSettings(), delay_steps: int = 0):
+        self.max_age, self.delay = settings.max_plan_age, delay_steps
+        self.stale = settings.stale_plans
+        self.extrapolate_steps = settings.extrapolate_steps  # see extrapolate_plan's limit
+        self.trend_steps = trend_steps = settings.trend_steps
         # Terminal angles kept per sender: the plans made after the one due (at most
         # ``delay``) and trend_steps + 2 up to it, so a baseline trend_steps behind the due
         # one is there whenever those plans came.
@@ -128,6 +120,7 @@ class PlanMemory:
 
     def drop_made_before(self, step: int) -> None:
         """Forget every plan made before ``step`` (a restarted agent starts afresh)."""
-        for memo in (*self.plans.values(), *self.terminals.values()):
+        memos: list[dict[int, Any]] = [*self.plans.values(), *self.terminals.values()]
+        for memo in memos:  # plans and terminal angles, by the step made
             for s in [s for s in memo if s < step]:
                 del memo[s]

@@ -27,24 +27,43 @@ from agents.neighbors import select_neighbors
 from agents.plans import PlanMemory
 from agents.qp import ScaledModel
 from messages.links import count_plan_fallbacks, fault_counters
+from messages.names import MessageKind
 from messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
 from messages.stats import quantiles
 
 RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
 
 
+# What an agent's protocol asks its transport to put, one event class per kind (h11's style):
+# the transport dispatches on the class, never on a string.
 @dataclass(frozen=True)
-class Outgoing:
-    """A message to put: ``kind`` "cmd" (to the plant, for satellite ``to``, an id), "plan"
-    or "round" (one publication for the neighbors in ``to``, a sorted tuple of ids, never
-    empty)."""
+class SendCommand:
+    """The command for satellite ``to``, to the plant."""
 
-    kind: str
-    to: int | tuple[int, ...]
-    message: Command | NeighborPlan | CoopRound
+    to: int
+    message: Command
 
 
-def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
+@dataclass(frozen=True)
+class SendPlan:
+    """A DMPC-IS plan: one publication for the neighbors in ``to`` (sorted ids, never empty)."""
+
+    to: tuple[int, ...]
+    message: NeighborPlan
+
+
+@dataclass(frozen=True)
+class SendRound:
+    """A dmpc-coop exchange: one publication for the neighbors in ``to`` (sorted, never empty)."""
+
+    to: tuple[int, ...]
+    message: CoopRound
+
+
+Outgoing = SendCommand | SendPlan | SendRound
+
+
+def command_for(step: int, sat: int, decision, solve_s: float) -> SendCommand:
     """The command to the plant that carries a Decision (local or CentMPC's)."""
     command = Command(
         step=step,
@@ -57,7 +76,7 @@ def command_for(step: int, sat: int, decision, solve_s: float) -> Outgoing:
         rounds=decision.rounds,
         residual_rad=decision.residual_rad,
     )
-    return Outgoing("cmd", sat, command)
+    return SendCommand(sat, command)
 
 
 class AgentProtocol:
@@ -72,10 +91,7 @@ class AgentProtocol:
     ):
         self.cfg, self.timer = cfg, timer
         self.controller = self.make_controller(model)
-        self.memory = PlanMemory(
-            cfg.max_plan_age, cfg.faults.delay_steps, cfg.stale_plans, cfg.extrapolate_steps,
-            cfg.trend_steps,
-        )  # fmt: skip
+        self.memory = PlanMemory(cfg.plans, cfg.faults.delay_steps)
         self.faults = fault_counters()
         self.rejected: dict[str, int] = {}
         self.pending: Sensing | None = None
@@ -106,10 +122,10 @@ class AgentProtocol:
             self.answers_from[peer] = answers_from
         (self.alive_peers.add if alive else self.alive_peers.discard)(peer)
 
-    def on_sense(self, msg: Sensing, key_sat: int, now_s: float) -> list[Outgoing]:
+    def on_sense(self, msg: Sensing, key_sat: int | None, now_s: float) -> list[Outgoing]:
         """The plant's sensing, as put on satellite ``key_sat``'s key."""
         if msg.sat != self.cfg.sat or key_sat != self.cfg.sat:
-            self.reject("sense")
+            self.reject(MessageKind.SENSE)
         elif self.pending is not None and msg.step == self.pending.step:
             self.counts["repeats"] = self.counts.get("repeats", 0) + 1
         elif self.last_step >= 0 and msg.step == self.last_step:
@@ -118,7 +134,7 @@ class AgentProtocol:
             self.counts["caught_up"] = self.counts.get("caught_up", 0) + 1
             self.pending, self.pending_since = msg, now_s
         elif not self.newest() < msg.step <= self.newest() + MAX_AHEAD:
-            self.reject("sense")  # long past, or further ahead than any plant can run
+            self.reject(MessageKind.SENSE)  # long past, or further ahead than any plant can run
             if msg.step > self.newest():
                 self.far_ahead = msg.step
         elif self.pending is not None:  # a later step: the plant went on without us
@@ -130,17 +146,17 @@ class AgentProtocol:
             self.pending, self.pending_since = msg, now_s
         return []
 
-    def on_plan(self, msg: NeighborPlan, key_sender: int) -> None:
+    def on_plan(self, msg: NeighborPlan, key_sender: int | None) -> None:
         """A neighbor's plan, as published on the plan key of sender ``key_sender``."""
         horizon = self.cfg.params.horizon
         if key_sender != msg.sender or msg.sender == self.cfg.sat:
-            self.reject("plan")
+            self.reject(MessageKind.PLAN)
         elif msg.states.shape[0] != horizon:
-            self.reject("plan")
-        elif msg.step < self.last_step - self.cfg.max_plan_age - self.cfg.faults.delay_steps:
-            self.reject("plan")
+            self.reject(MessageKind.PLAN)
+        elif msg.step < self.last_step - self.cfg.plans.max_plan_age - self.cfg.faults.delay_steps:
+            self.reject(MessageKind.PLAN)
         elif msg.step > self.newest() + MAX_AHEAD:
-            self.reject("plan")
+            self.reject(MessageKind.PLAN)
         else:
             self.memory.receive(msg.sender, msg.step, msg.states)
 
@@ -245,7 +261,7 @@ class AgentProtocol:
         if not to:
             return []
         plan = NeighborPlan(step=k, sender=sat, states=decision.plan)
-        return [Outgoing("plan", tuple(sorted(set(to))), plan)]
+        return [SendPlan(tuple(sorted(set(to))), plan)]
 
     def keep_for_resend(self, k: int, out: list[Outgoing]) -> None:
         """Keep what a neighbor may still wait for (plans made at k - 1 - delay or later)

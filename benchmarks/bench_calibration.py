@@ -39,7 +39,7 @@ def candidate_name(unit: str, cost_from: int, chief: float) -> str:
 def main() -> None:
     from orchestrator.experiments.report import load_rows, paper_comparison
     from orchestrator.experiments.sweep import SweepParams, run_sweep
-    from orchestrator.sim.scenario import Scenario
+    from orchestrator.scenario import Scenario
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenarios", type=int, default=2)

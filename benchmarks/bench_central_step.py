@@ -13,8 +13,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
 from agents.central import CentralController  # noqa: E402
+from orchestrator.scenario import (
+    Scenario,  # noqa: E402
+    build,
+)
 from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.sim.scenario import Scenario  # noqa: E402
 from plant.record import PATH_CODES  # noqa: E402
 
 
@@ -27,7 +30,7 @@ def main() -> None:
     tr = out.traces
     clarabel_steps = tr.qp_path[:, 0] == PATH_CODES["clarabel"]
     # The joint Clarabel solve alone, forced on the first step's states (first call builds it).
-    ctrl = CentralController(scenario.mpc_params(), scenario.controller.neighbors)
+    ctrl = CentralController(build(scenario).params, scenario.controller.neighbors)
     states = {sat: tr.cyl[0, col] for col, sat in enumerate(tr.ids)}
     t0 = time.perf_counter()
     ctrl.decide_all(states)

@@ -30,9 +30,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
 from agents.central import CentralController  # noqa: E402
+from orchestrator.scenario import (
+    Scenario,  # noqa: E402
+    build,
+)
 from orchestrator.sim.results import summarize  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.sim.scenario import Scenario  # noqa: E402
 
 
 def run(scenario: Scenario, gap_every: int = 0) -> dict:
@@ -53,7 +56,7 @@ class ObjectiveGap:
 
     def __init__(self, scenario: Scenario, every: int):
         self.every, self.gaps = every, []
-        self.central = CentralController(scenario.mpc_params(), scenario.controller.neighbors)
+        self.central = CentralController(build(scenario).params, scenario.controller.neighbors)
         self.m = self.central.model
 
     def __call__(self, k: int, traces, decided) -> None:

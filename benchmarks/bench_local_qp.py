@@ -22,8 +22,11 @@ from _common import emit, stats_ms  # noqa: E402
 from agents.model import THETA  # noqa: E402
 from agents.qp import LocalQP, ScaledModel  # noqa: E402
 from messages.names import QpPath  # noqa: E402
+from orchestrator.scenario import (
+    Scenario,  # noqa: E402
+    build,
+)
 from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.sim.scenario import Scenario  # noqa: E402
 
 
 def problem_sequence(steps: int, kind: str):
@@ -41,7 +44,7 @@ def main() -> None:
     ap.add_argument("--sample", type=int, default=3000, help="problems timed with each solver")
     args = ap.parse_args()
     scenario, x0s, offsets = problem_sequence(args.steps, args.controller)
-    qp = LocalQP(ScaledModel(scenario.mpc_params()))
+    qp = LocalQP(ScaledModel(build(scenario).params))
     pick = np.linspace(0, len(x0s) - 1, min(args.sample, len(x0s))).astype(int)
     used, clarabel_only, daqp_t, diffs, paths = [], [], [], [], []
     n = qp.nv

@@ -154,15 +154,15 @@ def joint(args) -> dict:
 
     from agents.central import CentralController
     from agents.qp import LocalQP, ScaledModel
+    from orchestrator.scenario import Scenario, build
     from orchestrator.sim.runner import make_plant
-    from orchestrator.sim.scenario import Scenario
 
     rows = []
     for n in args.sizes:
         scenario = Scenario().replace("ring", satellites=n, deorbit=n // 8)
         plant = make_plant(scenario)
         x0s, ids = plant.cylindrical(), plant.ids
-        ctrl = CentralController(scenario.mpc_params(), scenario.controller.neighbors)
+        ctrl = CentralController(build(scenario).params, scenario.controller.neighbors)
         chosen, d, c = ctrl.graph(ids, x0s[:, 1])
         m = ctrl.model
         s0 = m.to_scaled_many(x0s)
@@ -177,7 +177,7 @@ def joint(args) -> dict:
             t0 = time.perf_counter()
             v, status, _iters = sparse.solve(s0, q)
             solves.append(time.perf_counter() - t0)
-        local = LocalQP(ScaledModel(scenario.mpc_params()))
+        local = LocalQP(ScaledModel(build(scenario).params))
         local_s = []
         for k in range(len(ids)):
             t0 = time.perf_counter()

@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, machine  # noqa: E402
 
-from orchestrator.sim.scenario import Scenario  # noqa: E402
+from orchestrator.scenario import Scenario  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 from plant.record import Traces  # noqa: E402
 from plant.trace_file import load_traces

@@ -12,7 +12,7 @@ own model (0: all inherited the server's). ``cpu_per_step`` puts the step on the
 kind's CPU per step, the agents' split into their decisions and the rest (messaging, event
 loops, Zenoh's threads), the step the cores allow at full use (the tree's CPU over the cores)
 and the CPU a step may use to meet the step target.
-The targets are issue 13's (docs/ARCHITECTURE.md, "Where a step's time goes").
+The targets are issue 13's (docs/PERFORMANCE.md, "Where a step's time goes").
 
 ``--profile DIR``: every node of the 400-step swarm runs under cProfile (its main thread; the
 profiler slows it, so the times of such a run are not the benchmark's) and writes
@@ -38,8 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
 from messages.procfs import proc_stat, pss_mb  # noqa: E402
+from orchestrator.scenario import Scenario  # noqa: E402
 from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.sim.scenario import Scenario  # noqa: E402
 from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 

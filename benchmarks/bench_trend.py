@@ -27,6 +27,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
+from orchestrator.scenario import build
+
 LATENESS = (1, 2, 4, 8, 12, 16, 24)
 MAX_PLAN_AGE = 30
 
@@ -67,7 +69,7 @@ def fly(scenario) -> tuple[dict, dict, float]:
 def score(scenario, terminal, chosen, baselines, limit, from_step) -> dict:
     from agents.neighbors import wrap_angle
 
-    faults = scenario.link_faults()
+    faults = build(scenario).links
     steps = 1 + max(k for _, k in terminal)
     errors = defaultdict(lambda: defaultdict(list))  # predictor -> m -> |error| (rad)
     for (i, k), ids in chosen.items():

@@ -21,8 +21,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
+from orchestrator.scenario import (
+    Scenario,  # noqa: E402
+    build,
+)
 from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.sim.scenario import Scenario  # noqa: E402
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 
@@ -76,7 +79,7 @@ def logging_alone(scenario: Scenario, path: Path) -> dict:
     traces = run_in_process(scenario).traces
     steps, horizon = scenario.run.steps, scenario.controller.horizon
     rec = open_recording("bench", path)
-    view = RingLogger(rec, scenario.reference_orbit(), scenario.controller.dt_s)
+    view = RingLogger(rec, build(scenario).reference, scenario.controller.dt_s)
     ids = list(traces.ids)
     view.log_static(
         scenario.ring.satellites, ids, sorted(set(range(scenario.ring.satellites)) - set(ids))

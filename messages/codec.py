@@ -9,11 +9,12 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import fields
+from typing import cast
 
 import msgpack
 import numpy as np
 
-from messages.names import NODE_ROLES, QP_PATHS
+from messages.names import NODE_ROLES, QP_PATHS, ControlAction, MessageKind
 from messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
@@ -200,7 +201,7 @@ def _control(b):
     sats = _ids(b, "sats") if "sats" in b else ()
     return RunControl(
         step=_int(b, "step"),
-        action=_str(b, "action", CONTROL_ACTIONS),
+        action=ControlAction(_str(b, "action", CONTROL_ACTIONS)),
         reason=reason,
         sats=sats,
     )
@@ -219,13 +220,13 @@ def _stats(b):
 
 
 _DECODERS = {
-    "sense": _sense,
-    "plan": _plan,
-    "round": _round,
-    "cmd": _cmd,
-    "truth": _truth,
-    "control": _control,
-    "stats": _stats,
+    MessageKind.SENSE: _sense,
+    MessageKind.PLAN: _plan,
+    MessageKind.ROUND: _round,
+    MessageKind.CMD: _cmd,
+    MessageKind.TRUTH: _truth,
+    MessageKind.CONTROL: _control,
+    MessageKind.STATS: _stats,
 }
 assert set(_DECODERS) == set(MESSAGE_TYPES)
 
@@ -244,9 +245,10 @@ def decode(payload: bytes, expect: type | None = None):
     tag = body.get("t")
     if not isinstance(tag, str) or tag not in _DECODERS:
         raise DecodeError(f"unknown message type {tag!r:.20}")
-    if expect is not None and MESSAGE_TYPES[tag] is not expect:
+    kind = cast(MessageKind, tag)  # a kind's value: equal to the kind, and hashed alike
+    if expect is not None and MESSAGE_TYPES[kind] is not expect:
         raise DecodeError(f"expected {TYPE_TAGS[expect]}, got {tag}")
-    return _DECODERS[tag](body)
+    return _DECODERS[kind](body)
 
 
 __all__ = [

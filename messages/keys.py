@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import re
 
+from messages.names import MessageKind
+
 PREFIX = "ringmpc"
 _RUN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
@@ -40,12 +42,12 @@ def sense_all(run: str) -> str:
 def plan(run: str, sender: int, recipients) -> str:
     """One plan publication: ``sender``'s plan for each of ``recipients`` (ids, at least one;
     sorted, so a neighbor set keeps one key and the router one route)."""
-    return _addressed(run, "plan", sender, recipients)
+    return _addressed(run, MessageKind.PLAN, sender, recipients)
 
 
 def plans_to(run: str, to: int) -> str:
     """Every plan that names ``to`` among its recipients."""
-    return _naming(run, "plan", to)
+    return _naming(run, MessageKind.PLAN, to)
 
 
 def plans_from(run: str, sender: int) -> str:
@@ -59,11 +61,11 @@ def plans_every(run: str) -> str:
 
 def coop_round(run: str, sender: int, recipients) -> str:
     """One dmpc-coop round message for each of ``recipients`` (as :func:`plan`)."""
-    return _addressed(run, "round", sender, recipients)
+    return _addressed(run, MessageKind.ROUND, sender, recipients)
 
 
 def coop_rounds_to(run: str, to: int) -> str:
-    return _naming(run, "round", to)
+    return _naming(run, MessageKind.ROUND, to)
 
 
 def coop_rounds_from(run: str, sender: int) -> str:

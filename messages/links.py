@@ -69,7 +69,8 @@ class LinkFaults:
     drop: float = 0.0  # probability that one message on one directed link is lost
     delay_steps: int = 0  # a plan made at step k is usable from step k + 1 + delay_steps
     cuts: tuple[tuple[int, int, int, int], ...] = ()  # (sender, receiver, first, last step)
-    partitions: tuple[tuple[int, int, frozenset], ...] = ()  # (first, last, ids cut off)
+    # (first, last, id, ...): the ids cut off from the rest in steps first..last
+    partitions: tuple[tuple[int, ...], ...] = ()
     loss_model: str = "independent"  # or "gilbert-elliott" (bursts; see the module)
     burst_steps: float = 5.0  # gilbert-elliott: mean steps a link stays bad
     burst_loss: float = 1.0  # gilbert-elliott: probability a message is lost while bad
@@ -91,7 +92,7 @@ class LinkFaults:
         for s, r, first, last in self.cuts:
             if s == sender and r == receiver and first <= step <= last:
                 return True
-        for first, last, group in self.partitions:
+        for first, last, group in self._partition_groups:
             if first <= step <= last and ((sender in group) != (receiver in group)):
                 return True
         if self.drop <= 0.0:
@@ -117,33 +118,9 @@ class LinkFaults:
         block, i = divmod(step, _CHAIN_BLOCK)
         return bool(_chain_block(self.seed, sender, receiver, enter, leave, block)[0][i])
 
-    def to_json(self) -> dict:
-        return {
-            "seed": self.seed,
-            "drop": self.drop,
-            "delay_steps": self.delay_steps,
-            "cuts": [list(c) for c in self.cuts],
-            "partitions": [[first, last, *sorted(group)] for first, last, group in self.partitions],
-            "loss_model": self.loss_model,
-            "burst_steps": self.burst_steps,
-            "burst_loss": self.burst_loss,
-        }
-
-    @classmethod
-    def from_json(cls, data: dict) -> LinkFaults:
-        return cls(
-            seed=int(data.get("seed", 0)),
-            drop=float(data.get("drop", 0.0)),
-            delay_steps=int(data.get("delay_steps", 0)),
-            cuts=tuple(tuple(int(v) for v in c) for c in data.get("cuts", ())),
-            partitions=tuple(
-                (int(p[0]), int(p[1]), frozenset(int(i) for i in p[2:]))
-                for p in data.get("partitions", ())
-            ),
-            loss_model=str(data.get("loss_model", "independent")),
-            burst_steps=float(data.get("burst_steps", 5.0)),
-            burst_loss=float(data.get("burst_loss", 1.0)),
-        )
+    @cached_property
+    def _partition_groups(self) -> tuple[tuple[int, int, frozenset[int]], ...]:
+        return tuple((p[0], p[1], frozenset(p[2:])) for p in self.partitions)
 
 
 NO_FAULTS = LinkFaults()

@@ -80,7 +80,7 @@ class Presence:
     a node is alive while any of its processes' tokens is (a new process may declare its
     own before its predecessor's loss is certain)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.tokens: dict[str, set[str]] = {}  # node prefix -> its processes' live tokens
         self.nodes: set[str] = set()  # node prefixes with a live token
 

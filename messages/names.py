@@ -1,4 +1,5 @@
-"""The project's vocabulary, spelled once: node roles, QP paths, viewer modes, exit statuses.
+"""The project's vocabulary, spelled once: node roles, controllers, QP paths, viewer modes,
+exit statuses.
 
 The string enums compare equal to their values, so a role read off the wire or a key is
 simply ``== Role.PLANT``; ``tests/test_names.py`` fails when one of these words turns up as
@@ -23,6 +24,15 @@ class Role(StrEnum):
 NODE_ROLES = (Role.AGENT, Role.PLANT, Role.CENTRAL, Role.VIEWER)  # the ones that report stats
 
 
+class Controller(StrEnum):
+    """The controllers a scenario can fly (``controller.kind``)."""
+
+    CENTMPC = "centmpc"  # the paper's centralized MPC: one QP at a ground station
+    FD_MPC = "fd-mpc"  # fully decentralized: the neighbors' current states only
+    DMPC_IS = "dmpc-is"  # decentralized with information sharing: the neighbors' plans
+    DMPC_COOP = "dmpc-coop"  # distributed: the neighbors solve the joint QP by ADMM
+
+
 class QpPath(StrEnum):
     """How a controller's decision was made (trace column ``qp_path``)."""
 
@@ -38,6 +48,46 @@ class QpPath(StrEnum):
 QP_PATHS = (QpPath.UNCONSTRAINED, QpPath.CLARABEL, QpPath.FALLBACK, QpPath.BOUND_SET)
 PATH_CODES = {path: code for code, path in enumerate(QpPath)}  # traces store the code
 PATH_NAMES = {code: str(path) for path, code in PATH_CODES.items()}
+
+
+class MessageKind(StrEnum):
+    """The kinds of message on the wire (messages/schemas.py), each its own key space."""
+
+    SENSE = "sense"  # plant -> agent: its own state and the neighbors it senses
+    PLAN = "plan"  # agent -> neighbors: a DMPC-IS plan
+    ROUND = "round"  # agent -> neighbors: a dmpc-coop exchange
+    CMD = "cmd"  # agent -> plant: the command
+    TRUTH = "truth"  # plant -> observers: the step's states
+    CONTROL = "control"  # plant -> everyone: a deorbit, the end
+    STATS = "stats"  # node -> orchestrator: its counters at the end
+
+
+class ControlAction(StrEnum):
+    """What a RunControl message says."""
+
+    STOP = "stop"  # the run is over
+    DEORBIT = "deorbit"  # its ``sats`` leave the ring now
+
+
+class PlantPhase(StrEnum):
+    """What the plant's protocol (plant/protocol.py) is waiting for."""
+
+    READY = "ready"  # every controller's token, before step 0
+    OBSERVERS = "observers"  # the viewer's token, for a grace period after the controllers'
+    RESTART = "restart"  # a restarted agent's token, before the step it answers from
+    COLLECT = "collect"  # the step's commands, until the deadline
+    DONE = "done"  # the run is over: see its RunStatus
+
+
+class RunStatus(StrEnum):
+    """How a run ended (result.json ``messaging.status``, the plant's traces). A swarm can also
+    end with a free-text status that names a failed process (``plant killed by SIGKILL``)."""
+
+    COMPLETE = "complete"
+    INTERRUPTED = "interrupted"  # SIGINT or SIGTERM
+    NOT_READY = "not ready"  # a controller never came
+    ORCHESTRATOR_GONE = "orchestrator gone"  # the plant's parent died
+    FAILED = "failed"  # an exception
 
 
 class ViewerMode(StrEnum):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import TypeVar
 
 import zenoh
 
@@ -17,11 +18,13 @@ from messages.config_file import read_config
 from messages.signals import StopFlag
 from messages.transport import Bus, client_config
 
+Config = TypeVar("Config")  # the node's config class
+
 
 def node_main(
     parser: argparse.ArgumentParser,
-    config_type: type,
-    run: Callable[[object, argparse.Namespace], int],
+    config_type: type[Config],
+    run: Callable[[Config, argparse.Namespace], int],
     argv: list[str] | None = None,
     one_blas_thread: bool = True,
 ) -> int:

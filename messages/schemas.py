@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from messages.names import ControlAction, MessageKind
+
 SCHEMA_VERSION = 4  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
 # 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step);
 # 4: the truth's applied_* (what the plant applied over the step before: the viewer's commands)
@@ -89,7 +91,7 @@ class Truth:
     """Plant -> observers: every live satellite's true state at the start of a step, and what
     the plant applied over the step before (step - 1; nothing at step 0): the commands that
     came in time, as their senders reported them. An observer needs no command of its own
-    (the viewer: 35 messages a step fewer on the paper's scenario, docs/ARCHITECTURE.md)."""
+    (the viewer: 35 messages a step fewer on the paper's scenario, docs/PERFORMANCE.md)."""
 
     step: int
     t_s: float
@@ -108,7 +110,7 @@ class RunControl:
     """Plant / orchestrator -> everyone: lifecycle of the run."""
 
     step: int
-    action: str  # "stop" (the run is over) | "deorbit" (``sats`` leave the ring now)
+    action: ControlAction  # stop: the run is over; deorbit: ``sats`` leave the ring now
     reason: str = ""
     sats: tuple[int, ...] = ()  # the satellites the action concerns (deorbit)
 
@@ -124,13 +126,13 @@ class NodeStats:
 
 
 MESSAGE_TYPES = {
-    "sense": Sensing,
-    "plan": NeighborPlan,
-    "round": CoopRound,
-    "cmd": Command,
-    "truth": Truth,
-    "control": RunControl,
-    "stats": NodeStats,
+    MessageKind.SENSE: Sensing,
+    MessageKind.PLAN: NeighborPlan,
+    MessageKind.ROUND: CoopRound,
+    MessageKind.CMD: Command,
+    MessageKind.TRUTH: Truth,
+    MessageKind.CONTROL: RunControl,
+    MessageKind.STATS: NodeStats,
 }
 TYPE_TAGS = {cls: tag for tag, cls in MESSAGE_TYPES.items()}
-CONTROL_ACTIONS = ("stop", "deorbit")
+CONTROL_ACTIONS = tuple(ControlAction)

@@ -25,7 +25,7 @@ import zenoh
 
 from messages import codec, keys
 from messages.liveness import Liveness
-from messages.names import Role
+from messages.names import ControlAction, MessageKind, Role
 from messages.procfs import process_usage
 from messages.schemas import MAX_AHEAD, RunControl
 
@@ -45,7 +45,7 @@ def _config(
     cfg.insert_json5("scouting/multicast/enabled", "false")
     # Shared memory is on by default in Zenoh 1.x, and our puts (bytes) never use it; but each
     # session's SHM segment then lands in the router's memory: 750 MiB PSS for 38 clients on
-    # the paper's scenario, 39 MiB without (and an agent 42 -> 13 MiB; docs/ARCHITECTURE.md).
+    # the paper's scenario, 39 MiB without (and an agent 42 -> 13 MiB; docs/PERFORMANCE.md).
     cfg.insert_json5("transport/shared_memory/enabled", "false")
     for key, value in (extra or {}).items():
         cfg.insert_json5(key, json.dumps(value))
@@ -118,7 +118,7 @@ class Bus:
         self._last_put_s: float | None = None  # monotonic, for close's linger
         self.received_messages = 0
         self.rejected: dict[str, int] = {}
-        self._keep = []  # declared entities, undeclared on close
+        self._keep: list = []  # declared entities, undeclared on close
         self._publishers: dict[str, zenoh.Publisher] = {}  # by key, oldest first
         self.liveness = Liveness()  # token reports filtered through router restarts
         self._token_tags: set[str] = set()
@@ -229,8 +229,12 @@ class Bus:
         try:
             return codec.decode(payload, expect)
         except codec.DecodeError:
-            self.rejected[tag] = self.rejected.get(tag, 0) + 1
+            self.reject(tag)
             return None
+
+    def reject(self, tag: str) -> None:
+        """Count a message refused under ``tag`` (a MessageKind)."""
+        self.rejected[tag] = self.rejected.get(tag, 0) + 1
 
     def counters(self, rejected_by_protocol: dict | None = None, usage: dict | None = None) -> dict:
         """What went through this bus; ``rejected_by_protocol``: the node's own refusals,
@@ -320,7 +324,7 @@ class Lifecycle:
         self.deorbited_at: int | None = None  # the step the plant said this satellite left
 
     def declare(self) -> None:
-        self.bus.subscribe(keys.control(self.run), "control")
+        self.bus.subscribe(keys.control(self.run), MessageKind.CONTROL)
         self.bus.watch_liveliness(keys.alive_all(self.run, Role.PLANT), Role.PLANT)
 
     def handle(self, tag: str, data) -> bool:
@@ -328,14 +332,14 @@ class Lifecycle:
         if tag == Role.PLANT:
             self.plant_seen |= data
             self.stopping |= self.plant_seen and not data  # the plant is gone: so is the run
-        elif tag == "control":
-            msg = self.bus.decode(data, RunControl, "control")
+        elif tag == MessageKind.CONTROL:
+            msg = self.bus.decode(data, RunControl, MessageKind.CONTROL)
             if msg is not None and self.step_now is not None:
                 if not self.step_now() <= msg.step <= self.step_now() + MAX_AHEAD:
-                    self.bus.rejected["control"] = self.bus.rejected.get("control", 0) + 1
+                    self.bus.reject(MessageKind.CONTROL)
                     return True
-            self.stopping |= msg is not None and msg.action == "stop"
-            if msg is not None and msg.action == "deorbit" and self.sat in msg.sats:
+            self.stopping |= msg is not None and msg.action == ControlAction.STOP
+            if msg is not None and msg.action == ControlAction.DEORBIT and self.sat in msg.sats:
                 self.stopping, self.deorbited_at = True, msg.step
         else:
             return False

@@ -1,3 +1,4 @@
-"""Everything around the pure core, one subpackage per concern (docs/ARCHITECTURE.md):
-``cli`` (the command line), ``sim`` (the in-process run), ``swarm`` (the multi-process
-swarm), ``viewer`` (Rerun), ``experiments`` (sweep and report)."""
+"""Everything around the pure core, one subpackage per concern (docs/ARCHITECTURE.md), each
+layer importing only those below it: ``cli`` (the command line) > ``experiments`` (sweeps,
+studies, reports) > ``swarm`` (the multi-process swarm) > ``viewer`` (Rerun) > ``sim`` (the
+in-process run) > ``scenario`` (the schema, its checks and the build of what a run needs)."""

@@ -45,19 +45,3 @@ class RunEvents:
 
     def deorbits_at(self, k: int) -> list[int]:
         return sorted(sat for sat, step in self.deorbits if step == k)
-
-    def to_json(self) -> dict:
-        return {
-            "crashes": [[c.sat, c.step, c.restart] for c in self.crashes],
-            "deorbits": [list(d) for d in self.deorbits],
-        }
-
-    @classmethod
-    def from_json(cls, data: dict) -> RunEvents:
-        return cls(
-            tuple(
-                Crash(int(s), int(k), None if m is None else int(m))
-                for s, k, m in data.get("crashes", ())
-            ),
-            tuple((int(s), int(k)) for s, k in data.get("deorbits", ())),
-        )

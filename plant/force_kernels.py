@@ -12,11 +12,12 @@ import); the compiled code is cached beside this file.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
 
-_JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True}
 
 # Offsets into the packed constants (pack_constants): one float array, so a call types one
 # argument where fourteen scalars would cost the dispatcher ~0.3 us each.

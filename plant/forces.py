@@ -28,6 +28,8 @@ FORCES = ("two-body", "j2", "zonal", "drag", "srp", "sun", "moon")
 DENSITY_MODELS = ("exponential", "harris-priester")
 SHADOW_MODELS = ("conical", "cylindrical", "off")  # off: SRP always in full sunlight
 BACKENDS = ("compiled", "brahe")  # compiled: plant/force_kernels.py
+# the virtual chief (plant/chief.py); auto: the zonal one when zonal terms act
+CHIEFS = ("auto", "keplerian", "zonal")
 MAX_ZONAL_DEGREE = 6
 
 

@@ -14,13 +14,13 @@ import time
 
 from messages import keys
 from messages.liveness import Presence
-from messages.names import Exit, Role
+from messages.names import ControlAction, Exit, MessageKind, PlantPhase, Role, RunStatus
 from messages.node_args import node_parser
 from messages.run_node import client_bus, node_main
 from messages.schemas import Command, NodeStats, RunControl
 from messages.signals import StopFlag
 from messages.transport import Bus, next_event
-from plant.protocol import PlantProtocol, Put
+from plant.protocol import PlantProtocol, Put, PutSense, PutTruth
 from plant.spec import PlantNodeConfig, WorldSpec
 from plant.trace_file import save_traces
 
@@ -42,7 +42,7 @@ class PlantNode:
         self.publish_s: dict[int, float] = {}  # step -> seconds spent putting its messages
 
     def declare(self) -> None:
-        self.bus.subscribe(keys.command_all(self.run), "cmd")
+        self.bus.subscribe(keys.command_all(self.run), MessageKind.CMD)
         self.bus.watch_liveliness(keys.alive_all(self.run, Role.AGENT), "alive")
         self.bus.watch_liveliness(keys.alive_all(self.run, Role.CENTRAL), "alive")
         self.bus.watch_liveliness(keys.alive_all(self.run, Role.VIEWER), "alive")
@@ -55,11 +55,13 @@ class PlantNode:
             with self.claim_lock:
                 node = self.presence.update(key, data)
                 role, sat = keys.node_role(node), keys.last_int(node)
+                if sat is None:  # a token under no node id names no node
+                    return
                 self.protocol.on_presence(role, sat, bool(data), node in self.alive)
                 if data and role == Role.AGENT:
                     self.claims.pop(sat, None)  # claimed and taken
-        elif tag == "cmd":
-            msg = self.bus.decode(data, Command, "cmd")
+        elif tag == MessageKind.CMD:
+            msg = self.bus.decode(data, Command, MessageKind.CMD)
             if msg is not None:
                 self.protocol.on_command(msg, keys.sat_of(key))
 
@@ -85,9 +87,9 @@ class PlantNode:
         return not any(c.sat == sat and c.restart is None for c in self.protocol.events.crashes)
 
     def put(self, put: Put) -> None:
-        if put.kind == "truth":
+        if isinstance(put, PutTruth):
             self.bus.put(keys.truth(self.run), put.message)
-        elif put.kind == "sense":
+        elif isinstance(put, PutSense):
             self.bus.put(keys.sense(self.run, put.to), put.message)
         else:
             self.bus.put(keys.control(self.run), put.message, once=True)
@@ -102,7 +104,9 @@ class PlantNode:
         protocol = self.protocol
         while True:
             if stop.stopped:
-                protocol.stop("orchestrator gone" if stop.parent_gone else "interrupted")
+                protocol.stop(
+                    RunStatus.ORCHESTRATOR_GONE if stop.parent_gone else RunStatus.INTERRUPTED
+                )
             puts = protocol.poll(time.monotonic())
             if puts:
                 t0 = time.perf_counter()
@@ -110,7 +114,7 @@ class PlantNode:
                     self.put(put)
                 step = protocol.step
                 self.publish_s[step] = self.publish_s.get(step, 0.0) + time.perf_counter() - t0
-            if protocol.phase == "done":
+            if protocol.phase == PlantPhase.DONE:
                 return protocol.status
             wait = POLL_S if protocol.until is None else protocol.until - time.monotonic()
             self.pump(min(max(wait, 0.0), POLL_S))
@@ -122,10 +126,11 @@ class PlantNode:
     def finish(self, traces_path: str) -> None:
         protocol = self.protocol
         publish = [self.publish_s.get(k, 0.0) for k in range(protocol.steps_done)]
-        meta = protocol.meta() | {"counters": self.counters(), "publish_s": publish}
+        meta: dict = protocol.meta() | {"counters": self.counters(), "publish_s": publish}
         save_traces(protocol.final_traces(), traces_path, meta)
         done, status = protocol.steps_done, protocol.status
-        self.bus.put(keys.control(self.run), RunControl(done, "stop", status), once=True)
+        stop = RunControl(done, ControlAction.STOP, status)
+        self.bus.put(keys.control(self.run), stop, once=True)
         counters = meta["counters"] | {"deadline_misses": int(protocol.missed.sum())}
         stats = NodeStats(done, Role.PLANT, 0, counters)
         self.bus.put(keys.stats(self.run, Role.PLANT, 0), stats, once=True)
@@ -148,11 +153,11 @@ def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
     with client_bus(connect) as (bus, stop):
         node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s)
         node.declare()
-        status = "failed"
+        status: str = RunStatus.FAILED  # or the free-text status serve returns
         try:
             status = node.serve(stop)
         finally:
             if not node.protocol.status:  # an exception: say so in the traces
                 node.protocol.status = status
             node.finish(config.traces)
-    return Exit.OK if status == "complete" else Exit.INCOMPLETE
+    return Exit.OK if status == RunStatus.COMPLETE else Exit.INCOMPLETE

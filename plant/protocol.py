@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from messages.names import QpPath, Role
+from messages.names import ControlAction, PlantPhase, QpPath, Role, RunStatus
 from messages.schemas import Command, RunControl, Sensing, Truth
+from messages.typed import from_jsonable
 from plant.events import RunEvents
 from plant.orbit import ReferenceOrbit
 from plant.record import Traces
@@ -63,14 +64,30 @@ def perturbations(spec: WorldSpec, mu_m3_s2: float):
     return Perturbations(model, craft, mu_m3_s2)
 
 
+# What the plant's protocol asks its transport to put, one event class per kind (h11's style).
 @dataclass(frozen=True)
-class Put:
-    """A message the plant sends: ``kind`` "truth", "sense" (to satellite ``to``) or
-    "control" (to everyone)."""
+class PutTruth:
+    """The step's truth, to the observers (and CentMPC's station)."""
 
-    kind: str
-    message: object
-    to: int | None = None
+    message: Truth
+
+
+@dataclass(frozen=True)
+class PutSense:
+    """Satellite ``to``'s sensing, to its agent (or the station)."""
+
+    message: Sensing
+    to: int
+
+
+@dataclass(frozen=True)
+class PutControl:
+    """A run control (a deorbit, the end), to every node."""
+
+    message: RunControl
+
+
+Put = PutTruth | PutSense | PutControl
 
 
 class PlantProtocol:
@@ -82,7 +99,7 @@ class PlantProtocol:
         self.ids = list(self.plant.ids)
         self.col = {sat: c for c, sat in enumerate(self.ids)}
         self.traces = Traces(self.ids, spec.steps)
-        self.events = RunEvents.from_json(spec.events)
+        self.events = from_jsonable(RunEvents, spec.events, "world.events")
         self.alive: set[tuple[str, int]] = set()  # (role, node) with a live token
         self.token_step: dict[int, int] = {}  # agent -> the step when its token appeared
         self.commands: dict = {}
@@ -99,7 +116,7 @@ class PlantProtocol:
         self.outstanding: set[int] = set()
         self.step_puts: list[Put] = []  # this step's truth, sensing and notices (re-sent)
         self.rejoined_sats: list[int] = []  # restarted agents that answered at their step
-        self.phase = "ready"  # ready | observers | restart | collect | done
+        self.phase = PlantPhase.READY
         self.status = ""  # once done: complete | not ready | interrupted
         self.until: float | None = None  # the current wait's end (monotonic s)
         self.heard, self.asked = 0, 0.0  # commands counted, and when the step was last sent
@@ -113,7 +130,7 @@ class PlantProtocol:
         (self.alive.add if alive else self.alive.discard)((role, node))
         if appeared and role == Role.AGENT:
             self.token_step[node] = self.step
-        if was != alive and self.phase == "collect":
+        if was != alive and self.phase == PlantPhase.COLLECT:
             self.outstanding = (self.sent_to & self.awaited()) - set(self.commands)
 
     def on_command(self, msg: Command, key_sat: int | None) -> None:
@@ -128,11 +145,11 @@ class PlantProtocol:
             self.commands[msg.sat] = msg
             self.outstanding.discard(msg.sat)
 
-    def stop(self, status: str = "interrupted") -> None:
+    def stop(self, status: str = RunStatus.INTERRUPTED) -> None:
         """Stopped from outside (a signal, the orchestrator's death): the step in progress is
         not finished."""
-        if self.phase != "done":
-            self.phase, self.status = "done", status
+        if self.phase != PlantPhase.DONE:
+            self.phase, self.status = PlantPhase.DONE, status
 
     # Who is waited for -------------------------------------------------------------------
     def controllers(self) -> set[tuple[str, int]]:
@@ -161,30 +178,31 @@ class PlantProtocol:
         while True:
             before = (self.phase, self.step)
             out += self._advance(now_s)
-            if self.phase == "done" or (self.phase, self.step) == before:
+            if self.phase == PlantPhase.DONE or (self.phase, self.step) == before:
                 return out
 
     def _advance(self, now_s: float) -> list[Put]:
-        if self.phase == "ready":
+        if self.phase == PlantPhase.READY:
             return self._wait_ready(now_s)
-        if self.phase == "observers":
+        if self.phase == PlantPhase.OBSERVERS:
             return self._wait_observers(now_s)
-        if self.phase == "restart":
+        if self.phase == PlantPhase.RESTART:
             return self._wait_restarts(now_s)
-        if self.phase == "collect":
+        if self.phase == PlantPhase.COLLECT:
             return self._collect(now_s)
         return []
 
     def _wait_ready(self, now_s: float) -> list[Put]:
         self.until = now_s + self.ready_s if self.until is None else self.until
         if self.controllers() <= self.alive:
-            self.phase, self.until = "observers", now_s + self.spec.observer_grace_s
+            self.phase, self.until = PlantPhase.OBSERVERS, now_s + self.spec.observer_grace_s
         elif now_s >= self.until:
-            self.phase, self.status = "done", "not ready"
+            self.phase, self.status = PlantPhase.DONE, RunStatus.NOT_READY
         return []
 
     def _wait_observers(self, now_s: float) -> list[Put]:
         missing = self.observers() - self.alive
+        assert self.until is not None  # every phase past READY sets its wait's end
         if missing and now_s < self.until:
             return []
         if missing:
@@ -200,12 +218,13 @@ class PlantProtocol:
             self.plant.deorbit(sat)
         self.step_puts = []  # sent again with the step's sensing when it is re-asked
         if gone:
-            self.step_puts.append(Put("control", RunControl(k, "deorbit", "", tuple(gone))))
-        self.phase, self.until = "restart", now_s + self.ready_s
+            self.step_puts.append(PutControl(RunControl(k, ControlAction.DEORBIT, "", tuple(gone))))
+        self.phase, self.until = PlantPhase.RESTART, now_s + self.ready_s
         return []
 
     def _wait_restarts(self, now_s: float) -> list[Put]:
         restarting = self.events.restarts_at(self.step)
+        assert self.until is not None  # set by _start_step
         if not all(self.rejoined(sat) for sat in restarting) and now_s < self.until:
             return []
         back = [sat for sat in restarting if self.rejoined(sat)]
@@ -219,7 +238,7 @@ class PlantProtocol:
         k, plant = self.step, self.plant
         cyl = plant.cylindrical()
         self.traces.record_truth(k, cyl, plant.state_eci, plant.active)
-        self.step_puts.append(Put("truth", self.truth_message(cyl)))
+        self.step_puts.append(PutTruth(self.truth_message(cyl)))
         due = self.awaited()
         self.sent_to = set()
         for sat, seen in plant.sensing_from(cyl, self.spec.per_side).items():
@@ -227,11 +246,11 @@ class PlantProtocol:
                 continue  # a crashed agent gets nothing until its restart step
             rows = [self.col[j] for j in seen]
             sensing = Sensing(k, sat, cyl[self.col[sat]], tuple(seen), cyl[rows].reshape(-1, 6))
-            self.step_puts.append(Put("sense", sensing, sat))
+            self.step_puts.append(PutSense(sensing, sat))
             if sat in due:
                 self.sent_to.add(sat)
         self.outstanding = (self.sent_to & due) - set(self.commands)
-        self.phase, self.until = "collect", now_s + self.deadline_s
+        self.phase, self.until = PlantPhase.COLLECT, now_s + self.deadline_s
         self.heard, self.asked = 0, now_s
         self.marks.append(self.timer())
         return list(self.step_puts)
@@ -246,6 +265,7 @@ class PlantProtocol:
 
     def _collect(self, now_s: float) -> list[Put]:
         """Wait for the commands of the satellites sent sensing whose agent still lives."""
+        assert self.until is not None  # set by _publish
         if self.outstanding and now_s < self.until:
             if len(self.commands) > self.heard:
                 self.heard, self.asked = len(self.commands), now_s
@@ -292,8 +312,8 @@ class PlantProtocol:
         self.step = self.spec.steps
         cyl = self.plant.cylindrical()
         self.traces.record_truth(self.step, cyl, self.plant.state_eci, self.plant.active)
-        self.phase, self.status = "done", "complete"
-        return [Put("truth", self.truth_message(cyl))]
+        self.phase, self.status = PlantPhase.DONE, RunStatus.COMPLETE
+        return [PutTruth(self.truth_message(cyl))]
 
     # The end -----------------------------------------------------------------------------
     def final_traces(self) -> Traces:

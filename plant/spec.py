@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")  # scipy solve_ivp methods the plant takes
+
 
 @dataclass(frozen=True)
 class IntegratorSettings:

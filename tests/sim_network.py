@@ -12,16 +12,15 @@ from __future__ import annotations
 import heapq
 import itertools
 import random
+from dataclasses import replace
 
 from agents.central_protocol import CentralProtocol
 from agents.kinds import CENTMPC
-from agents.protocol import AgentProtocol
+from agents.protocol import AgentProtocol, SendCommand, SendPlan
 from messages import keys
 from messages.liveness import Presence
-from orchestrator.sim.scenario import Scenario
-from orchestrator.sim.world import world_spec
-from plant.protocol import PlantProtocol
-from plant.spec import WorldSpec
+from orchestrator.scenario import Scenario, build
+from plant.protocol import PlantProtocol, PutSense, PutTruth
 
 TICK_S = 0.1
 PLANT, CENTRAL, ORCHESTRATOR = "plant", "central", "orchestrator"
@@ -40,16 +39,16 @@ class SimulatedSwarm:
         self.freeze: tuple[int, int, float] | None = None  # (sat, at its step, for seconds)
         self.lost: set[tuple[int, int, int]] = set()  # plans the network loses unannounced
         self.frozen_until: dict[int, float] = {}
-        spec = WorldSpec(**world_spec(scenario))
+        spec = build(scenario).world
         self.plant = PlantProtocol(spec, deadline_s, ready_s=30.0, timer=lambda: 0.0)
-        self.events = scenario.events()
+        self.events = build(scenario).events
         self.central = scenario.controller.kind == CENTMPC
         self.nodes: dict = {}  # name -> protocol (agents by satellite id)
         self.presence: dict = {}  # receiver -> Presence (tokens per process, as the adapters)
         self.incarnation: dict[int, str] = {}  # agent -> its live process's token
         if self.central:
             p = scenario.controller
-            self.nodes[CENTRAL] = CentralProtocol(scenario.mpc_params(), p.neighbors, lambda: 0)
+            self.nodes[CENTRAL] = CentralProtocol(build(scenario).params, p.neighbors, lambda: 0)
             self.send(PLANT, ("token", keys.alive("sim", "central", 0) + "/i0", True))
         else:
             for sat in self.plant.ids:
@@ -76,7 +75,7 @@ class SimulatedSwarm:
         return keys.node_role(node), keys.last_int(node), node in presence.nodes
 
     def start_agent(self, sat: int, from_step: int) -> None:
-        cfg = self.s.agent_config(self.plan_wait_s).for_sat(sat, from_step)
+        cfg = replace(build(self.s).agent, plan_wait_s=self.plan_wait_s).for_sat(sat, from_step)
         agent = self.nodes[sat] = AgentProtocol(cfg, timer=lambda: 0.0)
         self.presence[sat] = Presence()
         for peer in self.nodes:
@@ -93,11 +92,11 @@ class SimulatedSwarm:
     # Nodes --------------------------------------------------------------------------------
     def plant_puts(self, puts) -> None:
         for put in puts:
-            if put.kind == "truth":
+            if isinstance(put, PutTruth):
                 self.send(ORCHESTRATOR, ("truth", put.message))
                 if self.central:
                     self.send(CENTRAL, ("truth", put.message))
-            elif put.kind == "sense":
+            elif isinstance(put, PutSense):
                 self.send(CENTRAL if self.central else put.to, ("sense", put.message))
             else:
                 for name in list(self.nodes):
@@ -105,12 +104,13 @@ class SimulatedSwarm:
 
     def node_outputs(self, sender, out) -> None:
         for o in out:
-            if o.kind == "cmd":
-                self.send(PLANT, (o.kind, o.message))
+            if isinstance(o, SendCommand):
+                self.send(PLANT, ("cmd", o.message))
                 continue
+            tag = "plan" if isinstance(o, SendPlan) else "round"
             for to in o.to:  # one publication, a copy per recipient (the router's job)
                 if (sender, to, o.message.step) not in self.lost:  # lost: no link model knows
-                    self.send(to, (o.kind, o.message))
+                    self.send(to, (tag, o.message))
 
     def frozen(self, to, item) -> bool:
         """A process stopped (SIGSTOP, a long pause): what reaches it waits until it thaws."""

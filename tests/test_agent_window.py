@@ -14,7 +14,7 @@ from agents.protocol import AgentProtocol
 from messages import codec
 from messages.schemas import NeighborPlan, RunControl, Sensing
 from messages.transport import MAX_AHEAD, Bus, client_config, free_loopback_port, router_config
-from orchestrator.sim.scenario import Scenario
+from orchestrator.scenario import Scenario, build
 
 RUN = "window"
 
@@ -29,7 +29,8 @@ def bus():
 
 
 def config(from_step=0) -> AgentConfig:
-    return AgentConfig(3, "dmpc-is", 2, Scenario().mpc_params(), from_step=from_step)
+    params = build(Scenario()).params
+    return AgentConfig(kind="dmpc-is", neighbors=2, params=params, sat=3, from_step=from_step)
 
 
 def agent(from_step=0) -> AgentProtocol:

@@ -115,8 +115,8 @@ def test_agent_hosts_claim_several_satellites_each_and_fly_the_in_process_run(tm
     at most 4 each, stop asking once the plant has none left, and fly the in-process run."""
     import numpy as np
 
+    from orchestrator.scenario import load_scenario
     from orchestrator.sim.runner import run_in_process
-    from orchestrator.sim.scenario import load_scenario
 
     logs = fly(tmp_path, 6, [["--agents", "4"]] * 2)
     ids = [sorted(int(i) for i in CLAIMED.findall(log.read_text())) for log in logs]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from orchestrator.scenario import Scenario, build
 from orchestrator.sim.metrics import equal_spacing_error_rad, position_error_km
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario
 
 
 def small_scenario(kind: str, steps: int = 48) -> Scenario:
@@ -42,7 +42,7 @@ def test_information_sharing_beats_sensing_alone(runs):
 
 
 def test_thrust_respects_the_box_and_the_orbit_is_kept(runs):
-    u_max = small_scenario("fd-mpc").mpc_params().u_max_m_s2
+    u_max = build(small_scenario("fd-mpc")).params.u_max_m_s2
     for out in runs.values():
         tr = out.traces
         assert np.max(np.abs(tr.accel_rtn_m_s2)) <= u_max * (1 + 1e-9)

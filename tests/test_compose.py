@@ -154,7 +154,7 @@ def test_outputs_go_to_the_results_volume(compose):
 
 
 def test_scenario_file_exists_and_agent_count_matches(compose):
-    from orchestrator.sim.scenario import load_scenario
+    from orchestrator.scenario import load_scenario
 
     paths = {
         p for name in PROJECT_SERVICES for p in option(command_of(compose, name), "--scenario")

@@ -14,8 +14,8 @@ from agents.central import CentralController
 from agents.model import THETA
 from agents.qp import LocalQP, ScaledModel
 from orchestrator.experiments.sweep import SweepError, SweepParams, run_sweep
+from orchestrator.scenario import Scenario, ScenarioError, build, load_scenario
 from orchestrator.sim.runner import make_plant
-from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.qp_oracle import central_problem, local_problem, objective, solve_box_qp
 from tests.test_bad_input import assert_refused
@@ -35,7 +35,7 @@ def readings():
     "reading", readings(), ids=lambda r: ",".join(f"{k}={v}" for k, v in r.items())
 )
 def test_each_cost_reading_solves_its_own_qp_exactly(reading, rng):
-    params = Scenario().replace("conventions", **reading).mpc_params()
+    params = build(Scenario().replace("conventions", **reading)).params
     qp = LocalQP(ScaledModel(params))
     for k in range(40):
         x0, offset = hard_case(rng, k)
@@ -51,13 +51,13 @@ def test_the_input_weight_units_scale_alpha_u_by_u_max_squared():
     s = Scenario()
     u_max, thrust = s.controller.thrust_n / s.controller.mass_kg, s.controller.thrust_n
     for unit, factor in (("m_s2", u_max**2), ("newton", thrust**2)):
-        reading = ScaledModel(s.replace("conventions", input_weight_unit=unit).mpc_params())
-        same = ScaledModel(replace(s.mpc_params(), alpha_u=s.controller.alpha_u * factor))
+        reading = ScaledModel(build(s.replace("conventions", input_weight_unit=unit)).params)
+        same = ScaledModel(replace(build(s).params, alpha_u=s.controller.alpha_u * factor))
         np.testing.assert_allclose(reading.h0, same.h0, rtol=1e-14, atol=0)
 
 
 def test_the_literal_cost_leaves_u0_unweighed_and_the_joint_qp_follows(rng):
-    params = Scenario().replace("conventions", input_cost_from_step=1).mpc_params()
+    params = build(Scenario().replace("conventions", input_cost_from_step=1)).params
     model = ScaledModel(params)
     assert model.w_u[:2].tolist() == [0.0, 0.0] and np.all(model.w_u[2:] == params.alpha_u)
     thetas = np.array([0.3, 0.9, 1.5, 2.1, 2.7, 3.3])
@@ -73,11 +73,11 @@ def test_the_literal_cost_leaves_u0_unweighed_and_the_joint_qp_follows(rng):
 def test_a_chief_off_the_keplerian_rate_sees_the_ring_drift_at_the_rate_difference():
     """Circular satellites at R, a chief of period 16 Ts: theta(t) = (n_kep - n_chief) t."""
     s = Scenario().replace("conventions", chief_period_s=16 * 355.0)
-    ref = s.reference_orbit()
+    ref = build(s).reference
     n_kep = np.sqrt(ref.mu_m3_s2 / ref.radius_m**3)
     n_chief = 2 * np.pi / (16 * 355.0)
     assert ref.mean_motion_rad_s == pytest.approx(n_chief, rel=1e-15)
-    assert s.mpc_params().mean_motion_rad_s == ref.mean_motion_rad_s, "the controllers' n too"
+    assert build(s).params.mean_motion_rad_s == ref.mean_motion_rad_s, "the controllers' n too"
     assert abs(n_kep - n_chief) / n_kep > 4e-4, "the paper's 16 Ts is 0.05 % off"
     plant = make_plant(s)
     np.testing.assert_allclose(plant.cylindrical()[:, 4], n_kep - n_chief, rtol=1e-9)
@@ -99,12 +99,12 @@ def test_the_defaults_are_the_formulas_ringmpc_had():
     from plant.world import ring_initial_state
 
     s = Scenario()
-    m = ScaledModel(s.mpc_params())
+    m = ScaledModel(build(s).params)
     np_ = s.controller.horizon
     wg = m.gamma_rho * m.w_rho[:, None]
     before = 2.0 * (s.controller.alpha_u * np.eye(2 * np_) + m.gamma_rho.T @ wg)
     np.testing.assert_array_equal(m.h0, before)
-    ref = s.reference_orbit()
+    ref = build(s).reference
     assert ref.mean_motion_rad_s == np.sqrt(ref.mu_m3_s2 / ref.radius_m**3)
     cyl = np.zeros((40, 6))
     cyl[:, 1] = 2.0 * np.pi * np.arange(40) / 40

@@ -12,8 +12,8 @@ from agents.central import CentralController
 from agents.cooperative import CoopAgent, numpy_sum, solve_together
 from agents.params import CoopSettings
 from messages.names import PATH_CODES, QpPath
+from orchestrator.scenario import Scenario, build
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario
 from tests.qp_oracle import central_problem, kkt_violation, objective, solve_box_qp
 
 TIGHT = CoopSettings(iterations=20_000, tolerance=1e-13)
@@ -104,7 +104,7 @@ def box_free(kind, **controller):
 def test_the_closed_loop_approaches_centmpcs_with_the_iterations():
     central = run_in_process(box_free("centmpc")).traces
     assert set(central.qp_path.ravel()) == {PATH_CODES[QpPath.UNCONSTRAINED]}
-    u_max = box_free("centmpc").mpc_params().u_max_m_s2
+    u_max = build(box_free("centmpc")).params.u_max_m_s2
     errors = []
     for k in (30, 1000):
         coop = run_in_process(box_free("dmpc-coop", iterations=k)).traces
@@ -150,7 +150,7 @@ def test_under_loss_the_two_ends_of_an_edge_agree_whenever_a_round_got_through(s
     1e-17 measured), whatever was lost before. Each end on its own (the textbook form) drifts
     apart after a one-sided loss (0.09 rad here)."""
     thetas = np.linspace(0.0, 2 * np.pi, 8, endpoint=False) + [0, 0, 0.05, 0, 0, -0.04, 0, 0]
-    settings = CoopSettings(iterations=10_000, edges=edges)
+    settings = CoopSettings(iterations=10_000, coop_edges=edges)
     x0s = ring_states(thetas, rho_m=30.0)
     worst = 0.0
     for both, agents in lossy_rounds(short, 2, x0s, settings, rounds=40, drop=0.3):
@@ -190,7 +190,7 @@ def test_the_drift_prediction_follows_a_drifting_optimum_closer(short):
     follows it closer once the filter has settled (the last 20 of 80 steps: 0.050 falling to
     0.012, median 0.021, against 0.44 measured, at the default filter)."""
     plain, _ = drifting_ring(short, CoopSettings(iterations=3))
-    predicted, _ = drifting_ring(short, CoopSettings(iterations=3, drift=0.6))
+    predicted, _ = drifting_ring(short, CoopSettings(iterations=3, coop_drift=0.6))
     late, worst_plain = slice(60, None), np.min(plain[60:])
     assert np.median(predicted[late]) < 0.1 * worst_plain, (plain[late], predicted[late])
     assert np.max(predicted[late]) < 0.2 * worst_plain
@@ -199,7 +199,7 @@ def test_the_drift_prediction_follows_a_drifting_optimum_closer(short):
 def test_the_drift_prediction_moves_the_warm_start_not_the_optimum(short):
     """Iterated to tight tolerance every step, the inputs are CentMPC's to 1e-6 with the
     prediction at work (from the third step) as without it."""
-    tight = dataclasses.replace(TIGHT, drift=0.6, drift_filter=0.5)
+    tight = dataclasses.replace(TIGHT, coop_drift=0.6, coop_drift_filter=0.5)
     _, largest = drifting_ring(short, tight, steps=8, amplitude_rad=1e-3)
     assert largest.max() < 1e-6, largest
 

@@ -12,10 +12,10 @@ import time
 import numpy as np
 import pytest
 
+from orchestrator.scenario import Scenario, ScenarioError, build
 from orchestrator.sim.metrics import position_error_km
 from orchestrator.sim.results import summarize
 from orchestrator.sim.runner import make_plant, run_in_process
-from orchestrator.sim.scenario import Scenario, ScenarioError
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.record import PATH_CODES
 from plant.trace_file import load_traces
@@ -62,7 +62,7 @@ def test_a_mid_run_deorbit_takes_the_satellite_out_of_the_ring_and_the_metrics()
     assert result["deorbited_mid_run"] == [[6, 12]]
     ring = tr.active[-1]
     expected = position_error_km(
-        tr.eci_m[-1][ring, :3], tr.cyl[-1][ring, 1], scenario.reference_orbit().radius_m
+        tr.eci_m[-1][ring, :3], tr.cyl[-1][ring, 1], build(scenario).reference.radius_m
     )
     assert result["position_error_km"] == expected
     plant = make_plant(scenario)

@@ -7,11 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from agents.plans import PlanMemory, shift_plan
+from agents.plans import PlanMemory, PlanSettings, shift_plan
 from messages.links import LinkFaults
+from messages.typed import from_jsonable, to_jsonable
+from orchestrator.scenario import Scenario, ScenarioError
 from orchestrator.sim.metrics import equal_spacing_error_rad
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario, ScenarioError
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 from tests.test_swarm import kill_all, processes_with
@@ -31,18 +32,18 @@ def test_drops_are_deterministic_and_happen_at_the_configured_rate():
 
 
 def test_cuts_and_partitions_act_only_in_their_window_and_direction():
-    faults = LinkFaults(cuts=((1, 2, 5, 7),), partitions=((10, 12, frozenset({3, 4})),))
+    faults = LinkFaults(cuts=((1, 2, 5, 7),), partitions=((10, 12, 3, 4),))
     assert [faults.dropped(1, 2, k) for k in (4, 5, 7, 8)] == [False, True, True, False]
     assert not faults.dropped(2, 1, 6), "a cut is directed"
     assert faults.dropped(3, 5, 11) and faults.dropped(5, 4, 10)
     assert not faults.dropped(3, 4, 11), "inside one side of a partition links work"
     assert not faults.dropped(3, 5, 13)
-    assert LinkFaults.from_json(json.loads(json.dumps(faults.to_json()))) == faults
+    assert from_jsonable(LinkFaults, json.loads(json.dumps(to_jsonable(faults))), "f") == faults
 
 
 def test_plan_memory_applies_delay_shift_and_age_limit():
     plan = np.arange(5 * 6, dtype=float).reshape(5, 6)
-    memory = PlanMemory(max_age=2, delay_steps=1)
+    memory = PlanMemory(PlanSettings(max_plan_age=2), delay_steps=1)
     memory.receive(9, 3, plan)
     assert memory.usable(4, [9]) == ({}, set()), "made at 3, delayed 1: due at step 5"
     plans, stale = memory.usable(5, [9])

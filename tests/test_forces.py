@@ -10,8 +10,8 @@ import brahe
 import numpy as np
 import pytest
 
+from orchestrator.scenario import Scenario, ScenarioError, build, scenario_from_dict
 from orchestrator.sim.runner import make_plant, run_in_process
-from orchestrator.sim.scenario import Scenario, ScenarioError, scenario_from_dict
 from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
 from plant.dynamics import propagate
 from plant.forces import (
@@ -213,7 +213,7 @@ def test_j2_turns_an_inclined_orbits_node_at_the_analytic_rate():
     t = np.arange(len(node)) * s.controller.dt_s
     measured = np.polyfit(t, np.unwrap(node), 1)[0]
     _, analytic = zonal_chief_rates(
-        s.reference_orbit().radius_m, math.radians(53.0), s.orbit.mu_m3_s2, 2, K
+        build(s).reference.radius_m, math.radians(53.0), s.orbit.mu_m3_s2, 2, K
     )
     assert measured == pytest.approx(analytic, rel=0.01)  # first order in J2
 
@@ -270,16 +270,16 @@ def test_an_equatorial_ring_stays_in_its_slots_with_the_zonal_chief(forces):
 
 def test_the_ballistic_spread_is_seeded_and_independent_of_the_survivors():
     base = {"plant": {"forces": ["drag"], "ballistic_spread": 0.2}}
-    a = scenario_from_dict(base).spacecraft()
-    b = scenario_from_dict(base).spacecraft()
+    a = build(scenario_from_dict(base)).craft
+    b = build(scenario_from_dict(base)).craft
     assert a == b and np.std(a.drag_area_m2) > 0.05
     other = scenario_from_dict(base | {"ring": {"deorbit_ids": [0, 1, 2, 3, 4]}})
     by_id = dict(zip(Scenario().survivor_ids(), a.drag_area_m2, strict=True))
-    for sat, area in zip(other.survivor_ids(), other.spacecraft().drag_area_m2, strict=True):
+    for sat, area in zip(other.survivor_ids(), build(other).craft.drag_area_m2, strict=True):
         if sat in by_id:
             assert area == by_id[sat]
     rows = base | {"plant": base["plant"] | {"spacecraft": [[6, 50.0, 3.0, 2.0, 2.0, 1.1]]}}
-    craft = scenario_from_dict(rows).spacecraft()
+    craft = build(scenario_from_dict(rows)).craft
     row = scenario_from_dict(rows).survivor_ids().index(6)
     assert (craft.mass_kg[row], craft.drag_area_m2[row], craft.reflectivity[row]) == (50, 3, 1.1)
 
@@ -404,10 +404,12 @@ def test_schweighart_sedwick_predicts_the_j2_plant_better_than_hcw():
     errors = {}
     for model in ("hcw", "schweighart-sedwick"):
         s = scenario_from_dict({"plant": {"forces": ["zonal"]}, "controller": {"model": model}})
-        p, ref = s.mpc_params(), s.reference_orbit()
+        run = build(s)
+        p, ref = run.params, run.reference
         x0 = np.array([-300.0, 0.0, 0.0, 0.3, 0.0, 0.0])  # drifting and swinging
-        plant = Plant(ref, p.dt_s, [0], cylindrical_to_eci(x0[None, :], 0.0, ref), s.integrator(),
-                      make_plant(s).perturb)  # fmt: skip
+        integrator = IntegratorSettings(**run.world.integrator)
+        plant = Plant(ref, p.dt_s, [0], cylindrical_to_eci(x0[None, :], 0.0, ref), integrator,
+                      make_plant(run).perturb)  # fmt: skip
         a, _ = discrete_hcw(p.radius_m, p.mean_motion_rad_s, p.dt_s, p.radial_stiffness_s2)
         x = x0.copy()
         for _ in range(16):
@@ -422,4 +424,4 @@ def test_schweighart_sedwick_predicts_the_j2_plant_better_than_hcw():
 
 def test_schweighart_sedwick_is_hcw_without_zonal_terms():
     plain = scenario_from_dict({"controller": {"model": "schweighart-sedwick"}})
-    assert plain.mpc_params() == Scenario().mpc_params()
+    assert build(plain).params == build(Scenario()).params

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from agents.qp import scaled_model
-from orchestrator.sim.scenario import Scenario
+from orchestrator.scenario import Scenario, build
 from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess, _as_json, start_node
 from orchestrator.swarm.warm import build_swarm_model, handed_over, swarm_of
 
@@ -108,7 +108,7 @@ def test_only_python_m_commands_can_be_forked(tmp_path):
 
 
 def test_the_server_builds_the_model_of_the_swarm_it_is_given():
-    params = Scenario().replace("controller", horizon=17, alpha_u=3e-3).mpc_params()
+    params = build(Scenario().replace("controller", horizon=17, alpha_u=3e-3)).params
     built = scaled_model.cache_info().misses
     sent, kind = swarm_of(_as_json(params, "fd-mpc"))
     assert (sent, kind) == (params, "fd-mpc"), "the launcher's JSON brings both back equal"
@@ -212,7 +212,7 @@ print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
 def test_the_command_launches_writes_its_result_and_the_viewer_starts_without_a_solver(tmp_path):
     """`ringmpc swarm` parses, validates and writes every node's config with numpy alone, so
     its launch does not wait for scipy and Clarabel (the server loads them meanwhile); the
-    viewer, exec'ed at the launch, neither (docs/ARCHITECTURE.md, "Start-up"); nor what writes
+    viewer, exec'ed at the launch, neither (docs/PERFORMANCE.md, "Start-up"); nor what writes
     the result once the nodes are gone ("The command's end")."""
     proc = subprocess.run(
         [sys.executable, "-c", LAUNCH_PATH, str(tmp_path)],

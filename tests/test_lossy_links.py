@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from agents.model import THETA
-from agents.plans import PlanMemory, extrapolate_plan, shift_plan
+from agents.plans import PlanMemory, PlanSettings, extrapolate_plan, shift_plan
 from messages.links import LinkFaults, _chain_block, gilbert_elliott_rates
+from messages.typed import from_jsonable, to_jsonable
 from orchestrator.experiments.links import (
     LinkStudyParams,
     collect,
@@ -22,9 +23,9 @@ from orchestrator.experiments.links import (
     write_links_report,
 )
 from orchestrator.experiments.sweep import SweepError
+from orchestrator.scenario import Scenario, ScenarioError, load_scenario
 from orchestrator.sim.results import summarize
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
 from plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_bad_input import assert_refused
@@ -43,7 +44,10 @@ def plan_with_terminal(terminal_rad: float, step: int) -> np.ndarray:
 
 
 def test_without_a_fault_extrapolate_uses_the_fresh_plan_as_hold_does():
-    hold, ext = PlanMemory(3), PlanMemory(3, stale="extrapolate")
+    hold, ext = (
+        PlanMemory(PlanSettings(max_plan_age=3)),
+        PlanMemory(PlanSettings(max_plan_age=3, stale_plans="extrapolate")),
+    )
     for s, terminal in enumerate((0.1, 0.3, 0.2, 0.6)):
         for memory in (hold, ext):
             memory.receive(4, s, plan_with_terminal(terminal, s))
@@ -55,7 +59,7 @@ def test_without_a_fault_extrapolate_uses_the_fresh_plan_as_hold_does():
 
 
 def test_a_late_plan_moves_on_at_the_terminal_trend_over_two_steps_or_more():
-    memory = PlanMemory(5, stale="extrapolate")
+    memory = PlanMemory(PlanSettings(max_plan_age=5, stale_plans="extrapolate"))
     # Terminals 0.10 (step 2), 0.17 (step 4), 0.16 (step 5): the trend up to step 5 is taken
     # against the newest plan at least two steps before it (step 4 is only one step back).
     for s, terminal in ((2, 0.10), (4, 0.17), (5, 0.16)):
@@ -76,8 +80,10 @@ def test_a_late_plan_moves_on_at_the_terminal_trend_over_two_steps_or_more():
 def test_a_longer_trend_baseline_takes_the_newest_plan_that_far_back():
     """trend_steps = 5: the baseline is the newest plan at least 5 steps before the last
     one received, so a zigzag that a 2-step trend would follow is averaged over 5 or more."""
-    memory = PlanMemory(30, stale="extrapolate", trend_steps=5)
-    two = PlanMemory(30, stale="extrapolate")  # the default, for comparison
+    memory = PlanMemory(PlanSettings(max_plan_age=30, stale_plans="extrapolate", trend_steps=5))
+    two = PlanMemory(
+        PlanSettings(max_plan_age=30, stale_plans="extrapolate")
+    )  # the default, for comparison
     zigzag = {s: 0.01 * s + (2e-3 if s % 2 else 0.0) for s in range(12)}
     for s in (0, 1, 2, 3, 5, 6, 8, 9, 10):  # 4, 7 and 11 lost
         for m in (memory, two):
@@ -91,13 +97,13 @@ def test_a_longer_trend_baseline_takes_the_newest_plan_that_far_back():
     for s in range(12, 40):
         memory.receive(2, s, plan_with_terminal(0.5 + 1e-3 * s, s))
     assert memory.trend(2, 39) == pytest.approx(1e-3, rel=1e-9)
-    with pytest.raises(ValueError, match="trend_steps must be >= 2"):
-        PlanMemory(3, stale="extrapolate", trend_steps=1)
+    with pytest.raises(ScenarioError, match=r"controller.trend_steps: must lie in 2\.\.1000"):
+        Scenario().replace("controller", stale_plans="extrapolate", trend_steps=1)
 
 
 def test_a_neighbor_on_a_linear_course_is_predicted_exactly_when_its_plans_are_lost():
     """Time-aligned: what the lost plans would have said, for a terminal moving linearly."""
-    memory = PlanMemory(10, stale="extrapolate")
+    memory = PlanMemory(PlanSettings(max_plan_age=10, stale_plans="extrapolate"))
     slope = 2.5e-4
     for s in range(6):
         memory.receive(1, s, plan_with_terminal(1.0 + slope * s, s))
@@ -110,7 +116,9 @@ def test_with_a_link_delay_the_trend_is_still_found():
     """Plans come in as they are made but are used ``delay`` steps later: the baseline of
     the plan due must still be remembered, also when one plan was lost."""
     for delay in (1, 2, 5):
-        memory = PlanMemory(10, delay_steps=delay, stale="extrapolate")
+        memory = PlanMemory(
+            PlanSettings(max_plan_age=10, stale_plans="extrapolate"), delay_steps=delay
+        )
         slope = 1e-4
         for s in range(20):
             if s != 19 - delay:  # the plan due at step 20 is lost
@@ -125,14 +133,14 @@ def test_with_a_link_delay_the_trend_is_still_found():
 def test_the_trend_is_taken_across_the_wrap_at_pi():
     """A neighbor whose plans start from its sensed angle, wrapped, crosses +-pi: its
     terminals jump by 2 pi between two plans, its trend must not."""
-    memory = PlanMemory(5, stale="extrapolate")
+    memory = PlanMemory(PlanSettings(max_plan_age=5, stale_plans="extrapolate"))
     memory.receive(2, 0, plan_with_terminal(np.pi - 1e-3, 0))
     memory.receive(2, 2, plan_with_terminal(-np.pi + 1e-3, 2))
     assert memory.trend(2, 2) == pytest.approx(1e-3, rel=1e-9)
 
 
 def test_with_no_earlier_baseline_or_after_a_restart_the_plan_is_held():
-    memory = PlanMemory(5, stale="extrapolate")
+    memory = PlanMemory(PlanSettings(max_plan_age=5, stale_plans="extrapolate"))
     memory.receive(3, 6, plan_with_terminal(0.5, 6))
     memory.receive(3, 7, plan_with_terminal(0.9, 7))  # one step apart: no trend yet
     plans, _ = memory.usable(10, [3])
@@ -157,7 +165,9 @@ def test_a_limit_moves_on_only_that_many_steps_past_the_plan_then_holds():
     np.testing.assert_array_equal(far[:, THETA], np.full(HORIZON, 0.1))  # 10 steps, then held
     near = extrapolate_plan(plan, 3, 0.01, limit=10)  # within the limit: no difference
     np.testing.assert_array_equal(near, extrapolate_plan(plan, 3, 0.01))
-    memory = PlanMemory(30, stale="extrapolate", extrapolate_steps=4)
+    memory = PlanMemory(
+        PlanSettings(max_plan_age=30, stale_plans="extrapolate", extrapolate_steps=4)
+    )
     for s, terminal in ((2, 0.10), (4, 0.16)):
         memory.receive(8, s, plan_with_terminal(terminal, s))
     plans, _ = memory.usable(15, [8])  # made at 4, used at 15: ten steps late
@@ -166,9 +176,9 @@ def test_a_limit_moves_on_only_that_many_steps_past_the_plan_then_holds():
         plan_with_terminal(0.16, 4), 10), THETA, 1))  # fmt: skip
 
 
-def test_plan_memory_refuses_an_unknown_mode():
-    with pytest.raises(ValueError, match="hold, extrapolate"):
-        PlanMemory(3, stale="guess")
+def test_the_scenario_refuses_an_unknown_plan_mode():
+    with pytest.raises(ScenarioError, match="controller.stale_plans: must be one of hold, "):
+        Scenario().replace("controller", stale_plans="guess")
 
 
 # Gilbert-Elliott -----------------------------------------------------------------------------
@@ -225,7 +235,7 @@ def test_a_partial_burst_loss_and_the_json_form():
     )
     lost = [faults.dropped(s, 0, k) for s in range(1, 9) for k in range(1000)]
     assert np.mean(lost) == pytest.approx(0.2, abs=0.03)
-    assert LinkFaults.from_json(json.loads(json.dumps(faults.to_json()))) == faults
+    assert from_jsonable(LinkFaults, json.loads(json.dumps(to_jsonable(faults))), "f") == faults
 
 
 def test_an_unreachable_mean_for_the_bursts_is_refused():

@@ -22,7 +22,7 @@ from hypothesis.extra import numpy as hnp
 
 from messages import keys
 from messages.codec import MAX_ROWS, SMALL_ARRAY, DecodeError, decode, encode
-from messages.names import NODE_ROLES, QP_PATHS
+from messages.names import NODE_ROLES, QP_PATHS, ControlAction
 from messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
@@ -217,7 +217,7 @@ VALID = {
         applied_solve_s=0.004,
         applied_fallbacks=1,
     ),
-    RunControl: RunControl(step=12, action="stop", reason="all satellites on station"),
+    RunControl: RunControl(step=12, action=ControlAction.STOP, reason="all satellites on station"),
     NodeStats: NodeStats(step=12, role="agent", node=3, counters={"sent": 10, "plans_missing": 2}),
 }
 TYPES = pytest.mark.parametrize("cls", KNOWN_TYPES, ids=lambda cls: cls.__name__)
@@ -990,14 +990,14 @@ def test_check_run_rejects_everything_outside_the_pattern(run):
 
 def test_a_config_s_field_types_nested_too_are_resolved_once_and_reused():
     from agents.configs import AgentNodeConfig
-    from messages.config_file import field_types, from_jsonable, resolve_types, to_jsonable
-    from orchestrator.sim.scenario import Scenario
+    from messages.typed import field_types, from_jsonable, resolve_types, to_jsonable
+    from orchestrator.scenario import Scenario, build
 
     field_types.cache_clear()
     resolve_types(AgentNodeConfig)
     resolved = field_types.cache_info()
     assert resolved.currsize >= 2, "AgentNodeConfig and the MpcParams inside it"
-    config = AgentNodeConfig(kind="dmpc-is", neighbors=2, params=Scenario().mpc_params())
+    config = AgentNodeConfig(kind="dmpc-is", neighbors=2, params=build(Scenario()).params)
     assert from_jsonable(AgentNodeConfig, to_jsonable(config), "agent.json") == config
     read = field_types.cache_info()
     assert read.misses == resolved.misses, "read back with no type resolved again"

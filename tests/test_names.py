@@ -12,17 +12,37 @@ from messages.names import (
     PATH_CODES,
     PATH_NAMES,
     QP_PATHS,
+    ControlAction,
+    Controller,
     Exit,
+    MessageKind,
+    PlantPhase,
     QpPath,
     Role,
+    RunStatus,
     ViewerMode,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("agents", "plant", "messages", "orchestrator")
-WORDS = {str(w) for enum in (Role, QpPath, ViewerMode) for w in enum}
-# the same words meaning something else: a matplotlib marker fill, a multiprocessing start method
-OTHER_MEANINGS = {("mfc", "none"), ("get_context", "spawn")}
+VOCABULARY = (
+    Role,
+    Controller,
+    MessageKind,
+    ControlAction,
+    QpPath,
+    PlantPhase,
+    RunStatus,
+    ViewerMode,
+)
+WORDS = {str(w) for enum in VOCABULARY for w in enum}
+# the same words meaning something else: a matplotlib marker fill, a multiprocessing start method,
+# result.json's "complete" flag (a key, read with .get), a message's "round" field (the codec),
+# the deorbit flags' group (the scenario schema), the viewer's "stats" panel (a Rerun path)
+OTHER_MEANINGS = {
+    ("mfc", "none"), ("get_context", "spawn"), ("get", "complete"), ("_int", "round"),
+    ("exclusive", "deorbit"), ("origin", "stats"),
+}  # fmt: skip
 
 
 def bare_words(source: str) -> list[tuple[int, str]]:
@@ -41,9 +61,10 @@ def bare_words(source: str) -> list[tuple[int, str]]:
         elif isinstance(node, ast.keyword):
             if (node.arg, getattr(node.value, "value", None)) in OTHER_MEANINGS:
                 allowed.add(id(node.value))
-        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute | ast.Name):
+            name = node.func.attr if isinstance(node.func, ast.Attribute) else node.func.id
             for arg in node.args:
-                if (node.func.attr, getattr(arg, "value", None)) in OTHER_MEANINGS:
+                if (name, getattr(arg, "value", None)) in OTHER_MEANINGS:
                     allowed.add(id(arg))
     return [
         (node.lineno, node.value)
@@ -76,7 +97,7 @@ def sources():
                 yield path.relative_to(ROOT), path.read_text()
 
 
-def test_no_role_qp_path_or_viewer_mode_is_spelled_outside_names():
+def test_no_word_of_the_vocabulary_is_spelled_outside_names():
     found = [
         f"{path}:{line}: {word!r}" for path, src in sources() for line, word in bare_words(src)
     ]

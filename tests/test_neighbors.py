@@ -106,7 +106,8 @@ def test_predicted_angles_move_neighbors_by_the_wrapped_change():
 
 def test_odd_or_non_positive_p_is_rejected_by_the_scenario():
     """The one place a neighbor count is checked (the core trusts its configuration)."""
-    from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok
+    from orchestrator.scenario import Scenario, ScenarioError
+    from orchestrator.scenario.rules import neighbors_ok
 
     assert [p for p in (-2, 0, 1, 2, 3, 4, 10) if neighbors_ok(p)] == [2, 4, 10]
     for p in (0, 1, 3, -2):

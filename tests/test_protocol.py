@@ -6,16 +6,17 @@ from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from agents.configs import AgentConfig
-from agents.protocol import RESEND_EVERY_S, AgentProtocol
+from agents.protocol import RESEND_EVERY_S, AgentProtocol, SendCommand
 from messages.links import LinkFaults
 from messages.schemas import NeighborPlan, Sensing
+from orchestrator.scenario import Scenario, build
 from orchestrator.sim.runner import make_plant, run_in_process
-from orchestrator.sim.scenario import Scenario
 
 
 def scenario(drop: float = 0.0) -> Scenario:
@@ -31,10 +32,7 @@ def scenario(drop: float = 0.0) -> Scenario:
 def agents_for(s: Scenario, ids) -> dict[int, AgentProtocol]:
     out = {}
     for sat in ids:
-        cfg = AgentConfig(
-            sat, s.controller.kind, s.controller.neighbors, s.mpc_params(),
-            plan_wait_s=5.0, faults=s.link_faults(), max_plan_age=s.faults.max_plan_age,
-        )  # fmt: skip
+        cfg = replace(build(s).agent, plan_wait_s=5.0).for_sat(sat)
         out[sat] = AgentProtocol(cfg, timer=lambda: 0.0)
     for sat, agent in out.items():
         for peer in out:
@@ -76,7 +74,7 @@ def shuffled_network_run(s: Scenario, seed: int) -> np.ndarray:
                 now += 0.001
                 assert now < 5.0, "an agent waited for a plan that never comes"
                 for o in agents[sat].poll(now):
-                    if o.kind == "cmd":
+                    if isinstance(o, SendCommand):
                         accel[k, col[sat]] = o.message.accel_rtn_m_s2
                         undecided.discard(sat)
                     else:
@@ -96,7 +94,10 @@ def test_any_delivery_order_gives_the_in_process_runs_commands(drop, seed):
 
 def one_agent(**faults) -> AgentProtocol:
     s = scenario()
-    cfg = AgentConfig(3, "dmpc-is", 2, s.mpc_params(), plan_wait_s=5.0, faults=LinkFaults(**faults))
+    cfg = AgentConfig(
+        kind="dmpc-is", neighbors=2, params=build(s).params, plan_wait_s=5.0,
+        faults=LinkFaults(**faults), sat=3,
+    )  # fmt: skip
     agent = AgentProtocol(cfg, timer=lambda: 0.0)
     for peer in (2, 4):
         agent.on_peer(peer, appeared=True, alive=True)
@@ -115,7 +116,7 @@ def plan_from(agent: AgentProtocol, sender: int, k: int) -> None:
 
 
 def decided(out) -> bool:
-    return any(o.kind == "cmd" for o in out)
+    return any(isinstance(o, SendCommand) for o in out)
 
 
 def test_step_one_waits_for_both_neighbors_plans_until_the_plan_wait():

@@ -21,7 +21,7 @@ from orchestrator.experiments.report import (
     write_report,
 )
 from orchestrator.experiments.sweep import SweepParams, run_sweep
-from orchestrator.sim.scenario import scenario_from_dict
+from orchestrator.scenario import scenario_from_dict
 
 PARAMS = SweepParams(
     scenarios=2, neighbors=(2, 4), controllers=("centmpc", "fd-mpc", "dmpc-is"),

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from orchestrator.scenario import Scenario, ScenarioError, build, scenario_from_dict
 from orchestrator.sim.results import summarize
 from orchestrator.sim.runner import make_plant, run_in_process
-from orchestrator.sim.scenario import Scenario, ScenarioError, scenario_from_dict
 from plant.frames import eci_to_cylindrical
 from plant.shell import Shell
 
@@ -31,7 +31,7 @@ def test_walker_geometry_nodes_normals_and_phasing():
     s = shell(planes=4, per_plane=5, phasing=3, gone=())
     plant = make_plant(s)
     r, v = plant.state_eci[:, :3], plant.state_eci[:, 3:]
-    radius = s.reference_orbit().radius_m
+    radius = build(s).reference.radius_m
     np.testing.assert_allclose(np.linalg.norm(r, axis=1), radius, rtol=1e-12)
     h = np.cross(r, v)
     h /= np.linalg.norm(h, axis=1, keepdims=True)
@@ -65,7 +65,7 @@ def test_sensing_stays_in_the_plane():
     s = shell(planes=4, per_plane=6, gone=(0, 7))
     plant = make_plant(s)
     seen = plant.sensing_from(plant.cylindrical(), per_side=2)
-    walker = s.walker()
+    walker = build(s).shell
     assert set(seen) == set(s.survivor_ids())
     for sat, others in seen.items():
         assert len(others) == 4
@@ -81,7 +81,7 @@ def test_a_shell_flies_as_its_planes_flown_alone(kind):
     out = run_in_process(s)
     result = summarize(out)
     rows = result["shell"]["per_plane_metrics"]
-    walker = s.walker()
+    walker = build(s).shell
     for j in range(planes):
         local_gone = [g - j * per_plane for g in gone if g // per_plane == j]
         alone = scenario_from_dict({
@@ -95,7 +95,7 @@ def test_a_shell_flies_as_its_planes_flown_alone(kind):
         ring = run_in_process(alone)
         cols = [out.traces.ids.index(j * per_plane + i) for i in ring.traces.ids]
         # to 1e-6 of u_max: the frames differ in rounding, and Clarabel's answers move with it
-        u_max = s.mpc_params().u_max_m_s2
+        u_max = build(s).params.u_max_m_s2
         np.testing.assert_allclose(
             out.traces.accel_rtn_m_s2[:, cols], ring.traces.accel_rtn_m_s2, rtol=0,
             atol=1e-6 * u_max,
@@ -177,7 +177,7 @@ def test_a_plane_too_small_for_the_neighbor_count_is_refused():
 
 
 def test_shell_plane_orbits_turn_only_the_node():
-    ref = Scenario().reference_orbit()
+    ref = build(Scenario()).reference
     w = Shell(12, 3, 1, math.pi)
     orbits = w.plane_orbits(ref)
     assert [o.raan_rad for o in orbits] == pytest.approx([0.0, math.pi / 3, 2 * math.pi / 3])

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from orchestrator.scenario import Scenario, load_scenario
 from orchestrator.sim.results import summarize
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted((ROOT / "scenarios").glob("*.toml"))

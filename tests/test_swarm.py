@@ -29,9 +29,8 @@ from messages.transport import (
     next_event,
     router_config,
 )
+from orchestrator.scenario import Scenario, build
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario
-from orchestrator.sim.world import world_spec
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from plant.trace_file import load_traces
 
@@ -341,16 +340,19 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         "params",
         "plan_wait_s",
         "faults",
+        "plans",
+        "coop",
+    }
+    assert set(config["params"]) == set(MpcParams.__dataclass_fields__)
+    assert set(config["plans"]) == {
         "max_plan_age",
         "stale_plans",
         "extrapolate_steps",
         "trend_steps",
-        "coop",
     }
-    assert set(config["params"]) == set(MpcParams.__dataclass_fields__)
     values = json.dumps(config)
     assert "11" not in json.loads(values).values() and "satellites" not in values
-    assert world_spec(scenario)["satellites"] == 11, "only the plant knows the ring"
+    assert build(scenario).world.satellites == 11, "only the plant knows the ring"
 
 
 @pytest.mark.swarm

@@ -23,7 +23,7 @@ from orchestrator.experiments.sweep import (
     read_result,
     run_dir,
 )
-from orchestrator.sim.scenario import Scenario
+from orchestrator.scenario import Scenario
 
 SMALL = SweepParams(
     scenarios=3, neighbors=(2, 4), controllers=("fd-mpc", "dmpc-is"), satellites=12,

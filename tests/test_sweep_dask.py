@@ -41,7 +41,7 @@ def cluster():
     test, which also checks that the workers' PIDs are gone."""
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None, silence_logs=40,
+        dashboard_address="127.0.0.1:0", silence_logs=40,  # a free port, never a fixed one
     ) as lc:  # fmt: skip
         with distributed.Client(lc) as client:
             pids = list(client.run(os.getpid).values())

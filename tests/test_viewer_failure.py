@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from messages.names import Role
+from orchestrator.scenario import Scenario
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import kill_all, processes_with

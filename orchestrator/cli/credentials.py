@@ -13,7 +13,7 @@ import json
 import os
 from pathlib import Path
 
-from messages.names import Role
+from messages.names import Controller, Role
 from messages.security import DICTIONARY_FILE, RunCredentials, acl_config
 from orchestrator.cli.argtypes import endpoint
 
@@ -44,7 +44,7 @@ def private_write(path: Path, text: str) -> None:
 def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path=None) -> list:
     """Write the users, the router config and one .env per node into ``out`` (must not
     exist); returns the users."""
-    brain = Role.CENTRAL if scenario.controller.kind == "centmpc" else Role.AGENT
+    brain = Role.CENTRAL if scenario.controller.kind == Controller.CENTMPC else Role.AGENT
     roles = (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)
     sats = scenario.survivor_ids()
     creds = RunCredentials(sats, roles)
@@ -68,7 +68,7 @@ def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path
 
 def cmd_credentials(args) -> int:
     from orchestrator.cli.nodes import scenario_and_run
-    from orchestrator.sim.scenario import ScenarioError
+    from orchestrator.scenario import ScenarioError
 
     scenario, run = scenario_and_run(args)
     if args.out.exists():

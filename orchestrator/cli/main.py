@@ -6,190 +6,27 @@ import argparse
 import sys
 from pathlib import Path
 
-from agents.kinds import CONTROLLERS, COOP_EDGES, STALE_PLANS
-from messages.links import LOSS_MODELS
 from messages.names import Exit, ViewerMode
 from messages.node_args import run_id
-from orchestrator.cli.argtypes import (
-    at_least,
-    crash_spec,
-    deorbit_spec,
-    endpoint,
-    id_list,
-    int_tuple,
-    integer,
-    number,
-    seconds,
-)
+from orchestrator.cli.argtypes import at_least, endpoint, seconds
 from orchestrator.cli.credentials import add_credentials_parser
 from orchestrator.cli.nodes import add_node_parsers
 from orchestrator.cli.parsing import OneLineParser
 from orchestrator.cli.preflight import check_out_dir, check_reachable
 from orchestrator.cli.sweep import add_links_parser, add_report_parser, add_sweep_parser
-from orchestrator.sim.scenario import Scenario, ScenarioError, load_scenario
+from orchestrator.scenario import Built, Scenario, ScenarioError, build
+from orchestrator.scenario.flags import add_scenario_flags, scenario_from_args
 
 
-def add_scenario_options(p: argparse.ArgumentParser) -> None:
-    """The options shared by `run` and `swarm` (defaults: the paper's Table 1)."""
-    p.add_argument("--controller", choices=CONTROLLERS, help="default: dmpc-is")
-    p.add_argument("--neighbors", type=integer, metavar="P", help="even, default 2")
-    p.add_argument(
-        "--iterations", type=at_least(1), metavar="K",
-        help="dmpc-coop: neighbor exchanges per step at most, default 10",
-    )  # fmt: skip
-    p.add_argument(
-        "--tolerance", type=number, metavar="RAD",
-        help="dmpc-coop: residual that ends a step's exchanges early, default 0 (off)",
-    )  # fmt: skip
-    p.add_argument(
-        "--coop-rho", type=number, metavar="RHO",
-        help="dmpc-coop: the ADMM penalty, default 0 (sqrt(w_theta / gamma))",
-    )  # fmt: skip
-    p.add_argument(
-        "--coop-relax", type=number, metavar="A",
-        help="dmpc-coop: over-relaxation of the ADMM edge updates, in (0, 2), default 1.8",
-    )  # fmt: skip
-    p.add_argument(
-        "--coop-drift", type=number, metavar="G",
-        help="dmpc-coop: share of each edge's predicted drift a step starts with, 0..1, "
-        "default 0 (off); 0.6 pays at p = 2 only (docs/COOPERATIVE.md)",
-    )  # fmt: skip
-    p.add_argument(
-        "--coop-drift-filter", type=number, metavar="ETA",
-        help="dmpc-coop: weight of the newest step's change in that prediction, default 0.1",
-    )  # fmt: skip
-    p.add_argument("--sats", type=at_least(2), metavar="N", help="default 40")
-    group = p.add_mutually_exclusive_group()
-    group.add_argument(
-        "--deorbit", type=at_least(0), metavar="K", help="default 5, drawn from --seed"
-    )
-    group.add_argument("--deorbit-ids", type=id_list, metavar="I,J,...", help="explicit ids")
-    p.add_argument("--seed", type=integer, metavar="S", help="scenario draw seed, default 0")
-    p.add_argument("--steps", type=at_least(1), metavar="STEPS", help="default 400")
-    p.add_argument("--link-drop", type=number, metavar="P", help="faults.link_drop, 0..1")
-    p.add_argument(
-        "--link-loss", choices=LOSS_MODELS,
-        help="faults.link_loss: independent drops (default) or gilbert-elliott bursts",
-    )  # fmt: skip
-    p.add_argument(
-        "--link-burst", type=number, metavar="STEPS",
-        help="faults.link_burst_steps: gilbert-elliott mean burst, default 5",
-    )  # fmt: skip
-    p.add_argument(
-        "--link-delay", type=at_least(0), metavar="STEPS", help="faults.link_delay_steps"
-    )
-    p.add_argument(
-        "--max-plan-age", type=at_least(0), metavar="STEPS",
-        help="faults.max_plan_age: steps a late plan is still used, default 3",
-    )  # fmt: skip
-    p.add_argument(
-        "--coop-edges", choices=COOP_EDGES,
-        help="dmpc-coop: an edge's state is its holder's (default) or each end's own",
-    )  # fmt: skip
-    p.add_argument(
-        "--stale-plans", choices=STALE_PLANS,
-        help="dmpc-is: a late plan held (the paper, default) or extrapolated (docs/LINKS.md)",
-    )  # fmt: skip
-    p.add_argument(
-        "--extrapolate-steps", type=at_least(0), metavar="STEPS",
-        help="--stale-plans extrapolate: steps past a plan's end moved on at most, then held "
-        "(default 0: no limit; 10 under bursty loss, docs/LINKS.md)",
-    )  # fmt: skip
-    p.add_argument(
-        "--trend-steps", type=at_least(2), metavar="STEPS",
-        help="--stale-plans extrapolate: a neighbor's terminal trend is measured over at "
-        "least this many steps (default 2; 16 under bursty loss, docs/LINKS.md)",
-    )  # fmt: skip
-    p.add_argument(
-        "--link-cut", type=int_tuple("4", "SENDER,RECEIVER,FIRST,LAST"), action="append",
-        metavar="S,R,FIRST,LAST", help="faults.link_cuts: S -> R is cut in those steps",
-    )  # fmt: skip
-    p.add_argument(
-        "--partition", type=int_tuple("3+", "FIRST,LAST,ID[,ID...]"), action="append",
-        metavar="FIRST,LAST,ID,...", help="faults.partitions: the ids are cut off from the rest",
-    )  # fmt: skip
-    p.add_argument(
-        "--crash", type=crash_spec, action="append", metavar="SAT@STEP[:RESTART]",
-        help="faults.crashes: the agent of SAT dies at STEP (and a new one answers from "
-        "RESTART); repeatable",
-    )  # fmt: skip
-    p.add_argument(
-        "--deorbit-at", type=deorbit_spec, action="append", metavar="SAT@STEP",
-        help="faults.deorbits: SAT leaves the ring at STEP; repeatable",
-    )  # fmt: skip
+def add_scenario_options(p: argparse.ArgumentParser, command: str) -> None:
+    """The options shared by `run` and `swarm`: the scenario's flags (made from its schema,
+    orchestrator/scenario/flags.py; defaults: the paper's Table 1), --out and --dry-run."""
+    add_scenario_flags(p, command)
     p.add_argument("--out", type=Path, metavar="DIR", help="run folder, default runs/<controller>")
-    p.add_argument(
-        "--scenario", type=Path, metavar="FILE.toml", help="scenario file; flags override it"
-    )
     p.add_argument(
         "--dry-run", action="store_true",
         help="check every input (scenario, --out, --connect) and exit; start and write nothing",
     )  # fmt: skip
-
-
-# Flag -> scenario field, for every flag that sets one field as given: applied by
-# scenario_from_args, and named with the field in any error about it (_flag_name).
-FIELD_OF_FLAG = {
-    "--sats": "ring.satellites",
-    "--seed": "ring.seed",
-    "--controller": "controller.kind",
-    "--neighbors": "controller.neighbors",
-    "--iterations": "controller.iterations",
-    "--tolerance": "controller.tolerance",
-    "--coop-rho": "controller.rho",
-    "--coop-relax": "controller.relax",
-    "--coop-edges": "controller.coop_edges",
-    "--coop-drift": "controller.coop_drift",
-    "--coop-drift-filter": "controller.coop_drift_filter",
-    "--stale-plans": "controller.stale_plans",
-    "--extrapolate-steps": "controller.extrapolate_steps",
-    "--trend-steps": "controller.trend_steps",
-    "--steps": "run.steps",
-    "--link-drop": "faults.link_drop",
-    "--link-loss": "faults.link_loss",
-    "--link-burst": "faults.link_burst_steps",
-    "--link-delay": "faults.link_delay_steps",
-    "--max-plan-age": "faults.max_plan_age",
-    "--link-cut": "faults.link_cuts",
-    "--partition": "faults.partitions",
-    "--crash": "faults.crashes",
-    "--deorbit-at": "faults.deorbits",
-    "--router-restart": "faults.router_restarts",  # swarm only
-}
-_FLAG_FOR_FIELD = {field: flag for flag, field in FIELD_OF_FLAG.items()} | {
-    "ring.deorbit_ids": "--deorbit-ids",
-    "ring.deorbit": "--deorbit",
-}
-
-
-def scenario_from_args(args) -> Scenario:
-    """Scenario file (or defaults) with the given flags applied; raises ScenarioError."""
-    scenario = load_scenario(args.scenario) if args.scenario else Scenario()
-    changes: dict[str, dict] = {"ring": {}, "controller": {}, "run": {}, "faults": {}}
-    for flag, dotted in FIELD_OF_FLAG.items():
-        value = getattr(args, flag[2:].replace("-", "_"), None)
-        if value is not None:
-            section, name = dotted.split(".")
-            changes[section][name] = value
-    if args.deorbit is not None:  # the two ways to say who is deorbited exclude each other
-        changes["ring"] |= {"deorbit": args.deorbit, "deorbit_ids": []}
-    if args.deorbit_ids is not None:
-        changes["ring"] |= {"deorbit_ids": args.deorbit_ids, "deorbit": len(args.deorbit_ids)}
-    try:
-        for section, values in changes.items():
-            if values:
-                scenario = scenario.replace(section, **values)
-    except ScenarioError as exc:
-        raise ScenarioError(_flag_name(str(exc))) from None
-    return scenario
-
-
-def _flag_name(message: str) -> str:
-    """Name the flag as well as the field, since the user typed the flag."""
-    for fieldname, flag in _FLAG_FOR_FIELD.items():
-        if message.startswith(fieldname + ":"):
-            return f"{flag} ({fieldname}){message[len(fieldname) :]}"
-    return message
 
 
 def default_out(scenario: Scenario, verb: str) -> Path:
@@ -220,10 +57,11 @@ def cmd_run(args) -> int:
     if args.dry_run:
         return dry_run("run", scenario, out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    view, target = open_view(args.viewer, scenario, out_dir)
+    run = build(scenario)
+    view, target = open_view(args.viewer, run, out_dir)
     try:
         with step_progress(scenario.run.steps, "run") as tick:
-            output = run_in_process(scenario, progress=tick, view=view)
+            output = run_in_process(run, progress=tick, view=view)
     finally:
         if view is not None:
             view.close()
@@ -241,7 +79,7 @@ def cmd_run(args) -> int:
     return 0
 
 
-def open_view(mode: str, scenario: Scenario, out_dir: Path):
+def open_view(mode: str, run: Built, out_dir: Path):
     """(GuardedView or None, ViewerTarget) for ``--viewer``; imports Rerun only when used.
     A viewer that cannot start is a warning and a failed GuardedView, never a failed run."""
     from orchestrator.viewer.observer import GuardedView, prepare
@@ -258,11 +96,23 @@ def open_view(mode: str, scenario: Scenario, out_dir: Path):
         rec = open_recording(f"run-{out_dir.name}", target.save_path, target.grpc_url)
     except Exception as exc:  # Rerun missing or broken, an unwritable recording path
         return GuardedView.failed(f"{type(exc).__name__}: {exc}"), target
-    view = GuardedView(
-        RingLogger(rec, scenario.reference_orbit(), scenario.controller.dt_s, scenario.walker())
-    )
-    view.log_static(scenario.ring.satellites, scenario.survivor_ids(), scenario.deorbited_ids())
+    s = run.scenario
+    view = GuardedView(RingLogger(rec, run.reference, s.controller.dt_s, run.shell))
+    view.log_static(s.ring.satellites, list(run.survivors), list(run.deorbited))
     return view, target
+
+
+def cmd_schema(args) -> int:
+    """The scenario's JSON Schema (editors check scenario files with it) or reference page."""
+    if args.markdown:
+        from orchestrator.scenario.reference import reference_markdown
+
+        print(reference_markdown(), end="")
+    else:
+        from orchestrator.scenario.json_schema import schema_text
+
+        print(schema_text(), end="")
+    return Exit.OK
 
 
 def cmd_view(args) -> int:
@@ -353,13 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="ringmpc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     run = sub.add_parser("run", help="simulate a scenario in this process")
-    add_scenario_options(run)
+    add_scenario_options(run, "run")
     run.add_argument(
         "--viewer", choices=list(ViewerMode), default=ViewerMode.NONE, help="default: none"
     )
     run.set_defaults(func=cmd_run)
     swarm = sub.add_parser("swarm", help="every spacecraft its own process, over Zenoh")
-    add_scenario_options(swarm)
+    add_scenario_options(swarm, "swarm")
     swarm.add_argument(
         "--connect", type=endpoint, metavar="tcp/HOST:PORT",
         help="use this Zenoh router instead of running one on loopback",
@@ -379,10 +229,6 @@ def build_parser() -> argparse.ArgumentParser:
     swarm.add_argument(
         "--viewer", choices=list(ViewerMode), default=ViewerMode.SAVE, help="default: save"
     )
-    swarm.add_argument(
-        "--router-restart", type=at_least(1), action="append", metavar="STEP",
-        help="faults.router_restarts: SIGKILL the router at STEP and start a new one; repeatable",
-    )  # fmt: skip
     swarm.add_argument(
         "--agents-per-process", type=at_least(1), default=1, metavar="K",
         help="run K spacecraft in each agent process, each still its own agent (default 1: "
@@ -404,6 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_parser(sub)
     add_node_parsers(sub)
     add_credentials_parser(sub)
+    schema = sub.add_parser("schema", help="print the scenario file's JSON Schema (or reference)")
+    schema.add_argument(
+        "--markdown", action="store_true",
+        help="print the reference page (docs/SCENARIO.md) instead of the JSON Schema",
+    )  # fmt: skip
+    schema.set_defaults(func=cmd_schema)
     view = sub.add_parser("view", help="open a run's Rerun recording")
     view.add_argument("dir", type=Path, metavar="DIR", help="a run folder (or a .rrd file)")
     view.add_argument("--web", action="store_true", help="serve the web viewer on loopback")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from messages.names import Role, ViewerMode
+from messages.names import Controller, Role, ViewerMode
 from orchestrator.cli.argtypes import at_least, endpoint, integer, seconds
 
 ROLES = (Role.PLANT, Role.AGENT, Role.VIEWER)
@@ -50,7 +50,7 @@ def add_node_parsers(sub) -> None:
 def scenario_and_run(args):
     """--scenario loaded and --run checked; raises ScenarioError naming the option."""
     from messages import keys
-    from orchestrator.sim.scenario import ScenarioError, load_scenario
+    from orchestrator.scenario import ScenarioError, load_scenario
 
     scenario = load_scenario(args.scenario)
     try:
@@ -62,6 +62,7 @@ def scenario_and_run(args):
 def cmd_node(args) -> int:
     """The node's typed configuration, built from the scenario as the swarm builds it."""
     from messages.blas import keep_one_blas_thread
+    from orchestrator.scenario import build
     from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
 
     keep_one_blas_thread()  # as every node the swarm starts: the same numbers, bit for bit
@@ -78,7 +79,7 @@ def cmd_node(args) -> int:
         ready_s=getattr(args, "ready_s", 600.0),
         viewer=viewer,
     )
-    nodes = SwarmNodes(scenario, out, options, run)
+    nodes = SwarmNodes(build(scenario), out, options, run)
     if args.role == Role.PLANT:
         out.mkdir(parents=True, exist_ok=True)
         from plant.node import run_plant
@@ -91,7 +92,7 @@ def cmd_node(args) -> int:
 
         nodes.viewer = ViewerTarget(ViewerMode.SAVE, save_path=out / "recording.rrd")
         return run_viewer(nodes.viewer_config(), run, args.connect)
-    if scenario.controller.kind == "centmpc":  # the one controller is the ground station
+    if scenario.controller.kind == Controller.CENTMPC:  # the one controller is the ground station
         from agents.central_node import run_central
 
         return run_central(nodes.central_config(), run, args.connect)

@@ -9,7 +9,7 @@ import socket
 import tempfile
 from pathlib import Path
 
-from orchestrator.sim.scenario import ScenarioError
+from orchestrator.scenario import ScenarioError
 
 
 def check_out_dir(path: Path, flag: str = "--out") -> None:

@@ -166,7 +166,7 @@ def sweep_params_from_args(args):
     """SweepParams from the flags; raises ScenarioError for a bad --scenario file."""
     from agents.kinds import PAPER_CONTROLLERS
     from orchestrator.experiments.sweep import SweepParams
-    from orchestrator.sim.scenario import Scenario, load_scenario
+    from orchestrator.scenario import Scenario, load_scenario
 
     base = load_scenario(args.scenario) if args.scenario else Scenario()
     return SweepParams(
@@ -184,7 +184,7 @@ def sweep_params_from_args(args):
 def cmd_sweep(args) -> int:
     from orchestrator.experiments.executors import ExecutorError
     from orchestrator.experiments.sweep import SweepError, run_sweep
-    from orchestrator.sim.scenario import ScenarioError
+    from orchestrator.scenario import ScenarioError
 
     try:
         params = sweep_params_from_args(args)

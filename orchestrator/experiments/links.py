@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.kinds import TREND_STEPS
+from agents.kinds import DMPC_COOP, DMPC_IS, FD_MPC
 from messages.links import LOSS_MODELS, gilbert_elliott_rates
+from messages.typed import ConfigError, from_jsonable
 from orchestrator.experiments.executors import executor_for
 from orchestrator.experiments.sweep import (
     SweepError,
@@ -34,68 +35,69 @@ from orchestrator.experiments.sweep import (
     run_specs,
     write_sweep_file,
 )
-from orchestrator.sim.scenario import Scenario, link_drop_ok, neighbors_ok
+from orchestrator.scenario import Scenario
+from orchestrator.scenario.rules import link_drop_ok, neighbors_ok
 
 STUDY_FILE = "links.json"
-IDENTITY = {  # what a run of the study is: these fields of its scenario
-    "ring": ("satellites", "deorbit_ids", "seed"),
-    "controller": (
-        "kind",
-        "neighbors",
-        "stale_plans",
-        "extrapolate_steps",
-        "trend_steps",
-        "coop_drift",
-        "tolerance",
-    ),
-    "run": ("steps",),
-    "faults": ("seed", "link_drop", "link_loss", "link_burst_steps", "max_plan_age"),
-}
 _DEFAULTS = Scenario().to_dict()
 
 
 @dataclass(frozen=True)
 class Variant:
-    """A named controller configuration of the study."""
+    """A named controller configuration of the study: scenario fields by their dotted names
+    (orchestrator/scenario/schema.py), set on each of its runs."""
 
-    controller: str
-    stale_plans: str = "hold"
-    extrapolate_steps: int = 0  # "extrapolate": steps moved on at most (agents/plans.py)
-    trend_steps: int = TREND_STEPS  # "extrapolate": the trend's baseline (agents/plans.py)
-    max_plan_age: int = 3
+    fields: dict
     uses_links: bool = True
-    coop_drift: float = 0.0  # dmpc-coop: the drift prediction's share (docs/COOPERATIVE.md)
-    tolerance: float = 0.0  # dmpc-coop: the residual that ends a step's exchanges (rad)
+
+    @property
+    def controller(self) -> str:
+        return self.fields["controller.kind"]
 
 
+def _dmpc_is(**fields) -> Variant:
+    return Variant({"controller.kind": DMPC_IS} | _dotted(fields))
+
+
+def _dotted(fields: dict) -> dict:
+    """Short names of the study (the section is the field's own) as dotted names."""
+    section = {"max_plan_age": "faults"}
+    return {f"{section.get(k, 'controller')}.{k}": v for k, v in fields.items()}
+
+
+EXTRAPOLATE = {"stale_plans": "extrapolate"}
 VARIANTS = {
-    "fd-mpc": Variant("fd-mpc", uses_links=False),
-    "dmpc-is": Variant("dmpc-is"),  # the paper: shift and hold, the sensed state after 3 steps
-    "dmpc-is+age30": Variant("dmpc-is", max_plan_age=30),
-    "dmpc-is+extrapolate": Variant("dmpc-is", stale_plans="extrapolate"),
-    "dmpc-is+extrapolate+age30": Variant("dmpc-is", stale_plans="extrapolate", max_plan_age=30),
-    "dmpc-is+extrapolate10+age30": Variant(
-        "dmpc-is", stale_plans="extrapolate", extrapolate_steps=10, max_plan_age=30
-    ),
-    "dmpc-is+extrapolate15+age30": Variant(
-        "dmpc-is", stale_plans="extrapolate", extrapolate_steps=15, max_plan_age=30
-    ),
+    "fd-mpc": Variant({"controller.kind": FD_MPC}, uses_links=False),
+    "dmpc-is": _dmpc_is(),  # the paper: shift and hold, the sensed state after 3 steps
+    "dmpc-is+age30": _dmpc_is(max_plan_age=30),
+    "dmpc-is+extrapolate": _dmpc_is(**EXTRAPOLATE),
+    "dmpc-is+extrapolate+age30": _dmpc_is(**EXTRAPOLATE, max_plan_age=30),
+    "dmpc-is+extrapolate10+age30": _dmpc_is(**EXTRAPOLATE, extrapolate_steps=10, max_plan_age=30),
+    "dmpc-is+extrapolate15+age30": _dmpc_is(**EXTRAPOLATE, extrapolate_steps=15, max_plan_age=30),
     # the trend over 16 steps or more: the bursty-loss remedy (docs/LINKS.md)
-    "dmpc-is+extrapolate10+trend16+age30": Variant(
-        "dmpc-is",
-        stale_plans="extrapolate",
-        extrapolate_steps=10,
-        trend_steps=16,
-        max_plan_age=30,
+    "dmpc-is+extrapolate10+trend16+age30": _dmpc_is(
+        **EXTRAPOLATE, extrapolate_steps=10, trend_steps=16, max_plan_age=30
     ),
-    "dmpc-coop": Variant("dmpc-coop"),
-    "dmpc-coop+drift": Variant("dmpc-coop", coop_drift=0.6),
+    "dmpc-coop": Variant({"controller.kind": DMPC_COOP}),
+    "dmpc-coop+drift": Variant({"controller.kind": DMPC_COOP, "controller.coop_drift": 0.6}),
     # scenarios/coop-p2.toml's settings: the drift prediction and early stopping
-    "dmpc-coop+drift+tol": Variant("dmpc-coop", coop_drift=0.6, tolerance=5e-5),
+    "dmpc-coop+drift+tol": Variant(
+        {"controller.kind": DMPC_COOP, "controller.coop_drift": 0.6, "controller.tolerance": 5e-5}
+    ),
 }
+# what makes a run of the study that run: the fields the study sets, and those its variants do
+# (not the whole scenario: a later version that adds an option with its default still finds
+# the old runs)
+STUDY_FIELDS = (
+    "ring.satellites", "ring.deorbit_ids", "ring.seed", "controller.kind", "controller.neighbors",
+    "run.steps", "faults.seed", "faults.link_drop", "faults.link_loss", "faults.link_burst_steps",
+)  # fmt: skip
+IDENTITY = STUDY_FIELDS + tuple(
+    sorted({name for v in VARIANTS.values() for name in v.fields} - set(STUDY_FIELDS))
+)
 DEFAULT_VARIANTS = (
-    "fd-mpc",
-    "dmpc-is",
+    FD_MPC,
+    DMPC_IS,
     "dmpc-is+age30",
     "dmpc-is+extrapolate+age30",
     "dmpc-is+extrapolate10+trend16+age30",
@@ -138,32 +140,26 @@ class LinkRunSpec:
         return f"{self.variant}-{tag}-d{round(100 * self.drop):02d}-s{self.scenario_index}"
 
     def scenario(self) -> Scenario:
-        v, p = VARIANTS[self.variant], self.params
-        ids = list(self.deorbited)
-        s = Scenario().replace(
-            "ring", satellites=p.satellites, deorbit=len(ids), deorbit_ids=ids, seed=self.seed
-        )
-        s = s.replace("controller", kind=v.controller, neighbors=p.neighbors)
-        s = s.replace(
-            "controller", stale_plans=v.stale_plans, extrapolate_steps=v.extrapolate_steps,
-            trend_steps=v.trend_steps, coop_drift=v.coop_drift, tolerance=v.tolerance,
-        )  # fmt: skip
-        s = s.replace("run", steps=p.steps)
-        faults = {"seed": self.seed, "link_drop": self.drop, "max_plan_age": v.max_plan_age}
+        p, ids = self.params, list(self.deorbited)
+        fields = {
+            "ring.satellites": p.satellites, "ring.deorbit": len(ids), "ring.deorbit_ids": ids,
+            "ring.seed": self.seed, "controller.neighbors": p.neighbors, "run.steps": p.steps,
+            "faults.seed": self.seed, "faults.link_drop": self.drop,
+        }  # fmt: skip
         if self.model == "gilbert-elliott":
-            faults |= {"link_loss": self.model, "link_burst_steps": p.burst_steps}
-        return s.replace("faults", **faults)
+            fields |= {"faults.link_loss": self.model, "faults.link_burst_steps": p.burst_steps}
+        return Scenario().with_fields(fields | VARIANTS[self.variant].fields)
 
     def matches(self, result: dict) -> bool:
-        """The fields that make this run this run (not the whole scenario: a later version
-        that adds an option with the same default still finds the old runs)."""
+        """Does ``result`` say it is this run (its IDENTITY fields)?"""
         want = json.loads(json.dumps(self.scenario().to_dict()))
         got = result.get("scenario")
         if not isinstance(got, dict):
             return False
-        for section, names in IDENTITY.items():
-            mine, theirs = want[section], got.get(section, {})
-            if any(theirs.get(name, _DEFAULTS[section][name]) != mine[name] for name in names):
+        for dotted in IDENTITY:
+            section, name = dotted.split(".")
+            theirs = got.get(section, {})
+            if theirs.get(name, _DEFAULTS[section][name]) != want[section][name]:
                 return False
         return True
 
@@ -244,12 +240,9 @@ def load_params(out_dir: Path) -> LinkStudyParams | None:
         return None
     if not isinstance(data, dict) or data.pop("study", None) != "links":
         return None
-    fields = LinkStudyParams.__dataclass_fields__
     try:
-        return LinkStudyParams(
-            **{k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in fields}
-        )
-    except TypeError:
+        return from_jsonable(LinkStudyParams, data, STUDY_FILE)
+    except ConfigError:
         return None
 
 

@@ -6,7 +6,9 @@ reported without a unit). Keys: (table, p, controller).
 
 from __future__ import annotations
 
-_CONTROLLERS = ("centmpc", "fd-mpc", "dmpc-is")
+from agents.kinds import PAPER_CONTROLLERS
+
+_CONTROLLERS = PAPER_CONTROLLERS
 _TABLE2 = {  # p: CentMPC, FD-MPC, DMPC-IS as (mu, sigma)
     2: ((1.466, 0.942), (91.878, 32.648), (2.582, 2.128)),
     4: ((0.684, 0.028), (67.957, 29.708), (0.584, 0.046)),

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from agents.kinds import CONTROLLERS, DMPC_COOP, PAPER_CONTROLLERS
 from agents.neighbors import wrap_angle
+from messages.typed import from_jsonable
 from orchestrator.experiments.paper_tables import PAPER, TABLE_METRICS
 from orchestrator.experiments.sweep import (
     RUNS_CSV,
@@ -93,10 +94,8 @@ def load_params(sweep_dir: Path) -> SweepParams | None:
     """The sweep's parameters from sweep.json, or None if absent or unreadable."""
     try:
         data = json.loads((Path(sweep_dir) / SWEEP_FILE).read_text())
-        data["neighbors"] = tuple(data["neighbors"])
-        data["controllers"] = tuple(data["controllers"])
-        return SweepParams(**data)
-    except (OSError, ValueError, KeyError, TypeError):
+        return from_jsonable(SweepParams, data, SWEEP_FILE)
+    except (OSError, ValueError):  # ConfigError included
         return None
 
 

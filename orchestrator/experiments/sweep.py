@@ -21,7 +21,8 @@ from tqdm import tqdm
 
 from agents.kinds import CONTROLLERS, PAPER_CONTROLLERS
 from orchestrator.experiments.executors import RUNS_DIR, executor_for, run_dir
-from orchestrator.sim.scenario import Scenario, ScenarioError, neighbors_ok, scenario_from_dict
+from orchestrator.scenario import Scenario, ScenarioError, scenario_from_dict
+from orchestrator.scenario.rules import neighbors_ok
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"

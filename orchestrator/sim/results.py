@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.kinds import DMPC_COOP
+from agents.kinds import CENTMPC, DMPC_COOP
 from messages.names import PATH_CODES, PATH_NAMES, QpPath
+from messages.typed import to_jsonable
 from orchestrator.sim.metrics import (
     input_totals,
     position_error_km,
@@ -36,20 +37,21 @@ def summarize(out: RunOutput) -> dict:
     dt_s = s.controller.dt_s
     total_input, delta_v = input_totals(tr.accel_rtn_m_s2, dt_s)
     # CentMPC solves one joint QP per step; the local controllers one per satellite and step.
-    per_qp = tr.step_solve_s if kind == "centmpc" else tr.solve_s.ravel()
-    paths = tr.qp_path[:, :1] if kind == "centmpc" else tr.qp_path
+    per_qp = tr.step_solve_s if kind == CENTMPC else tr.solve_s.ravel()
+    paths = tr.qp_path[:, :1] if kind == CENTMPC else tr.qp_path
     counts = {name: int(np.sum(paths == code)) for name, code in PATH_CODES.items()}
-    shell = s.walker()
+    run = out.run
+    shell = run.shell
     planes = shell.plane_of(tr.ids) if shell.planes > 1 else None
-    radius_m = s.reference_orbit().radius_m
+    radius_m = run.reference.radius_m
     final, per_plane = spacing_error(tr, -1, radius_m, planes)
     result = {
         "controller": kind,
         "neighbors": s.controller.neighbors,
         "seed": s.ring.seed,
         "satellites": s.ring.satellites,
-        "deorbited": sorted(out.deorbited + [sat for sat, _ in s.events().deorbits]),
-        "deorbited_mid_run": [list(d) for d in s.events().deorbits],  # [sat, step]
+        "deorbited": sorted(out.deorbited + [sat for sat, _ in run.events.deorbits]),
+        "deorbited_mid_run": [list(d) for d in run.events.deorbits],  # [sat, step]
         "survivors": tr.ring_ids(-1),
         "steps": tr.steps,  # as simulated (a stopped swarm has fewer)
         "dt_s": dt_s,
@@ -66,7 +68,7 @@ def summarize(out: RunOutput) -> dict:
             "paths": counts,
         },
         "plans_missing": int(np.sum(tr.plans_missing)),
-        "faults": faults_section(out.faults or {}, tr.ids, s.link_faults().to_json())
+        "faults": faults_section(out.faults or {}, tr.ids, to_jsonable(run.links))
         | (out.run_faults or {}),
         "plant_rhs_evaluations": out.rhs_evaluations,
         "scenario": s.to_dict(),
@@ -74,7 +76,7 @@ def summarize(out: RunOutput) -> dict:
     if kind == DMPC_COOP:
         result["coop"] = coop_section(s, tr)
     if planes is not None:
-        result["shell"] = shell_section(s, tr, planes, per_plane)
+        result["shell"] = shell_section(run, tr, planes, per_plane)
     return result
 
 
@@ -113,8 +115,9 @@ def spacing_error(tr, k: int, radius_m: float, planes) -> tuple[dict, list | Non
     return shell_position_error_km(r, theta, radius_m, planes[ring])
 
 
-def shell_section(s, tr, planes: np.ndarray, per_plane: list) -> dict:
+def shell_section(run, tr, planes: np.ndarray, per_plane: list) -> dict:
     """The Walker shell's geometry and each plane's metrics (result.json "shell")."""
+    s = run.scenario
     w = s.shell
     rows = []
     for j, (error, cols) in enumerate(zip(per_plane, rows_by_plane(planes), strict=False)):
@@ -129,7 +132,7 @@ def shell_section(s, tr, planes: np.ndarray, per_plane: list) -> dict:
     return {
         "walker": f"{s.orbit.inclination_deg:g}: {s.ring.satellites}/{w.planes}/{w.phasing}",
         "planes": w.planes,
-        "per_plane": s.walker().per_plane,
+        "per_plane": run.shell.per_plane,
         "phasing": w.phasing,
         "raan_spread_deg": w.raan_spread_deg,
         "failures": w.failures,

@@ -19,22 +19,20 @@ import numpy as np
 from agents.central_protocol import CentralProtocol
 from agents.coop_protocol import agent_protocol
 from agents.kinds import CENTMPC, DMPC_IS
-from agents.protocol import AgentProtocol
+from agents.protocol import AgentProtocol, SendCommand, SendPlan
 from agents.qp import scaled_model
 from messages.blas import one_blas_thread
 from messages.links import fault_counters
-from messages.names import PATH_CODES, QpPath, Role
+from messages.names import PATH_CODES, ControlAction, PlantPhase, QpPath, Role
+from orchestrator.scenario import Built, Scenario, as_built
 from orchestrator.sim.output import RunOutput
-from orchestrator.sim.scenario import Scenario
-from orchestrator.sim.world import world_spec
-from plant.protocol import PlantProtocol, Put, build_plant
+from plant.protocol import PlantProtocol, Put, PutControl, PutSense, PutTruth, build_plant
 from plant.record import Traces
-from plant.spec import WorldSpec
 from plant.world import Plant
 
 
-def make_plant(scenario: Scenario) -> Plant:
-    return build_plant(WorldSpec(**world_spec(scenario)))
+def make_plant(scenario: Scenario | Built) -> Plant:
+    return build_plant(as_built(scenario).world)
 
 
 def show_step(view, k: int, traces: Traces, decided: dict, plans: dict | None) -> None:
@@ -61,11 +59,10 @@ class LocalSwarm:
     agent has decided, as the swarm's are; the link model inside the protocol drops them.
     Liveliness is in memory too: the plant and the peers hear of crashes and restarts."""
 
-    def __init__(self, scenario: Scenario, plant: PlantProtocol):
-        self.scenario, self.plant = scenario, plant
-        self.params = scenario.mpc_params()
-        self.model = scaled_model(self.params)  # read-only, shared by every agent here
-        self.config = scenario.agent_config()
+    def __init__(self, run: Built, plant: PlantProtocol):
+        self.run, self.plant = run, plant
+        self.model = scaled_model(run.params)  # read-only, shared by every agent here
+        self.config = run.agent
         self.agents = {i: self._agent(i, 0) for i in plant.ids}
         for sat, agent in self.agents.items():
             plant.on_presence(Role.AGENT, sat, appeared=True, alive=True)
@@ -117,12 +114,12 @@ class LocalSwarm:
     def deliver(self, puts: list[Put]) -> None:
         """The plant's step: a deorbit notice makes the agent leave; sensing to its agent."""
         for put in puts:
-            if put.kind == "control" and put.message.action == "deorbit":
+            if isinstance(put, PutControl) and put.message.action == ControlAction.DEORBIT:
                 for sat in put.message.sats:
                     self.agents.pop(sat, None)
                     for agent in self.agents.values():
                         agent.on_peer(sat, appeared=False, alive=False)
-            elif put.kind == "sense" and put.to in self.agents:
+            elif isinstance(put, PutSense) and put.to in self.agents:
                 self.agents[put.to].on_sense(put.message, put.to, now_s=0.0)
 
     def poll(self) -> list:
@@ -134,28 +131,29 @@ class LocalSwarm:
         commands, self.decided = [], {}
         # every agent begins its step in the first pass and makes one exchange a pass, so K
         # passes decide them all (2 spare); an agent still undecided then stalls the plant
-        passes = 2 + self.scenario.controller.iterations
+        passes = 2 + self.config.coop.iterations
         for _ in range(passes):
             published = []
             for sat, agent in self.agents.items():
                 # in one process every message that can come has come: nothing to wait for
                 out = agent.poll(now_s=math.inf)
-                if any(o.kind == "cmd" for o in out):
+                sent = [o.message for o in out if isinstance(o, SendCommand)]
+                if sent:
                     self.decided[sat] = agent.decision
-                commands += [o.message for o in out if o.kind == "cmd"]
-                published += [o for o in out if o.kind != "cmd"]
+                commands += sent
+                published += [o for o in out if not isinstance(o, SendCommand)]
             for o in published:  # the in-memory bus: one copy per recipient, as the router's
                 for to in o.to:
                     if to in self.agents:
                         agent = self.agents[to]
-                        deliver = agent.on_plan if o.kind == "plan" else agent.on_round
+                        deliver = agent.on_plan if isinstance(o, SendPlan) else agent.on_round
                         deliver(o.message, o.message.sender)
             if all(agent.pending is None for agent in self.agents.values()):
                 break
         return commands
 
     def plans(self) -> dict | None:
-        if self.scenario.controller.kind != DMPC_IS:
+        if self.config.kind != DMPC_IS:
             return None
         return {sat: d.plan for sat, d in self.decided.items()}
 
@@ -163,20 +161,18 @@ class LocalSwarm:
 class CentralStation:
     """CentMPC: the swarm's central protocol, fed the plant's truth and sensing."""
 
-    def __init__(self, scenario: Scenario, plant: PlantProtocol):
-        c = scenario.controller
-        self.protocol = CentralProtocol(
-            scenario.mpc_params(), c.neighbors, time.perf_counter, scenario.central_planes()
-        )
+    def __init__(self, run: Built, plant: PlantProtocol):
+        cfg = run.central
+        self.protocol = CentralProtocol(cfg.params, cfg.neighbors, time.perf_counter, cfg.planes)
         plant.on_presence(Role.CENTRAL, 0, appeared=True, alive=True)
         self.decided: dict = {}
         self.counts = None
 
     def deliver(self, puts: list[Put]) -> None:
         for put in puts:
-            if put.kind == "truth":
+            if isinstance(put, PutTruth):
                 self.protocol.on_truth(put.message)
-            elif put.kind == "sense":
+            elif isinstance(put, PutSense):
                 self.protocol.on_sense(put.message, put.to, now_s=0.0)
 
     def poll(self) -> list:
@@ -192,8 +188,9 @@ class LockstepStalled(RuntimeError):
     """The plant did not advance although every command it could get was given."""
 
 
-def run_in_process(scenario: Scenario, progress=None, view=None, observe=None) -> RunOutput:
-    """Run the whole scenario in this process; ``progress`` is called with each finished step.
+def run_in_process(scenario: Scenario | Built, progress=None, view=None, observe=None) -> RunOutput:
+    """Run the whole scenario (built once, or its bundle) in this process; ``progress`` is
+    called with each finished step.
 
     ``view`` (an :class:`orchestrator.viewer.ring_view.RingLogger`, optional) is shown every step.
     ``observe(k, traces, decided)`` (benchmarks) sees each step's decisions (sat -> Decision;
@@ -201,18 +198,18 @@ def run_in_process(scenario: Scenario, progress=None, view=None, observe=None) -
     BLAS runs on one thread meanwhile, as in every node of a swarm (messages/blas.py).
     """
     with one_blas_thread():
-        return _run_in_process(scenario, progress, view, observe)
+        return _run_in_process(as_built(scenario), progress, view, observe)
 
 
-def _run_in_process(scenario: Scenario, progress, view, observe) -> RunOutput:
+def _run_in_process(run: Built, progress, view, observe) -> RunOutput:
     t_start = time.perf_counter()
-    spec = WorldSpec(**world_spec(scenario))
+    spec = run.world
     plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)
-    local = scenario.controller.kind != CENTMPC  # CentMPC has no agents to crash
-    brain = LocalSwarm(scenario, plant) if local else CentralStation(scenario, plant)
-    events = scenario.events()
+    local = run.controller != CENTMPC  # CentMPC has no agents to crash
+    brain = LocalSwarm(run, plant) if local else CentralStation(run, plant)
+    events = run.events
     puts = plant.poll(0.0)
-    while plant.phase != "done":
+    while plant.phase != PlantPhase.DONE:
         k = plant.step
         for sat in events.crashes_at(k):  # killed once the step is out, as the swarm does
             brain.crash(sat)
@@ -236,8 +233,8 @@ def _run_in_process(scenario: Scenario, progress, view, observe) -> RunOutput:
         steps = spec.steps
         view.log_truth(steps, traces.eci_m[steps], traces.cyl[steps], traces.active[steps])
     return RunOutput(
-        scenario,
-        scenario.deorbited_ids(),
+        run,
+        list(run.deorbited),
         traces,
         time.perf_counter() - t_start,
         plant.plant.rhs_evaluations,

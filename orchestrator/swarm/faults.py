@@ -10,21 +10,21 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from orchestrator.sim.scenario import Scenario
+from orchestrator.scenario import Built
 from orchestrator.swarm.children import RESTARTED, Children
 
 
 class FaultInjector:
     def __init__(
         self,
-        scenario: Scenario,
+        run: Built,
         children: Children,
         start_router: Callable[[], None],
         restarted_agent_args: Callable[[int, int], list[str]],
     ):
-        self.scenario, self.children = scenario, children
+        self.scenario, self.children = run.scenario, children
         self.start_router, self.restarted_agent_args = start_router, restarted_agent_args
-        self.events = scenario.events()
+        self.events = run.events
         self.crashed: dict[int, int] = {}  # sat -> the step its agent was SIGKILLed
         self.router_restarts = 0
         self.closed = False  # the run is closing: nothing more is injected

@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 
 from messages import keys
+from messages.names import MessageKind
 from messages.schemas import NodeStats, Truth
 from messages.transport import MAX_AHEAD, Bus, next_event
 
@@ -24,18 +25,18 @@ class Follower:
         self.truths: dict[int, Truth] = {}  # every step's truth, for a plant that dies
 
     def subscribe(self, bus: Bus) -> None:
-        bus.subscribe(keys.truth(self.run_id), "truth")
-        bus.subscribe(keys.stats_all(self.run_id), "stats")
+        bus.subscribe(keys.truth(self.run_id), MessageKind.TRUTH)
+        bus.subscribe(keys.stats_all(self.run_id), MessageKind.STATS)
 
     def pump(self, bus: Bus, timeout_s: float, progress=None) -> None:
         """Take every message that arrives within ``timeout_s`` (then all already queued)."""
         event = next_event(bus, timeout_s)
         while event is not None:
             tag, key, data = event
-            if tag == "truth":
-                self.take_truth(bus, bus.decode(data, Truth, "truth"), progress)
-            elif tag == "stats":
-                self.take_stats(bus, key, bus.decode(data, NodeStats, "stats"))
+            if tag == MessageKind.TRUTH:
+                self.take_truth(bus, bus.decode(data, Truth, MessageKind.TRUTH), progress)
+            elif tag == MessageKind.STATS:
+                self.take_stats(bus, key, bus.decode(data, NodeStats, MessageKind.STATS))
             event = next_event(bus, 0.0)
 
     def take_truth(self, bus: Bus, msg: Truth | None, progress) -> None:
@@ -51,7 +52,7 @@ class Follower:
                 self.on_step(k)
             self.last_truth_step = msg.step
         elif msg.step != self.last_truth_step:  # not a re-ask
-            bus.rejected["truth"] = bus.rejected.get("truth", 0) + 1
+            bus.reject(MessageKind.TRUTH)
 
     def take_stats(self, bus: Bus, key: str, msg: NodeStats | None) -> None:
         if msg is None:
@@ -59,4 +60,4 @@ class Follower:
         if key == keys.stats(self.run_id, msg.role, msg.node):
             self.stats[f"{msg.role}-{msg.node}"] = msg
         else:  # a node speaks for itself only
-            bus.rejected["stats"] = bus.rejected.get("stats", 0) + 1
+            bus.reject(MessageKind.STATS)

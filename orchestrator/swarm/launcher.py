@@ -16,7 +16,7 @@ The server also builds the QP data of the first swarm that starts it (``warm_con
 controller)``, orchestrator/swarm/warm.py): its agents inherit the model instead of each
 building it. `ringmpc swarm` starts the server before its own imports (``start_server_early``,
 from orchestrator/cli/entry.py) and hands it the swarm once it knows it, about 0.5 s later:
-the command reaches its launch without scipy or Clarabel (docs/ARCHITECTURE.md, "Start-up").
+the command reaches its launch without scipy or Clarabel (docs/PERFORMANCE.md, "Start-up").
 
 As with any multiprocessing program, a script that starts nodes must guard its entry with
 ``if __name__ == "__main__":`` (multiprocessing imports the parent's main module in each child).

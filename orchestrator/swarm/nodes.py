@@ -7,7 +7,7 @@ commands (`ringmpc plant|agent|viewer`) hand out the same.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -15,8 +15,7 @@ from agents.configs import AgentNodeConfig, CentralNodeConfig
 from agents.kinds import CENTMPC, DMPC_IS
 from messages.config_file import write_config
 from messages.names import Role, ViewerMode
-from orchestrator.sim.scenario import Scenario
-from orchestrator.sim.world import world_spec
+from orchestrator.scenario import Built, Scenario
 from orchestrator.viewer.observer import ViewerNodeConfig, ViewerTarget
 from plant.spec import PlantNodeConfig, WorldSpec
 
@@ -65,8 +64,9 @@ def swarm_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
 class SwarmNodes:
     """The run's node configurations (written to DIR/nodes/) and command lines."""
 
-    def __init__(self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id: str):
-        self.scenario, self.out_dir, self.options, self.run_id = scenario, out_dir, options, run_id
+    def __init__(self, run: Built, out_dir: Path, options: SwarmOptions, run_id: str):
+        self.run, self.scenario = run, run.scenario
+        self.out_dir, self.options, self.run_id = out_dir, options, run_id
         self.viewer = ViewerTarget(ViewerMode.NONE)  # where the recording goes, once prepared
         self.hosted: dict[str, int] = {}  # agent host process name -> agents it runs
         self.endpoints: list[str] = []  # the routers of a mesh (--hosts), the first the plant's
@@ -74,8 +74,8 @@ class SwarmNodes:
     # Node configurations: one typed file each, written once per run --------------------
     def world(self) -> WorldSpec:
         observers = (Role.VIEWER,) if self.viewer.mode != ViewerMode.NONE else ()
-        spec = world_spec(self.scenario, observers)
-        return WorldSpec(**spec | {"observer_grace_s": self.options.observer_grace_s})
+        grace_s = self.options.observer_grace_s
+        return replace(self.run.world, observers=observers, observer_grace_s=grace_s)
 
     def plant_config(self) -> PlantNodeConfig:
         o = self.options
@@ -87,11 +87,10 @@ class SwarmNodes:
         agent that waits past the deadline makes its neighbors wait at the next step, and so
         on round the ring."""
         o = self.options
-        return self.scenario.agent_config(plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2))
+        return replace(self.run.agent, plan_wait_s=min(o.plan_wait_s, o.deadline_s / 2))
 
     def central_config(self) -> CentralNodeConfig:
-        s = self.scenario
-        return CentralNodeConfig(s.mpc_params(), s.controller.neighbors, s.central_planes())
+        return self.run.central
 
     def viewer_config(self) -> ViewerNodeConfig:
         v, plans = self.viewer, self.scenario.controller.kind == DMPC_IS
@@ -129,7 +128,7 @@ class SwarmNodes:
             }
         out = {}
         if o.agents_per_process == 1:
-            for sat in s.survivor_ids():
+            for sat in self.run.survivors:
                 out[f"agent-{sat}"] = self._one_agent(sat, endpoint)
             return out
         for group in self.agent_groups():
@@ -150,7 +149,7 @@ class SwarmNodes:
     @cached_property
     def crashing(self) -> frozenset[int]:
         """The satellites whose agent the schedule crashes."""
-        return frozenset(c.sat for c in self.scenario.events().crashes)
+        return frozenset(c.sat for c in self.run.events.crashes)
 
     def host_of(self, sat: int) -> int:
         """The simulated host (router) of satellite ``sat``'s agent: a shell's planes in turn,
@@ -159,13 +158,13 @@ class SwarmNodes:
         if hosts == 1:
             return 0
         if s.shell.planes > 1:
-            return int(s.walker().plane_of([sat])[0]) % hosts
+            return int(self.run.shell.plane_of([sat])[0]) % hosts
         return self.ring_positions[sat] * hosts // len(self.ring_positions)
 
     @cached_property
     def ring_positions(self) -> dict[int, int]:
         """Each survivor's place in id order, drawn once (not per satellite asked about)."""
-        return {sat: k for k, sat in enumerate(self.scenario.survivor_ids())}
+        return {sat: k for k, sat in enumerate(self.run.survivors)}
 
     def endpoint_of(self, sat: int, default: str) -> str:
         return self.endpoints[self.host_of(sat)] if self.endpoints else default
@@ -176,7 +175,7 @@ class SwarmNodes:
         schedule crashes has a process of its own, so that the SIGKILL kills it alone."""
         k = self.options.agents_per_process
         by_host: dict[int, list[int]] = {}
-        for sat in self.scenario.survivor_ids():
+        for sat in self.run.survivors:
             if sat not in self.crashing:
                 by_host.setdefault(self.host_of(sat), []).append(sat)
         groups = [
@@ -203,7 +202,7 @@ class SwarmNodes:
         for peer in peers:
             args += ["--peer", peer]
         if secure_dir is not None:
-            sats = ",".join(map(str, self.scenario.survivor_ids()))
+            sats = ",".join(map(str, self.run.survivors))
             args += ["--secure-dir", secure_dir, "--sats", sats, "--roles", ",".join(self.roles())]
         return args
 

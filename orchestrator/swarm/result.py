@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from messages.names import PATH_CODES, QpPath, Role, ViewerMode
+from messages.names import PATH_CODES, QpPath, Role, RunStatus, ViewerMode
 from messages.stats import quantiles
 from orchestrator.sim.output import RunOutput
 from orchestrator.viewer.observer import viewer_report, warn
@@ -130,10 +130,10 @@ def swarm_output(swarm, traces, meta: dict, wall_s: float) -> RunOutput:
         "late_commands": int(plant.get("late_commands", 0)),  # answers that came twice
         "restarts_missed": int(plant.get("restarts_missed", 0)),
     }
-    s = swarm.scenario
+    run = swarm.run
     faults = swarm_faults(swarm, meta)
     return RunOutput(
-        s, s.deorbited_ids(), traces, wall_s, meta["rhs_evaluations"], faults, run_faults
+        run, list(run.deorbited), traces, wall_s, meta["rhs_evaluations"], faults, run_faults
     )
 
 
@@ -142,7 +142,7 @@ def viewer_section(swarm, meta: dict, status: str) -> dict:
     mode = swarm.options.viewer
     viewer_stats = swarm.stats.get(f"{Role.VIEWER}-0")
     logged = viewer_stats.counters.get("truths", 0) if viewer_stats is not None else 0
-    expected = meta["steps_completed"] + (status == "complete")  # and the final state
+    expected = meta["steps_completed"] + (status == RunStatus.COMPLETE)  # and the final state
     failure = swarm.viewer_failure
     if failure is None and mode != ViewerMode.NONE and logged < expected:
         failure = f"the recording stopped after {logged} of {expected} steps"
@@ -157,7 +157,7 @@ def traces_from_truths(swarm, status: str) -> tuple[Traces, dict] | None:
     truths = swarm.follower.truths
     if not truths:
         return None
-    ids = swarm.scenario.survivor_ids()
+    ids = list(swarm.run.survivors)
     col = {sat: k for k, sat in enumerate(ids)}
     steps = max(truths)  # steps completed: the state after the last one is its truth
     traces = Traces(ids, steps)

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import zenoh
 
-from messages.names import Role, ViewerMode
+from messages.names import Role, RunStatus, ViewerMode
 from messages.signals import StopFlag
 from messages.transport import Bus, client_config, free_loopback_port
+from orchestrator.scenario import Built, Scenario, as_built
 from orchestrator.sim.results import write_run
-from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.children import Children
 from orchestrator.swarm.faults import FaultInjector
 from orchestrator.swarm.follower import Follower
@@ -47,20 +47,22 @@ LAST_WORDS_S = 0.2  # once they are stopped, how long the stats still missing ma
 
 class Swarm:
     def __init__(
-        self, scenario: Scenario, out_dir: Path, options: SwarmOptions, run_id=None,
+        self, scenario: Scenario | Built, out_dir: Path, options: SwarmOptions, run_id=None,
         commanded_s: float | None = None,
     ):  # fmt: skip
-        """``commanded_s``: perf_counter at the command's start, if known (`ringmpc swarm`)."""
-        conflict = swarm_conflict(scenario, options)
+        """``scenario``: built here, once, or its bundle; ``commanded_s``: perf_counter at the
+        command's start, if known (`ringmpc swarm`)."""
+        self.run = as_built(scenario)
+        conflict = swarm_conflict(self.run.scenario, options)
         if conflict:
             raise ValueError(conflict)
-        self.scenario, self.out_dir, self.options = scenario, out_dir, options
+        self.scenario, self.out_dir, self.options = self.run.scenario, out_dir, options
         self.run_id = run_id or f"r{os.getpid()}-{secrets.token_hex(4)}"
-        self.nodes = SwarmNodes(scenario, out_dir, options, self.run_id)
+        self.nodes = SwarmNodes(self.run, out_dir, options, self.run_id)
         self.children = Children(out_dir / "logs", self.env_for)
         self.follower = Follower(self.run_id, self.on_step)
         self.faults = FaultInjector(
-            scenario, self.children, self.start_router, self.restarted_agent_args
+            self.run, self.children, self.start_router, self.restarted_agent_args
         )
         self.endpoint = ""
         self.secured: SecuredRun | None = None
@@ -111,7 +113,7 @@ class Swarm:
     def prepare_nodes(self) -> None:
         """The run's users (when secured) and every node's configuration file."""
         if self.options.secure and self.options.connect is None:
-            self.secured = SecuredRun(self.scenario.survivor_ids(), self.nodes.roles())
+            self.secured = SecuredRun(list(self.run.survivors), self.nodes.roles())
         self.nodes.write_configs()
 
     def start_viewer(self) -> None:
@@ -159,13 +161,13 @@ class Swarm:
             self.watch_viewer()
             dead = self.children.failed()
         if stop.stopped:
-            return "interrupted"
+            return RunStatus.INTERRUPTED
         if dead is not None:
             print(f"ringmpc swarm: {dead}; stopping the run", file=sys.stderr)
             return dead
         code = plant.proc.returncode
         if code == 0:
-            return "complete"
+            return RunStatus.COMPLETE
         how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with {code}"
         print(f"ringmpc swarm: the plant {how}; stopping the run", file=sys.stderr)
         return f"plant {how}"
@@ -200,7 +202,7 @@ class Swarm:
         t_start = self.launched_s = time.perf_counter()
         self.endpoint = self.options.connect or f"tcp/127.0.0.1:{free_loopback_port()}"
         # a server started now (or waiting since the command's start) builds our QP data
-        warm_context(self.scenario.mpc_params(), self.scenario.controller.kind)
+        warm_context(self.run.params, self.run.controller)
         try:
             self.prepare_nodes()
             self.start_viewer()
@@ -210,13 +212,13 @@ class Swarm:
             self.viewer.stop()
             raise
         bus = Bus(session, publishers=False)  # it puts little, and may authenticate itself
-        status = "failed"
+        status = RunStatus.FAILED
         try:
             self.follower.subscribe(bus)
             self.started_s = time.perf_counter()
             plant = self.launch()
             status = self.follow(bus, plant, stop, progress)
-            if status == "complete":  # a failed run is stopped at once: no grace to wait out
+            if status == RunStatus.COMPLETE:  # a failed run is stopped at once: no grace
                 self.collect_reports(bus)
         finally:
             self.close()
@@ -231,7 +233,7 @@ class Swarm:
 
 
 def run_swarm(
-    scenario: Scenario, out_dir: Path, options: SwarmOptions, progress=None, swarm=None
+    scenario: Scenario | Built, out_dir: Path, options: SwarmOptions, progress=None, swarm=None
 ) -> dict:
     """Run the swarm (``swarm``: a Swarm built by the caller, to watch it) and write the run
     folder; returns result.json's content."""
@@ -249,7 +251,7 @@ def run_swarm(
     output = swarm_output(swarm, traces, meta, wall_s)
     extra = {
         "messaging": messaging_section(swarm, meta, wall_s, traces),
-        "complete": status == "complete",
+        "complete": status == RunStatus.COMPLETE,
         "viewer": viewer_section(swarm, meta, status),
     }
     if stop.stopped:

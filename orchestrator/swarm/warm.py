@@ -10,7 +10,7 @@ freeze the heap, so that every node forked after it starts warm.
   controller and that controller's parameters): agents.qp.scaled_model keeps it, so each
   agent forked after this finds its model built and shares its pages with the server.
   Measured on the paper's scenario (benchmarks/bench_swarm.py): the nodes' part of the
-  start-up 2.2-2.8 s -> 1.8-2.1 s, an agent's PSS 15.8 -> 12.7 MiB (docs/ARCHITECTURE.md).
+  start-up 2.2-2.8 s -> 1.8-2.1 s, an agent's PSS 15.8 -> 12.7 MiB (docs/PERFORMANCE.md).
 - A server started early (``launcher.start_server_early``) is handed that swarm in a file
   (``launcher.WARM_PARAMS_FILE_ENV``) once the command knows it: it waits for it here, after
   its own imports, while the command that started it lives (`ringmpc swarm` hands it over
@@ -18,11 +18,11 @@ freeze the heap, so that every node forked after it starts warm.
 - What every node does first after its fork: its argument parser built (with the regular
   expressions argparse compiles), BLAS limited to one thread, its configuration's field types
   resolved. Measured under the profiler (bench_swarm.py --profile): 10-15 ms of an agent's
-  30-36 ms of CPU at its start (docs/ARCHITECTURE.md).
+  30-36 ms of CPU at its start (docs/PERFORMANCE.md, "Start-up").
 - ``gc.freeze()`` moves everything imported so far out of the collector's reach: a child's
   collections no longer write to (and so copy) the server's pages. Measured in a forked
   agent: a full collection 0.18 s and 3300 page copies before, far less after
-  (docs/ARCHITECTURE.md). The Python docs recommend it for fork without exec.
+  (docs/PERFORMANCE.md). The Python docs recommend it for fork without exec.
 """
 
 from __future__ import annotations
@@ -41,10 +41,10 @@ from agents.cooperative import CoopAgent
 from agents.kinds import CONTROLLERS, DMPC_IS
 from agents.params import MpcParams
 from messages.blas import keep_one_blas_thread
-from messages.config_file import from_jsonable, resolve_types
 from messages.procfs import proc_stat
+from messages.typed import from_jsonable, resolve_types
+from orchestrator.scenario import Scenario
 from orchestrator.sim.runner import run_in_process
-from orchestrator.sim.scenario import Scenario
 from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
 from plant import node as plant_node
 from plant.spec import PlantNodeConfig

@@ -13,7 +13,7 @@ import argparse
 import numpy as np
 
 from messages import keys
-from messages.names import Role
+from messages.names import MessageKind, Role
 from messages.node_args import node_parser
 from messages.run_node import client_bus, node_main
 from messages.schemas import NeighborPlan, NodeStats, Truth
@@ -36,9 +36,9 @@ class ViewerNode:
         self.counts = {"truths": 0, "commands": 0, "plans": 0}
 
     def declare(self, plans: bool) -> None:
-        self.bus.subscribe(keys.truth(self.run), "truth")
+        self.bus.subscribe(keys.truth(self.run), MessageKind.TRUTH)
         if plans:
-            self.bus.subscribe(keys.plans_every(self.run), "plan")
+            self.bus.subscribe(keys.plans_every(self.run), MessageKind.PLAN)
         self.life.declare()
         self.bus.declare_token(keys.alive(self.run, Role.VIEWER, 0))
 
@@ -102,23 +102,23 @@ class ViewerNode:
         self.plans_logged = max(self.plans_logged, step)
 
     def handle(self, tag: str, key: str, data) -> None:
-        if tag == "truth":
-            msg = self.bus.decode(data, Truth, "truth")
+        if tag == MessageKind.TRUTH:
+            msg = self.bus.decode(data, Truth, MessageKind.TRUTH)
             if msg is not None and not self.fits(msg):
-                self.bus.rejected["truth"] = self.bus.rejected.get("truth", 0) + 1
+                self.bus.reject(MessageKind.TRUTH)
             elif msg is not None and (self.truth is None or msg.step > self.truth.step):
                 self.flush_step(msg)
                 self.truth = msg
                 eci, cyl = self.full_rows(msg)
                 self.view.log_truth(msg.step, eci, cyl, self.ring_mask(msg))
                 self.counts["truths"] += 1
-        elif tag == "plan":
-            msg = self.bus.decode(data, NeighborPlan, "plan")
+        elif tag == MessageKind.PLAN:
+            msg = self.bus.decode(data, NeighborPlan, MessageKind.PLAN)
             if msg is None:
                 return
             known = msg.sender == keys.sat_of(key) and msg.sender in self.view.ids
             if not known or msg.step > self.current_step():  # nobody plans ahead of the truth
-                self.bus.rejected["plan"] = self.bus.rejected.get("plan", 0) + 1
+                self.bus.reject(MessageKind.PLAN)
                 return
             # A resent plan comes again: keep the first.
             fresh = msg.step > self.plans_logged

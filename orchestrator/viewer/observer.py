@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
-from messages.names import ViewerMode
+from messages.names import RunStatus, ViewerMode
 from messages.transport import free_loopback_port
 from plant.spec import WorldSpec
 
@@ -157,7 +157,7 @@ def viewer_report(
         return {"mode": ViewerMode.NONE, "status": "off"}
     return {
         "mode": mode,
-        "status": "ok" if failure is None else "failed",
+        "status": "ok" if failure is None else RunStatus.FAILED,
         "reason": failure,
         "recording": None if save_path is None else str(save_path),
         "steps_logged": steps_logged,

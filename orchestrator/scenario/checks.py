@@ -1,0 +1,46 @@
+"""Checking a scenario: every field's own range and allowed values (from the schema), then
+the rules across fields (rules.py)."""
+
+from __future__ import annotations
+
+import math
+
+from orchestrator.scenario.errors import ScenarioError
+from orchestrator.scenario.options import Declared, item_type, section_fields
+from orchestrator.scenario.rules import check_rules
+from orchestrator.scenario.schema import SECTIONS
+
+# every declared field, section by section, in schema order
+DECLARED = tuple(d for name, cls in SECTIONS.items() for d in section_fields(name, cls))
+
+
+def checked(scenario):
+    """``scenario`` if every field and every rule holds; else ScenarioError naming the first
+    bad field and what is allowed."""
+    for declared in DECLARED:
+        check_field(declared, getattr(getattr(scenario, declared.section), declared.name))
+    check_rules(scenario)
+    return scenario
+
+
+def check_field(d: Declared, value) -> None:
+    """The field's own range and allowed values (of each item, for a list)."""
+    o, items = d.option, value if isinstance(value, list) else [value]
+    if o.choices:
+        bad = [v for v in items if v not in o.choices]
+        each = "each " if isinstance(value, list) else ""
+        shown = bad if isinstance(value, list) else repr(value)
+        _require(not bad, f"{d.dotted}: {each}must be one of {', '.join(o.choices)}, got {shown}")
+    if o.low is None:
+        return
+    integral = item_type(d.type) is int
+    span = f"{o.low}..{o.high}" if integral else f"[{o.low:g}, {o.high:g}]"
+    for v in items:
+        ok = math.isfinite(v) and o.low <= v <= o.high
+        rule = f", {o.rule}" if o.rule else ""
+        _require(ok, f"{d.dotted}: must lie in {span}{rule}, got {v!r}")
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ScenarioError(message)

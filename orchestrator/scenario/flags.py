@@ -1,0 +1,84 @@
+"""The command line's scenario flags, made from the schema: each flag is a field's, named and
+explained where the field is declared (schema.py). A flag given overrides the scenario file;
+an error about its field names the flag too."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from orchestrator.scenario.checks import DECLARED
+from orchestrator.scenario.errors import ScenarioError
+from orchestrator.scenario.flag_types import integer, number
+from orchestrator.scenario.load import load_scenario
+from orchestrator.scenario.options import Declared, item_type
+from orchestrator.scenario.scenario import Scenario
+
+
+def flagged(command: str) -> list[Declared]:
+    """The fields with a flag on ``command`` ("run" or "swarm"), in schema order."""
+    return [d for d in DECLARED if d.option.flag and command in d.option.commands]
+
+
+def dest(d: Declared) -> str:
+    assert d.option.flag, "a field with a flag (flagged)"
+    return d.option.flag[2:].replace("-", "_")
+
+
+def _help(d: Declared) -> str:
+    o = d.option
+    default = "" if d.default in ([], "") else f", default {d.default}"
+    unit = f" ({o.unit})" if o.unit else ""
+    return f"{d.dotted}{unit}: {o.help}{default}"
+
+
+def add_scenario_flags(p: argparse.ArgumentParser, command: str) -> None:
+    """Add ``command``'s scenario flags (and --scenario) to ``p``."""
+    groups: dict[str, argparse._MutuallyExclusiveGroup] = {}
+    for d in flagged(command):
+        o = d.option
+        target: argparse._ActionsContainer = p
+        if o.exclusive:
+            target = groups.setdefault(o.exclusive, p.add_mutually_exclusive_group())
+        kw: dict = {"dest": dest(d), "help": _help(d), "metavar": o.metavar}
+        if o.choices and not isinstance(d.default, list):
+            kw |= {"choices": list(o.choices), "metavar": None}
+        elif o.parse is not None:
+            kw["type"] = o.parse
+        else:
+            kw["type"] = integer if item_type(d.type) is int else number
+        if o.repeat:
+            kw["action"] = "append"
+        assert o.flag, "flagged() keeps the fields with a flag"
+        target.add_argument(o.flag, **kw)
+    p.add_argument(
+        "--scenario", type=Path, metavar="FILE.toml", help="scenario file; flags override it"
+    )
+
+
+def scenario_from_args(args) -> Scenario:
+    """The scenario file (or the defaults) with the flags given applied; ScenarioError names
+    the flag and its field."""
+    scenario = load_scenario(args.scenario) if args.scenario else Scenario()
+    changes: dict[str, object] = {}
+    for d in flagged(args.command):
+        value = getattr(args, dest(d), None)
+        if value is None:
+            continue
+        changes[d.dotted] = value
+        if d.option.also_sets:
+            changes |= {f"{d.section}.{k}": v for k, v in d.option.also_sets(value).items()}
+    try:
+        if changes:
+            scenario = scenario.with_fields(changes)
+    except ScenarioError as exc:
+        raise ScenarioError(flag_named(str(exc), args.command)) from None
+    return scenario
+
+
+def flag_named(message: str, command: str) -> str:
+    """Name the flag as well as the field, since the user typed the flag."""
+    for d in flagged(command):
+        if message.startswith(d.dotted + ":"):
+            return f"{d.option.flag} ({d.dotted}){message[len(d.dotted) :]}"
+    return message

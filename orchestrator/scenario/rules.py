@@ -1,0 +1,258 @@
+"""The scenario's rules across fields, each stated once. A field's own range and allowed
+values are the schema's (load.check_field); what is here needs two fields or more."""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime
+
+from agents.kinds import CENTMPC, DMPC_COOP, HOLDER, TREND_STEPS
+from messages.links import gilbert_elliott_rates
+from orchestrator.scenario.errors import ScenarioError
+from orchestrator.scenario.forces import uses_zonal_chief
+from orchestrator.scenario.ring import plane_members, survivor_ids, walker
+
+MAX_SAT_STEPS = 2_000_000  # ring.satellites x run.steps: the traces stay near 300 MB
+EPOCH_FORMATS = ("%Y-%m-%dT%H:%M:%SZ", "%Y-%m-%dT%H:%M:%S.%fZ")
+CRAFT_FIELDS = ("mass_kg", "drag_area_m2", "drag_coefficient", "srp_area_m2", "reflectivity")
+# the options that mean something only with stale_plans = "extrapolate"
+EXTRAPOLATE_ONLY = {"extrapolate_steps": 0, "trend_steps": TREND_STEPS}
+
+
+# The rules below, as docs/SCENARIO.md states them (reference.py): said where they are coded
+RULES = f"""- `ring.deorbit` (or the count of `ring.deorbit_ids`) leaves at least 2 satellites (with
+  `shell.failures = "per-plane"`: of each plane); `ring.deorbit_ids` are distinct ids of the ring.
+- `shell.planes` divides `ring.satellites`, each plane has at least 3; `shell.phasing` is below
+  `shell.planes`.
+- `controller.neighbors` is even and below the survivors (of the smallest plane).
+- `ring.satellites` x `run.steps` is at most {MAX_SAT_STEPS:,}.
+- `controller.coop_drift` is 0 unless `controller.coop_edges` is `holder`.
+- `controller.extrapolate_steps` and `controller.trend_steps` keep their defaults unless
+  `controller.stale_plans` is `extrapolate`.
+- `faults.link_delay_steps` is below `run.steps`, and 0 for `dmpc-coop`.
+- `faults.link_loss = "gilbert-elliott"`: `faults.link_drop` is reachable with the burst
+  length and loss (at most `link_burst_loss * L / (L + 1)`, L = `link_burst_steps`).
+- `faults.link_cuts`, `faults.partitions`, `faults.crashes` and `faults.deorbits` name
+  satellites of the ring (crashes and deorbits: survivors, once each, not both) and steps of
+  the run; crashes need a local controller (not `centmpc`); the deorbits leave 2 satellites.
+- `plant.forces`: each once, not `j2` and `zonal` both; `plant.spacecraft` rows name
+  satellites of the ring with positive values.
+- `conventions.chief_period_s` is 0 with the zonal chief (`plant.chief`), else 0 or within
+  10 % of the Keplerian period.
+"""
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ScenarioError(message)
+
+
+def neighbors_ok(p) -> bool:
+    """The one rule for a neighbor count (the scenario's and each of a sweep's)."""
+    return isinstance(p, int) and p >= 2 and p % 2 == 0
+
+
+def link_drop_ok(drop) -> bool:
+    """The one rule for a link-drop probability."""
+    return isinstance(drop, int | float) and math.isfinite(drop) and 0.0 <= drop <= 1.0
+
+
+def check_rules(s) -> None:
+    """Raise ScenarioError naming the first field whose rule fails."""
+    _check_ring(s)
+    _check_controller(s)
+    _check_faults(s)
+    _check_events(s)
+    _check_plant(s)
+    _check_conventions(s)
+
+
+def _check_ring(s) -> None:
+    r, w = s.ring, s.shell
+    ids = r.deorbit_ids
+    _require(len(set(ids)) == len(ids), f"ring.deorbit_ids: duplicate ids in {ids}")
+    bad = [i for i in ids if not 0 <= i < r.satellites]
+    _require(not bad, f"ring.deorbit_ids: ids must lie in 0..{r.satellites - 1}, got {bad}")
+    _require(
+        r.satellites % w.planes == 0,
+        f"shell.planes: must divide ring.satellites ({r.satellites}), got {w.planes}",
+    )
+    _require(
+        w.phasing < w.planes,
+        f"shell.phasing: must lie in 0..{w.planes - 1} (shell.planes - 1), got {w.phasing}",
+    )
+    _require(
+        r.satellites // w.planes >= 3,
+        f"shell.planes: each plane needs at least 3 satellites, got {r.satellites} / {w.planes}",
+    )
+    per_plane = w.failures == "per-plane" and not ids
+    size = walker(s).per_plane if per_plane else r.satellites
+    count = len(ids) if ids else r.deorbit
+    where = "each plane's" if per_plane else "the"
+    _require(
+        count <= size - 2,
+        f"ring.deorbit: must leave at least 2 of {where} {size} satellites, got {count}",
+    )
+    _require(
+        r.satellites * s.run.steps <= MAX_SAT_STEPS,
+        f"run.steps: ring.satellites x run.steps must be <= {MAX_SAT_STEPS:,}, got "
+        f"{r.satellites} x {s.run.steps}",
+    )
+
+
+def _check_controller(s) -> None:
+    c = s.controller
+    _require(
+        neighbors_ok(c.neighbors),
+        f"controller.neighbors: must be a positive even number, got {c.neighbors}",
+    )
+    smallest = min(len(plane) for plane in plane_members(s))
+    in_plane = " of the smallest plane" if s.shell.planes > 1 else ""
+    _require(
+        c.neighbors < smallest,
+        f"controller.neighbors: must be less than the {smallest} surviving satellites"
+        f"{in_plane}, got {c.neighbors}",
+    )
+    # each end predicts its own replica of an edge, and a step that saturated one end only
+    # skips the prediction there: only the holder's edge brings the two back together
+    _require(
+        c.coop_drift == 0.0 or c.coop_edges == HOLDER,
+        f"controller.coop_drift: must be 0 unless controller.coop_edges is {HOLDER!r}, got "
+        f"{c.coop_drift!r} with {c.coop_edges!r}",
+    )
+    for name, default in EXTRAPOLATE_ONLY.items():
+        value = getattr(c, name)
+        _require(
+            value == default or c.stale_plans == "extrapolate",
+            f"controller.{name}: must be {default} unless controller.stale_plans is "
+            f"'extrapolate', got {value!r} with {c.stale_plans!r}",
+        )
+
+
+def _check_faults(s) -> None:
+    f, satellites, steps = s.faults, s.ring.satellites, s.run.steps
+    _require(
+        f.link_delay_steps < steps,
+        f"faults.link_delay_steps: must lie in 0..{steps - 1} (run.steps - 1), got "
+        f"{f.link_delay_steps}",
+    )
+    # a round message late by whole steps would come after its step's exchanges are over
+    _require(
+        f.link_delay_steps == 0 or s.controller.kind != DMPC_COOP,
+        "faults.link_delay_steps: must be 0 for dmpc-coop (its exchanges all happen within "
+        f"one step; a message steps late is a lost one: use link_drop), got "
+        f"{f.link_delay_steps}",
+    )
+    if f.link_loss == "gilbert-elliott":
+        try:
+            gilbert_elliott_rates(f.link_drop, f.link_burst_steps, f.link_burst_loss)
+        except ValueError as exc:
+            raise ScenarioError(f"faults.link_drop: {exc}") from None
+    ids = range(satellites)
+    for cut in f.link_cuts:
+        ok = len(cut) == 4 and cut[0] in ids and cut[1] in ids and cut[0] != cut[1]
+        _require(
+            ok and 0 <= cut[2] <= cut[3],
+            f"faults.link_cuts: each must be [sender, receiver, first, last] with ids in "
+            f"0..{satellites - 1} and 0 <= first <= last, got {cut}",
+        )
+    for part in f.partitions:
+        ok = len(part) >= 3 and 0 <= part[0] <= part[1] and all(i in ids for i in part[2:])
+        _require(
+            ok,
+            f"faults.partitions: each must be [first, last, id, ...] with ids in "
+            f"0..{satellites - 1}, got {part}",
+        )
+
+
+def _check_events(s) -> None:
+    f, survivors, steps = s.faults, set(survivor_ids(s)), s.run.steps
+    _require(
+        not f.crashes or s.controller.kind != CENTMPC,
+        "faults.crashes: agent crashes need a local controller (fd-mpc, dmpc-is), not centmpc",
+    )
+    crashed = set()
+    for c in f.crashes:
+        ok = len(c) in (2, 3) and c[0] in survivors and 0 <= c[1] < steps
+        ok = ok and (len(c) == 2 or c[1] < c[2] < steps) and c[0] not in crashed
+        crashed.add(c[0] if len(c) else None)
+        _require(
+            ok,
+            f"faults.crashes: each must be [sat, step] or [sat, step, restart_step] with a "
+            f"surviving sat, 0 <= step < restart_step < run.steps ({steps}) and one crash per "
+            f"sat, got {c}",
+        )
+    both = {d[0] for d in f.deorbits if d} & crashed  # ints (crashed may hold a None)
+    _require(
+        not both,
+        f"faults.crashes: a satellite may crash or deorbit, not both: {sorted(both)}",
+    )
+    gone = set()
+    for d in f.deorbits:
+        ok = len(d) == 2 and d[0] in survivors and d[0] not in gone and 0 < d[1] < steps
+        gone.add(d[0] if d else None)
+        _require(
+            ok,
+            f"faults.deorbits: each must be [sat, step] with a surviving sat (once) and "
+            f"0 < step < run.steps ({steps}), got {d}",
+        )
+    _require(
+        len(survivors) - len(gone) >= 2,
+        f"faults.deorbits: must leave at least 2 satellites, got {len(gone)} deorbits of "
+        f"{len(survivors)} survivors",
+    )
+    for k in f.router_restarts:
+        _require(
+            0 < k < steps, f"faults.router_restarts: steps must lie in 1..{steps - 1}, got {k}"
+        )
+
+
+def parse_epoch(text: str) -> datetime | None:
+    for fmt in EPOCH_FORMATS:
+        try:
+            return datetime.strptime(text, fmt)
+        except ValueError:
+            pass
+    return None
+
+
+def _check_plant(s) -> None:
+    plant, satellites = s.plant, s.ring.satellites
+    _require(
+        len(set(plant.forces)) == len(plant.forces),
+        f"plant.forces: each force once, got {plant.forces}",
+    )
+    _require(
+        not {"j2", "zonal"} <= set(plant.forces),
+        "plant.forces: give either j2 or zonal (J2..J<zonal_degree>), not both",
+    )
+    epoch = parse_epoch(plant.epoch_utc)
+    _require(
+        epoch is not None and 1950 <= epoch.year <= 2100,
+        f"plant.epoch_utc: must be a UTC time YYYY-MM-DDTHH:MM:SSZ in 1950..2100 (the "
+        f"analytic Sun and Moon), got {plant.epoch_utc!r}",
+    )
+    for row in plant.spacecraft:
+        ok = len(row) == 1 + len(CRAFT_FIELDS) and float(row[0]).is_integer()
+        ok = ok and 0 <= row[0] < satellites and all(math.isfinite(x) and x > 0 for x in row[1:])
+        _require(
+            ok,
+            f"plant.spacecraft: each must be [sat, {', '.join(CRAFT_FIELDS)}] with sat in "
+            f"0..{satellites - 1} and positive values, got {row}",
+        )
+
+
+def _check_conventions(s) -> None:
+    v, o = s.conventions, s.orbit
+    _require(
+        not uses_zonal_chief(s.plant) or v.chief_period_s == 0.0,
+        "conventions.chief_period_s: must be 0 with the zonal chief (plant.chief), which "
+        "sets the chief's rate itself",
+    )
+    kepler = 2.0 * math.pi * math.sqrt((o.earth_radius_m + o.altitude_m) ** 3 / o.mu_m3_s2)
+    lo, hi = 0.9 * kepler, 1.1 * kepler
+    _require(
+        v.chief_period_s == 0.0 or lo <= v.chief_period_s <= hi,
+        f"conventions.chief_period_s: must be 0 (Keplerian) or within 10 % of the Keplerian "
+        f"period, [{lo:.1f}, {hi:.1f}] s, got {v.chief_period_s!r}",
+    )
