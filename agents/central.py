@@ -17,11 +17,11 @@ from collections.abc import Mapping
 import numpy as np
 import scipy.linalg as la
 
-from agents.controllers import Decision, PlanPredictor
-from agents.model import THETA
-from agents.neighbors import Neighbors, neighbor_offsets, select_neighbors
-from agents.params import MpcParams
-from agents.qp import (
+from ringmpc.agents.controllers import Decision, PlanPredictor
+from ringmpc.agents.model import THETA
+from ringmpc.agents.neighbors import Neighbors, neighbor_offsets, select_neighbors
+from ringmpc.agents.params import MpcParams
+from ringmpc.agents.qp import (
     BOX_TOL,
     NV,
     QpSolution,
@@ -29,7 +29,7 @@ from agents.qp import (
     SparseQP,
     scaled_model,
 )
-from messages.names import QpPath
+from ringmpc.messages.names import QpPath
 
 
 class CentralController:

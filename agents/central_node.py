@@ -7,17 +7,17 @@ import argparse
 import functools
 import time
 
-from agents.central_protocol import CentralProtocol
-from agents.configs import CentralNodeConfig
-from agents.params import MpcParams
-from agents.protocol import SendCommand
-from messages import keys
-from messages.names import MessageKind, Role
-from messages.node_args import node_parser
-from messages.run_node import client_bus, node_main
-from messages.schemas import NodeStats, Sensing, Truth
-from messages.signals import StopFlag
-from messages.transport import Bus, Lifecycle
+from ringmpc.agents.central_protocol import CentralProtocol
+from ringmpc.agents.configs import CentralNodeConfig
+from ringmpc.agents.params import MpcParams
+from ringmpc.agents.protocol import SendCommand
+from ringmpc.messages import keys
+from ringmpc.messages.names import MessageKind, Role
+from ringmpc.messages.node_args import node_parser
+from ringmpc.messages.run_node import client_bus, node_main
+from ringmpc.messages.schemas import NodeStats, Sensing, Truth
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import Bus, Lifecycle
 
 
 class CentralNode:
@@ -62,7 +62,7 @@ class CentralNode:
 
 @functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)
 def parser() -> argparse.ArgumentParser:
-    ap = node_parser("python -m agents --central", __doc__)
+    ap = node_parser("python -m ringmpc.agents --central", __doc__)
     ap.add_argument("--central", action="store_true", required=True)
     return ap
 

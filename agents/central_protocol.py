@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from agents.central import CentralController
-from agents.params import MpcParams
-from agents.protocol import RESEND_EVERY_S, SendCommand, command_for
-from messages.names import MessageKind
-from messages.schemas import MAX_AHEAD, Sensing, Truth
+from ringmpc.agents.central import CentralController
+from ringmpc.agents.params import MpcParams
+from ringmpc.agents.protocol import RESEND_EVERY_S, SendCommand, command_for
+from ringmpc.messages.names import MessageKind
+from ringmpc.messages.schemas import MAX_AHEAD, Sensing, Truth
 
 
 class CentralProtocol:

@@ -5,10 +5,11 @@ config. Free of numerics: the command line writes these before it loads a solver
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from agents.params import CoopSettings, MpcParams, PlanSettings
-from messages.links import NO_FAULTS, LinkFaults
+from ringmpc.agents.params import CoopSettings, MpcParams, PlanSettings
+from ringmpc.messages.links import NO_FAULTS, LinkFaults
+from ringmpc.messages.names import Exchange
 
 
 @dataclass(frozen=True)
@@ -19,10 +20,12 @@ class AgentNodeConfig:
     kind: str
     neighbors: int
     params: MpcParams
+    exchange: str = Exchange.PLANS  # what the controller tells its neighbors (its spec's)
     plan_wait_s: float = 10.0  # how long to wait for a neighbor's plan before doing without
     faults: LinkFaults = NO_FAULTS  # seeded link faults, applied to what this agent sends
     plans: PlanSettings = PlanSettings()  # how late plans are used (agents.plans)
     coop: CoopSettings = CoopSettings()  # dmpc-coop's iterations (agents.cooperative)
+    options: dict = field(default_factory=dict)  # a plugin controller's options, as data
 
     def for_sat(self, sat: int, from_step: int = 0) -> AgentConfig:
         mine = {f.name: getattr(self, f.name) for f in dataclasses.fields(AgentNodeConfig)}

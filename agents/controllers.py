@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.kinds import DMPC_IS, FD_MPC
-from agents.model import INPUT_DIM, STATE_DIM, THETA, discrete_hcw, prediction_matrices
-from agents.neighbors import Neighbors, select_neighbors, setpoint_offset
-from agents.params import MpcParams
-from agents.qp import LocalQP, QpSolution, ScaledModel, scaled_model
+from ringmpc.agents.kinds import DMPC_IS, FD_MPC
+from ringmpc.agents.model import INPUT_DIM, STATE_DIM, THETA, discrete_hcw, prediction_matrices
+from ringmpc.agents.neighbors import Neighbors, select_neighbors, setpoint_offset
+from ringmpc.agents.params import MpcParams
+from ringmpc.agents.qp import LocalQP, QpSolution, ScaledModel, scaled_model
 
 
 @dataclass(frozen=True)

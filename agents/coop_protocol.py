@@ -20,12 +20,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.cooperative import CoopAgent, RoundValues
-from agents.kinds import DMPC_COOP
-from agents.protocol import AgentProtocol, Outgoing, SendRound, command_for
-from agents.qp import ScaledModel
-from messages.names import MessageKind
-from messages.schemas import MAX_AHEAD, CoopRound
+from ringmpc.agents.cooperative import CoopAgent, RoundValues
+from ringmpc.agents.protocol import AgentProtocol, Outgoing, SendRound, command_for
+from ringmpc.agents.qp import ScaledModel
+from ringmpc.messages.names import Exchange, MessageKind
+from ringmpc.messages.schemas import MAX_AHEAD, CoopRound
 
 
 class CoopProtocol(AgentProtocol):
@@ -174,7 +173,9 @@ def _values(msg: CoopRound) -> RoundValues:
     return RoundValues(msg.terminal_rad, copies, edges, msg.settled, msg.final)
 
 
-def agent_protocol(cfg, timer, model: ScaledModel | None = None) -> AgentProtocol:
-    """The protocol of one agent of ``cfg.kind`` (FD-MPC, DMPC-IS or dmpc-coop)."""
-    cls = CoopProtocol if cfg.kind == DMPC_COOP else AgentProtocol
-    return cls(cfg, timer, model)
+def agent_protocol(cfg, timer, model: ScaledModel | None = None, plugin=None) -> AgentProtocol:
+    """The protocol of one agent: several rounds a step (dmpc-coop) or one decision (a
+    built-in's, or ``plugin``'s: a ControllerSpec that builds its controller)."""
+    if cfg.exchange == Exchange.ROUNDS:
+        return CoopProtocol(cfg, timer, model)
+    return AgentProtocol(cfg, timer, model, plugin)

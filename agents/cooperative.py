@@ -45,14 +45,14 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg as la
 
-from agents.active_set import BoundSetShortcut
-from agents.controllers import Decision, PlanPredictor
-from agents.kinds import HOLDER
-from agents.model import THETA
-from agents.neighbors import Neighbors, neighbor_offsets, select_neighbors, wrap_angle
-from agents.params import CoopSettings, MpcParams
-from agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP, scaled_model
-from messages.names import QpPath
+from ringmpc.agents.active_set import BoundSetShortcut
+from ringmpc.agents.controllers import Decision, PlanPredictor
+from ringmpc.agents.kinds import HOLDER
+from ringmpc.agents.model import THETA
+from ringmpc.agents.neighbors import Neighbors, neighbor_offsets, select_neighbors, wrap_angle
+from ringmpc.agents.params import CoopSettings, MpcParams
+from ringmpc.agents.qp import BOX_TOL, NV, QpSolution, ScaledModel, SparseQP, scaled_model
+from ringmpc.messages.names import QpPath
 
 
 class RoundValues(NamedTuple):

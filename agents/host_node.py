@@ -22,16 +22,16 @@ import time
 
 import zenoh
 
-from agents.configs import AgentConfig, AgentNodeConfig
-from agents.node import AgentNode, claim_satellite, parser
-from agents.qp import scaled_model
-from messages import keys
-from messages.liveness import Presence
-from messages.names import Exit, MessageKind, Role
-from messages.procfs import process_usage
-from messages.run_node import client_bus, node_main
-from messages.signals import StopFlag
-from messages.transport import (
+from ringmpc.agents.configs import AgentConfig, AgentNodeConfig
+from ringmpc.agents.node import AgentNode, claim_satellite, parser
+from ringmpc.agents.qp import scaled_model
+from ringmpc.messages import keys
+from ringmpc.messages.liveness import Presence
+from ringmpc.messages.names import Exit, MessageKind, Role
+from ringmpc.messages.procfs import process_usage
+from ringmpc.messages.run_node import client_bus, node_main
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import (
     POLL_S,
     Bus,
     Lifecycle,

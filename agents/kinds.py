@@ -4,7 +4,7 @@ a solver (orchestrator/cli/entry.py)."""
 
 from __future__ import annotations
 
-from messages.names import Controller
+from ringmpc.messages.names import Controller
 
 FD_MPC, DMPC_IS, CENTMPC, DMPC_COOP = (
     Controller.FD_MPC, Controller.DMPC_IS, Controller.CENTMPC, Controller.DMPC_COOP

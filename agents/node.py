@@ -13,19 +13,19 @@ import functools
 import sys
 import time
 
-from agents.configs import AgentConfig, AgentNodeConfig
-from agents.coop_protocol import CoopProtocol, agent_protocol
-from agents.kinds import DMPC_COOP, DMPC_IS
-from agents.protocol import Outgoing, SendCommand, SendRound
-from agents.qp import scaled_model
-from messages import keys
-from messages.liveness import Presence
-from messages.names import Exit, MessageKind, Role
-from messages.node_args import id_list, node_parser
-from messages.run_node import client_bus, node_main
-from messages.schemas import CoopRound, NeighborPlan, NodeStats, Sensing
-from messages.signals import StopFlag
-from messages.transport import Bus, Lifecycle
+from ringmpc.agents.configs import AgentConfig, AgentNodeConfig
+from ringmpc.agents.coop_protocol import CoopProtocol, agent_protocol
+from ringmpc.agents.protocol import Outgoing, SendCommand, SendRound
+from ringmpc.agents.qp import scaled_model
+from ringmpc.agents.registry import controller_spec
+from ringmpc.messages import keys
+from ringmpc.messages.liveness import Presence
+from ringmpc.messages.names import Exchange, Exit, MessageKind, Role
+from ringmpc.messages.node_args import id_list, node_parser
+from ringmpc.messages.run_node import client_bus, node_main
+from ringmpc.messages.schemas import CoopRound, NeighborPlan, NodeStats, Sensing
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import Bus, Lifecycle
 
 
 class AgentNode:
@@ -35,7 +35,9 @@ class AgentNode:
         """``model``: the read-only QP data (agents.qp.ScaledModel) when a host shares it."""
         self.bus, self.run, self.cfg = bus, run, cfg
         started, builds = time.perf_counter(), scaled_model.cache_info().misses
-        self.protocol = agent_protocol(cfg, time.perf_counter, model)
+        spec = controller_spec(cfg.kind)  # a plugin's is found by its name
+        plugin = spec if spec.make is not None else None
+        self.protocol = agent_protocol(cfg, time.perf_counter, model, plugin)
         # 0 when the model came built (from the warm server, or the host's): docs/PERFORMANCE.md
         self.setup = {
             "model_built": scaled_model.cache_info().misses - builds,
@@ -53,9 +55,9 @@ class AgentNode:
         """This satellite's keys, then its token (last: the readiness barrier)."""
         run, sat = self.run, self.cfg.sat
         self.bus.subscribe(keys.sense(run, sat), MessageKind.SENSE)
-        if self.cfg.kind == DMPC_IS:
+        if self.cfg.exchange == Exchange.PLANS:
             self.bus.subscribe(keys.plans_to(run, sat), MessageKind.PLAN)
-        if self.cfg.kind == DMPC_COOP:
+        if self.cfg.exchange == Exchange.ROUNDS:
             self.bus.subscribe(keys.coop_rounds_to(run, sat), MessageKind.ROUND)
         self.bus.declare_token(keys.alive(run, Role.AGENT, sat), self.cfg.from_step)
 
@@ -106,7 +108,7 @@ class AgentNode:
 
 @functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py), for every agent
 def parser() -> argparse.ArgumentParser:
-    ap = node_parser("python -m agents", __doc__)
+    ap = node_parser("python -m ringmpc.agents", __doc__)
     who = ap.add_mutually_exclusive_group()
     who.add_argument("--sat", type=int, help="this spacecraft's id (default: claim one)")
     who.add_argument(
@@ -126,8 +128,9 @@ def main(argv=None) -> int:
 
 
 def start(config: AgentNodeConfig, args: argparse.Namespace) -> int:
-    if args.sats is not None:  # python -m agents hands --sats to agents.host_node
-        print("agent: --sats is served by agents.host_node (python -m agents)", file=sys.stderr)
+    if args.sats is not None:  # python -m ringmpc.agents hands --sats to agents.host_node
+        print("agent: --sats is served by agents.host_node (python -m ringmpc.agents)",
+              file=sys.stderr)  # fmt: skip
         return Exit.USAGE
     return run_agent(config, args.run, args.connect, args.sat, args.from_step)
 

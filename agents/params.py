@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agents.kinds import HOLDER, STALE_PLANS, TREND_STEPS
+from ringmpc.agents.kinds import HOLDER, STALE_PLANS, TREND_STEPS
 
 
 @dataclass(frozen=True)

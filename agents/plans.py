@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.model import THETA
-from agents.neighbors import wrap_angle
-from agents.params import PlanSettings
+from ringmpc.agents.model import THETA
+from ringmpc.agents.neighbors import wrap_angle
+from ringmpc.agents.params import PlanSettings
 
 
 def shift_plan(states: np.ndarray, by: int) -> np.ndarray:
@@ -67,6 +67,7 @@ class PlanMemory:
         # one is there whenever those plans came.
         self.terminals_kept = delay_steps + trend_steps + 2
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # sender -> step made -> states
+        self.ages: dict[int, int] = {}  # the last usable()'s plans: steps late (0: fresh)
         # sender -> {step made: terminal angle (rad)} of its newest plans, for the trend
         self.terminals: dict[int, dict[int, float]] = {}
 
@@ -91,8 +92,10 @@ class PlanMemory:
         return float(wrap_angle(kept[step] - kept[base])) / (step - base)
 
     def usable(self, k: int, senders) -> tuple[dict[int, np.ndarray], set[int]]:
-        """({sender: plan as of step k}, senders whose plan is stale, i.e. shifted)."""
+        """({sender: plan as of step k}, senders whose plan is stale, i.e. shifted); each
+        plan's age in steps past the step before (0: fresh) in ``self.ages``."""
         out, stale = {}, set()
+        self.ages = {}
         for j in senders:
             due = [s for s in self.plans.get(j, ()) if s + 1 + self.delay <= k]
             if not due:
@@ -107,6 +110,7 @@ class PlanMemory:
                 )
             else:
                 out[j] = shift_plan(self.plans[j][s], k - 1 - s)
+            self.ages[j] = k - 1 - s
             if lateness > 0:
                 stale.add(j)
         return out, stale

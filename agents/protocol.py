@@ -16,20 +16,22 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from agents.configs import AgentConfig
-from agents.controllers import LocalController
-from agents.kinds import DMPC_IS, FD_MPC
-from agents.model import THETA
-from agents.neighbors import select_neighbors
-from agents.plans import PlanMemory
-from agents.qp import ScaledModel
-from messages.links import count_plan_fallbacks, fault_counters
-from messages.names import MessageKind
-from messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
-from messages.stats import quantiles
+from ringmpc.agents.api import ControllerSpec
+from ringmpc.agents.configs import AgentConfig
+from ringmpc.agents.controllers import LocalController
+from ringmpc.agents.model import THETA
+from ringmpc.agents.neighbors import select_neighbors
+from ringmpc.agents.plans import PlanMemory
+from ringmpc.agents.plugin import PluginController
+from ringmpc.agents.qp import ScaledModel
+from ringmpc.messages.links import count_plan_fallbacks, fault_counters
+from ringmpc.messages.names import Exchange, MessageKind
+from ringmpc.messages.schemas import MAX_AHEAD, Command, CoopRound, NeighborPlan, Sensing
+from ringmpc.messages.stats import quantiles
 
 RESEND_EVERY_S = 0.5  # at most one resend per this many seconds
 
@@ -87,10 +89,15 @@ class AgentProtocol:
     """
 
     def __init__(
-        self, cfg: AgentConfig, timer: Callable[[], float], model: ScaledModel | None = None
-    ):
+        self, cfg: AgentConfig, timer: Callable[[], float], model: ScaledModel | None = None,
+        plugin: ControllerSpec | None = None,
+    ):  # fmt: skip
+        """``plugin``: the spec of a controller a plugin brings (agents/api.py), None for
+        the built-ins, whose controller this protocol builds."""
         self.cfg, self.timer = cfg, timer
-        self.controller = self.make_controller(model)
+        self.plugin = None if plugin is None else PluginController(plugin, cfg)
+        # the built-in's controller (LocalController; dmpc-coop's CoopAgent), or the plugin's
+        self.controller: Any = self.plugin if plugin is not None else self.make_controller(model)
         self.memory = PlanMemory(cfg.plans, cfg.faults.delay_steps)
         self.faults = fault_counters()
         self.rejected: dict[str, int] = {}
@@ -183,7 +190,7 @@ class AgentProtocol:
         """The usable plans, the stale ones among them, and whether every plan the link
         model says is due has arrived (a dropped one is not waited for)."""
         k = sense.step
-        if self.cfg.kind == FD_MPC:
+        if self.cfg.exchange == Exchange.SENSING:
             return {}, set(), True
         sensed = sense.sensed()
         thetas = {i: float(x[THETA]) for i, x in sensed.items()}
@@ -226,11 +233,15 @@ class AgentProtocol:
         if math.isfinite(now_s):  # a clock, not the in-process run's "everything is here"
             self.waits_s.append(now_s - self.pending_since)
         t0 = self.timer()
-        decision = self.controller.decide(sense.own, sense.sensed(), plans)
+        if self.plugin is not None:
+            ages = self.memory.ages
+            decision = self.plugin.decide(sense.step, sense.own, sense.sensed(), plans, ages)
+        else:
+            decision = self.controller.decide(sense.own, sense.sensed(), plans)
         solve_s = self.timer() - t0
         sat, k = self.cfg.sat, sense.step
         out = []
-        if self.cfg.kind == DMPC_IS:
+        if self.cfg.exchange == Exchange.PLANS:
             count_plan_fallbacks(self.faults, k, self.cfg.faults, decision, stale)
             out += self.plan_messages(k, decision)
         out.append(command_for(k, sat, decision, solve_s))

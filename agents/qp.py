@@ -32,9 +32,9 @@ import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
 
-from agents.model import IN_PLANE, IN_PLANE_INPUTS, discrete_hcw, prediction_matrices
-from agents.params import MpcParams
-from messages.names import QpPath
+from ringmpc.agents.model import IN_PLANE, IN_PLANE_INPUTS, discrete_hcw, prediction_matrices
+from ringmpc.agents.params import MpcParams
+from ringmpc.messages.names import QpPath
 
 NS = 4  # in-plane scaled state: rho, theta, rho_dot, theta_dot
 NV = 2  # in-plane inputs: v_rho, v_t

@@ -37,9 +37,9 @@ def candidate_name(unit: str, cost_from: int, chief: float) -> str:
 
 
 def main() -> None:
-    from orchestrator.experiments.report import load_rows, paper_comparison
-    from orchestrator.experiments.sweep import SweepParams, run_sweep
-    from orchestrator.scenario import Scenario
+    from ringmpc.orchestrator.experiments.report import load_rows, paper_comparison
+    from ringmpc.orchestrator.experiments.sweep import SweepParams, run_sweep
+    from ringmpc.orchestrator.scenario import Scenario
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenarios", type=int, default=2)
@@ -109,7 +109,7 @@ def draw(candidate_dirs: list[Path], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from orchestrator.experiments.report import load_rows, paper_comparison
+    from ringmpc.orchestrator.experiments.report import load_rows, paper_comparison
 
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
     found = {d.name: paper_comparison(load_rows(d)) for d in candidate_dirs}

@@ -12,13 +12,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
-from agents.central import CentralController  # noqa: E402
-from orchestrator.scenario import (
+from ringmpc.agents.central import CentralController  # noqa: E402
+from ringmpc.orchestrator.scenario import (
     Scenario,  # noqa: E402
     build,
 )
-from orchestrator.sim.runner import run_in_process  # noqa: E402
-from plant.record import PATH_CODES  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
+from ringmpc.plant.record import PATH_CODES  # noqa: E402
 
 
 def main() -> None:

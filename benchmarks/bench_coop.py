@@ -29,13 +29,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from agents.central import CentralController  # noqa: E402
-from orchestrator.scenario import (
+from ringmpc.agents.central import CentralController  # noqa: E402
+from ringmpc.orchestrator.scenario import (
     Scenario,  # noqa: E402
     build,
 )
-from orchestrator.sim.results import summarize  # noqa: E402
-from orchestrator.sim.runner import run_in_process  # noqa: E402
+from ringmpc.orchestrator.sim.results import summarize  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
 
 
 def run(scenario: Scenario, gap_every: int = 0) -> dict:

@@ -25,8 +25,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
+from ringmpc.orchestrator.scenario import Scenario  # noqa: E402
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 TARGET_RATIO = 3.0  # issue 15: a K = 10 step at most 3x the DMPC-IS swarm's
 CONTROLLERS = ("dmpc-coop", "dmpc-is")

@@ -11,9 +11,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.sim.results import summarize  # noqa: E402
-from orchestrator.sim.runner import run_in_process  # noqa: E402
+from ringmpc.orchestrator.scenario import Scenario  # noqa: E402
+from ringmpc.orchestrator.sim.results import summarize  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
 
 
 def main() -> None:

@@ -54,8 +54,8 @@ SCENARIOS = {"reconfiguration": {}, "station keeping": {"deorbit": 0}}
 
 def drag_delta_v_per_year(scenario, run) -> float:
     """Mean |a_drag| over every 10th step's truth and all satellites, times a year (m/s)."""
-    from orchestrator.scenario import build
-    from plant.forces import Perturbations
+    from ringmpc.orchestrator.scenario import build
+    from ringmpc.plant.forces import Perturbations
 
     model = dataclasses.replace(build(scenario).forces, forces=("drag",))
     drag = Perturbations(model, build(scenario).craft, scenario.orbit.mu_m3_s2)
@@ -69,9 +69,9 @@ def drag_delta_v_per_year(scenario, run) -> float:
 
 
 def one_run(job: tuple[str, str, str, int]) -> dict:
-    from orchestrator.scenario import scenario_from_dict
-    from orchestrator.sim.results import summarize
-    from orchestrator.sim.runner import run_in_process
+    from ringmpc.orchestrator.scenario import scenario_from_dict
+    from ringmpc.orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.runner import run_in_process
 
     case, name, kind, steps = job
     plant = dict(SETS[name])

@@ -18,7 +18,11 @@ from _common import emit  # noqa: E402
 
 
 def main() -> None:
-    from orchestrator.experiments.links import LinkStudyParams, run_study, write_links_report
+    from ringmpc.orchestrator.experiments.links import (
+        LinkStudyParams,
+        run_study,
+        write_links_report,
+    )
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scenarios", type=int, default=1, help="default 1: the paper's draw")

@@ -19,14 +19,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
-from agents.model import THETA  # noqa: E402
-from agents.qp import LocalQP, ScaledModel  # noqa: E402
-from messages.names import QpPath  # noqa: E402
-from orchestrator.scenario import (
+from ringmpc.agents.model import THETA  # noqa: E402
+from ringmpc.agents.qp import LocalQP, ScaledModel  # noqa: E402
+from ringmpc.messages.names import QpPath  # noqa: E402
+from ringmpc.orchestrator.scenario import (
     Scenario,  # noqa: E402
     build,
 )
-from orchestrator.sim.runner import run_in_process  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
 
 
 def problem_sequence(steps: int, kind: str):

@@ -39,9 +39,9 @@ import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 from _common import emit  # noqa: E402
 
-from messages import codec  # noqa: E402
-from messages.schemas import CoopRound  # noqa: E402
-from messages.transport import client_config, free_loopback_port  # noqa: E402
+from ringmpc.messages import codec  # noqa: E402
+from ringmpc.messages.schemas import CoopRound  # noqa: E402
+from ringmpc.messages.transport import client_config, free_loopback_port  # noqa: E402
 
 MODES = ("queue", "callback", "channel")
 SETTLE_S = 2.0  # after both players' tokens are seen: the routes are in place
@@ -170,7 +170,7 @@ def main() -> None:
         else:
             endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         router = subprocess.Popen(
-            [sys.executable, "-m", "orchestrator.swarm.router_node", "--listen", endpoint],
+            [sys.executable, "-m", "ringmpc.orchestrator.swarm.router_node", "--listen", endpoint],
             cwd=ROOT, stderr=(out / "router.log").open("w"),
         )  # fmt: skip
         try:

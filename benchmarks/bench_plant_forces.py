@@ -23,8 +23,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from orchestrator.scenario import scenario_from_dict  # noqa: E402
-from orchestrator.sim.runner import make_plant  # noqa: E402
+from ringmpc.orchestrator.scenario import scenario_from_dict  # noqa: E402
+from ringmpc.orchestrator.sim.runner import make_plant  # noqa: E402
 
 EVERY = ["two-body", "zonal", "drag", "srp", "sun", "moon"]
 SETS = {

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import zenoh  # noqa: E402
 from _common import emit  # noqa: E402
 
-from messages.transport import client_config, free_loopback_port, router_config  # noqa: E402
+from ringmpc.messages.transport import client_config, free_loopback_port, router_config  # noqa: E402
 
 PAYLOAD_BYTES = 3000  # a DMPC-IS plan: 64 states of 6 floats, encoded
 SETTINGS = {

@@ -20,8 +20,8 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, stats_ms  # noqa: E402
 
-from messages.transport import client_config, free_loopback_port  # noqa: E402
-from orchestrator.swarm.launcher import ForkedProcess  # noqa: E402
+from ringmpc.messages.transport import client_config, free_loopback_port  # noqa: E402
+from ringmpc.orchestrator.swarm.launcher import ForkedProcess  # noqa: E402
 
 
 def echo(endpoint: str, n: int) -> None:
@@ -69,7 +69,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp)
         router = ForkedProcess(
-            ["-m", "orchestrator.swarm.router_node", "--listen", endpoint], {}, log / "r.log"
+            ["-m", "ringmpc.orchestrator.swarm.router_node", "--listen", endpoint],
+            {},
+            log / "r.log",
         )
         peer = ForkedProcess(
             ["-m", "bench_round_trip", "--echo", endpoint, str(2 * n + 40)], {}, log / "e.log"

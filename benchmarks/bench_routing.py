@@ -24,8 +24,8 @@ import zenoh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from messages import keys  # noqa: E402
-from messages.transport import client_config, free_loopback_port  # noqa: E402
+from ringmpc.messages import keys  # noqa: E402
+from ringmpc.messages.transport import client_config, free_loopback_port  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN_BYTES = 3000  # a 64-step plan, msgpack

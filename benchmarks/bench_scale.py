@@ -40,7 +40,7 @@ def ringmpc(args: list[str], timeout_s: float) -> tuple[dict | None, float, floa
     """(result.json or None if stopped at the budget, wall s, the child's peak RSS MiB)."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", *args], cwd=ROOT,
+        [sys.executable, "-m", "ringmpc.orchestrator", *args], cwd=ROOT,
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     while True:  # reaped here, not by Popen, so its own rusage comes back
@@ -152,10 +152,10 @@ def joint(args) -> dict:
     shortcut, a dense M x M solve, does the step)."""
     import numpy as np
 
-    from agents.central import CentralController
-    from agents.qp import LocalQP, ScaledModel
-    from orchestrator.scenario import Scenario, build
-    from orchestrator.sim.runner import make_plant
+    from ringmpc.agents.central import CentralController
+    from ringmpc.agents.qp import LocalQP, ScaledModel
+    from ringmpc.orchestrator.scenario import Scenario, build
+    from ringmpc.orchestrator.sim.runner import make_plant
 
     rows = []
     for n in args.sizes:

@@ -17,10 +17,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit, machine  # noqa: E402
 
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
-from plant.record import Traces  # noqa: E402
-from plant.trace_file import load_traces
+from ringmpc.orchestrator.scenario import Scenario  # noqa: E402
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
+from ringmpc.plant.record import Traces  # noqa: E402
+from ringmpc.plant.trace_file import load_traces
 
 
 def one(scenario: Scenario, secure: bool, tmp: Path) -> tuple[dict, Traces]:

@@ -37,11 +37,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from messages.procfs import proc_stat, pss_mb  # noqa: E402
-from orchestrator.scenario import Scenario  # noqa: E402
-from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
+from ringmpc.messages.procfs import proc_stat, pss_mb  # noqa: E402
+from ringmpc.orchestrator.scenario import Scenario  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
+from ringmpc.orchestrator.swarm.launcher import PROFILE_ENV  # noqa: E402
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 TARGETS = {
     "ratio": 2.0,
@@ -180,7 +180,7 @@ def _one_command(args) -> dict:
         out = Path(tmp) / "command"
         t0 = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "orchestrator", "swarm", *flags, "--steps", "1",
+            [sys.executable, "-m", "ringmpc.orchestrator", "swarm", *flags, "--steps", "1",
              "--out", str(out)],
             check=True, capture_output=True, env=env, cwd=Path(__file__).resolve().parents[1],
         )  # fmt: skip
@@ -265,7 +265,7 @@ def _spread(rows, key) -> dict | None:
 
 
 def _pe(out) -> float:
-    from orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.results import summarize
 
     return summarize(out)["position_error_km"]["mean"]
 

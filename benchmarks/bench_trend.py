@@ -27,15 +27,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
-from orchestrator.scenario import build
+from ringmpc.orchestrator.scenario import build
 
 LATENESS = (1, 2, 4, 8, 12, 16, 24)
 MAX_PLAN_AGE = 30
 
 
 def study_scenario(j: int, drop: float, model: str, limit: int, trend_steps: int):
-    from orchestrator.experiments.links import LinkRunSpec, LinkStudyParams
-    from orchestrator.experiments.sweep import deorbited_for
+    from ringmpc.orchestrator.experiments.links import LinkRunSpec, LinkStudyParams
+    from ringmpc.orchestrator.experiments.sweep import deorbited_for
 
     p = LinkStudyParams(variants=("dmpc-is",))
     spec = LinkRunSpec(j, p.seed + j, "dmpc-is", model, drop, p, deorbited_for(p, j))
@@ -51,9 +51,9 @@ def study_scenario(j: int, drop: float, model: str, limit: int, trend_steps: int
 
 def fly(scenario) -> tuple[dict, dict, float]:
     """({(sat, k): planned terminal angle}, {(sat, k): chosen neighbor ids}, final error)."""
-    from agents.model import THETA
-    from orchestrator.sim.results import summarize
-    from orchestrator.sim.runner import run_in_process
+    from ringmpc.agents.model import THETA
+    from ringmpc.orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.runner import run_in_process
 
     terminal, chosen = {}, {}
 
@@ -67,7 +67,7 @@ def fly(scenario) -> tuple[dict, dict, float]:
 
 
 def score(scenario, terminal, chosen, baselines, limit, from_step) -> dict:
-    from agents.neighbors import wrap_angle
+    from ringmpc.agents.neighbors import wrap_angle
 
     faults = build(scenario).links
     steps = 1 + max(k for _, k in terminal)

@@ -21,12 +21,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from orchestrator.scenario import (
+from ringmpc.orchestrator.scenario import (
     Scenario,  # noqa: E402
     build,
 )
-from orchestrator.sim.runner import run_in_process  # noqa: E402
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm  # noqa: E402
 
 
 def entity_rows(path: Path) -> dict[str, int]:
@@ -74,7 +74,7 @@ def main() -> None:
 def logging_alone(scenario: Scenario, path: Path) -> dict:
     """The viewer's Rerun calls for every step of an in-process run (its truths and commands;
     for plans, each satellite's next Np states), timed by this thread's CPU clock, ms/step."""
-    from orchestrator.viewer.ring_view import RingLogger, open_recording
+    from ringmpc.orchestrator.viewer.ring_view import RingLogger, open_recording
 
     traces = run_in_process(scenario).traces
     steps, horizon = scenario.run.steps, scenario.controller.horizon

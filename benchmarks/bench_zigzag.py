@@ -46,8 +46,8 @@ def period2_part(setpoints_rad: np.ndarray) -> np.ndarray:
 
 
 def one(case: tuple[int, int, int], steps: int) -> dict:
-    from orchestrator.scenario import Scenario
-    from orchestrator.sim.runner import run_in_process
+    from ringmpc.orchestrator.scenario import Scenario
+    from ringmpc.orchestrator.sim.runner import run_in_process
 
     sats, deorbit, p = case
     scenario = (

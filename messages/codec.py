@@ -14,8 +14,8 @@ from typing import cast
 import msgpack
 import numpy as np
 
-from messages.names import NODE_ROLES, QP_PATHS, ControlAction, MessageKind
-from messages.schemas import (
+from ringmpc.messages.names import NODE_ROLES, QP_PATHS, ControlAction, MessageKind
+from ringmpc.messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
     SCHEMA_VERSION,

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from messages.typed import ConfigError, from_jsonable, to_jsonable
+from ringmpc.messages.typed import ConfigError, from_jsonable, to_jsonable
 
 __all__ = ["ConfigError", "read_config", "write_config"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import re
 
-from messages.names import MessageKind
+from ringmpc.messages.names import MessageKind
 
 PREFIX = "ringmpc"
 _RUN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from messages import keys
+from ringmpc.messages import keys
 
 GRACE_S = 0.5
 

@@ -33,6 +33,14 @@ class Controller(StrEnum):
     DMPC_COOP = "dmpc-coop"  # distributed: the neighbors solve the joint QP by ADMM
 
 
+class Exchange(StrEnum):
+    """What a controller tells its neighbors over the links, a step (its ControllerSpec)."""
+
+    SENSING = "sensing"  # nothing: it senses them (FD-MPC; CentMPC's station senses all)
+    PLANS = "plans"  # its plan, once a step (DMPC-IS)
+    ROUNDS = "rounds"  # several exchanges within a step (dmpc-coop)
+
+
 class QpPath(StrEnum):
     """How a controller's decision was made (trace column ``qp_path``)."""
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from messages import keys
+from ringmpc.messages import keys
 
 
 def run_id(text: str) -> str:

@@ -14,9 +14,9 @@ from typing import TypeVar
 
 import zenoh
 
-from messages.config_file import read_config
-from messages.signals import StopFlag
-from messages.transport import Bus, client_config
+from ringmpc.messages.config_file import read_config
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import Bus, client_config
 
 Config = TypeVar("Config")  # the node's config class
 
@@ -33,7 +33,7 @@ def node_main(
     the BLAS thread count); the viewer computes nothing, and loads no scipy."""
     args = parser.parse_args(argv)
     if one_blas_thread:
-        from messages.blas import keep_one_blas_thread  # numpy and scipy: not the viewer's
+        from ringmpc.messages.blas import keep_one_blas_thread  # numpy and scipy: not the viewer's
 
         keep_one_blas_thread()
     return run(read_config(args.config, config_type), args)

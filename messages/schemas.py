@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from messages.names import ControlAction, MessageKind
+from ringmpc.messages.names import ControlAction, MessageKind
 
 SCHEMA_VERSION = 4  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
 # 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step);

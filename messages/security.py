@@ -44,9 +44,9 @@ from pathlib import Path
 
 import zenoh
 
-from messages import keys
-from messages.names import Role
-from messages.transport import ENV_PASSWORD, ENV_USER, router_config
+from ringmpc.messages import keys
+from ringmpc.messages.names import Role
+from ringmpc.messages.transport import ENV_PASSWORD, ENV_USER, router_config
 
 DICTIONARY_FILE = "zenoh-users.txt"
 

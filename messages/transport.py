@@ -23,11 +23,11 @@ import time
 
 import zenoh
 
-from messages import codec, keys
-from messages.liveness import Liveness
-from messages.names import ControlAction, MessageKind, Role
-from messages.procfs import process_usage
-from messages.schemas import MAX_AHEAD, RunControl
+from ringmpc.messages import codec, keys
+from ringmpc.messages.liveness import Liveness
+from ringmpc.messages.names import ControlAction, MessageKind, Role
+from ringmpc.messages.procfs import process_usage
+from ringmpc.messages.schemas import MAX_AHEAD, RunControl
 
 
 def free_loopback_port() -> int:

@@ -1,5 +1,5 @@
 import sys
 
-from orchestrator.cli.entry import main
+from ringmpc.orchestrator.cli.entry import main
 
 sys.exit(main())

@@ -1,7 +1,7 @@
-"""`python -m plant ...`: the plant node."""
+"""`python -m ringmpc.plant ...`: the plant node."""
 
 import sys
 
-from plant.node import main
+from ringmpc.plant.node import main
 
 sys.exit(main())

@@ -17,9 +17,9 @@ from functools import lru_cache
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from plant.dynamics import two_body_rhs
-from plant.forces import Constants, ForceModel, Perturbations, Spacecraft, brahe_constants
-from plant.spec import IntegratorSettings
+from ringmpc.plant.dynamics import two_body_rhs
+from ringmpc.plant.forces import Constants, ForceModel, Perturbations, Spacecraft, brahe_constants
+from ringmpc.plant.spec import IntegratorSettings
 
 ORBITS = 6  # fitted over; the short-periodic terms (period T / 2) average out
 SAMPLES_PER_ORBIT = 48

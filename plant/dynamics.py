@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from plant.spec import IntegratorSettings
+from ringmpc.plant.spec import IntegratorSettings
 
 DEFAULT_INTEGRATOR = IntegratorSettings()
 

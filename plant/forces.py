@@ -115,7 +115,7 @@ class Constants:
 def brahe_constants() -> Constants:
     import brahe
 
-    from plant.harris_priester import HP_HEIGHT_KM, HP_MAX_G_KM3, HP_MIN_G_KM3
+    from ringmpc.plant.harris_priester import HP_HEIGHT_KM, HP_MAX_G_KM3, HP_MIN_G_KM3
 
     c = brahe.constants
     return Constants(
@@ -140,7 +140,7 @@ def brahe_constants() -> Constants:
 
 
 def _kernels():
-    from plant import force_kernels  # Numba: only perturbed plants pay its import
+    from ringmpc.plant import force_kernels  # Numba: only perturbed plants pay its import
 
     return force_kernels
 

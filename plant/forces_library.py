@@ -8,7 +8,7 @@ from __future__ import annotations
 import brahe
 import numpy as np
 
-from plant.forces import ForceModel, Spacecraft, brahe_constants
+from ringmpc.plant.forces import ForceModel, Spacecraft, brahe_constants
 
 _SHADOW = {"cylindrical": brahe.eclipse_cylindrical, "conical": brahe.eclipse_conical}
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.orbit import ReferenceOrbit
+from ringmpc.plant.orbit import ReferenceOrbit
 
 TWO_PI = 2.0 * np.pi
 

@@ -12,17 +12,17 @@ import functools
 import threading
 import time
 
-from messages import keys
-from messages.liveness import Presence
-from messages.names import ControlAction, Exit, MessageKind, PlantPhase, Role, RunStatus
-from messages.node_args import node_parser
-from messages.run_node import client_bus, node_main
-from messages.schemas import Command, NodeStats, RunControl
-from messages.signals import StopFlag
-from messages.transport import Bus, next_event
-from plant.protocol import PlantProtocol, Put, PutSense, PutTruth
-from plant.spec import PlantNodeConfig, WorldSpec
-from plant.trace_file import save_traces
+from ringmpc.messages import keys
+from ringmpc.messages.liveness import Presence
+from ringmpc.messages.names import ControlAction, Exit, MessageKind, PlantPhase, Role, RunStatus
+from ringmpc.messages.node_args import node_parser
+from ringmpc.messages.run_node import client_bus, node_main
+from ringmpc.messages.schemas import Command, NodeStats, RunControl
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import Bus, next_event
+from ringmpc.plant.protocol import PlantProtocol, Put, PutSense, PutTruth
+from ringmpc.plant.spec import PlantNodeConfig, WorldSpec
+from ringmpc.plant.trace_file import save_traces
 
 POLL_S = 0.1
 CLAIM_HOLD_S = 30.0  # a claimed satellite is reserved this long for its agent's token
@@ -138,7 +138,7 @@ class PlantNode:
 
 @functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)
 def parser() -> argparse.ArgumentParser:
-    return node_parser("python -m plant", __doc__)
+    return node_parser("python -m ringmpc.plant", __doc__)
 
 
 def main(argv=None) -> int:

@@ -20,15 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from messages.names import ControlAction, PlantPhase, QpPath, Role, RunStatus
-from messages.schemas import Command, RunControl, Sensing, Truth
-from messages.typed import from_jsonable
-from plant.events import RunEvents
-from plant.orbit import ReferenceOrbit
-from plant.record import Traces
-from plant.shell import Shell
-from plant.spec import IntegratorSettings, WorldSpec
-from plant.world import Plant, ring_plant
+from ringmpc.messages.names import ControlAction, PlantPhase, QpPath, Role, RunStatus
+from ringmpc.messages.schemas import Command, RunControl, Sensing, Truth
+from ringmpc.messages.typed import from_jsonable
+from ringmpc.plant.events import RunEvents
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.record import Traces
+from ringmpc.plant.shell import Shell
+from ringmpc.plant.spec import IntegratorSettings, WorldSpec
+from ringmpc.plant.world import Plant, ring_plant
 
 ASK_AGAIN_S = 1.0  # no new command for this long: send the step again (lost to a router
 # restart, say); nodes that answered resend their answers, receivers keep one per step
@@ -52,13 +52,13 @@ def perturbations(spec: WorldSpec, mu_m3_s2: float):
     if not spec.forces:
         return None
     # brahe is imported only here, by a plant that has forces beyond two-body
-    from plant.forces import ForceModel, Perturbations, Spacecraft
+    from ringmpc.plant.forces import ForceModel, Perturbations, Spacecraft
 
     model = spec.forces["model"]
     model = ForceModel(**(model | {"forces": tuple(model["forces"])}))
     craft = Spacecraft(**{k: tuple(v) for k, v in spec.forces["craft"].items()})
     if model.backend == "brahe":
-        from plant.forces_library import LibraryPerturbations
+        from ringmpc.plant.forces_library import LibraryPerturbations
 
         return LibraryPerturbations(model, craft, mu_m3_s2)
     return Perturbations(model, craft, mu_m3_s2)

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from messages.names import PATH_CODES, QpPath
+from ringmpc.messages.names import PATH_CODES, QpPath
 
 ARRAYS = (
     "cyl", "eci_m", "accel_rtn_m_s2", "setpoint", "solve_s", "qp_path", "plans_missing",

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from plant.forces import brahe_constants, mean_radial_pull_s2, zonal_chief_rates
-from plant.orbit import ReferenceOrbit
+from ringmpc.plant.forces import brahe_constants, mean_radial_pull_s2, zonal_chief_rates
+from ringmpc.plant.orbit import ReferenceOrbit
 
 
 def zonal_reference(ref: ReferenceOrbit, degree: int) -> ReferenceOrbit:
@@ -19,7 +19,7 @@ def zonal_reference(ref: ReferenceOrbit, degree: int) -> ReferenceOrbit:
         return dataclasses.replace(ref, zonal_rate_rad_s=rate + raan_rate)
     # scipy's integrator, loaded only for an inclined zonal chief: a scenario is built (by
     # the command line, say) without it (orchestrator/cli/entry.py)
-    from plant.chief import zonal_mean_chief
+    from ringmpc.plant.chief import zonal_mean_chief
 
     sma, rate, raan_rate = zonal_mean_chief(ref.radius_m, ref.inclination_rad, ref.mu_m3_s2, degree)
     return dataclasses.replace(

@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from plant.orbit import ReferenceOrbit
+from ringmpc.plant.orbit import ReferenceOrbit
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from plant.record import ARRAYS, Traces
+from ringmpc.plant.record import ARRAYS, Traces
 
 
 def save_traces(traces: Traces, path, meta: dict) -> None:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.dynamics import DEFAULT_INTEGRATOR, propagate
-from plant.frames import cylindrical_to_eci, eci_to_cylindrical
-from plant.orbit import ReferenceOrbit
-from plant.sensing import sensed_sets
-from plant.shell import PlaneRows, Shell, rows_by_plane
-from plant.spec import IntegratorSettings
+from ringmpc.plant.dynamics import DEFAULT_INTEGRATOR, propagate
+from ringmpc.plant.frames import cylindrical_to_eci, eci_to_cylindrical
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.sensing import sensed_sets
+from ringmpc.plant.shell import PlaneRows, Shell, rows_by_plane
+from ringmpc.plant.spec import IntegratorSettings
 
 
 def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
@@ -22,7 +22,7 @@ def ring_initial_state(satellites: int, ref: ReferenceOrbit) -> np.ndarray:
 def circle_states(angles_rad: np.ndarray, ref: ReferenceOrbit) -> np.ndarray:
     """(M, 6) ECI states at t = 0 on ``ref``'s circle at the arguments of latitude given."""
     if ref.mean_sma_m > 0.0:  # an inclined ring in the zonal field: its mean orbit
-        from plant.chief import mean_orbit_states
+        from ringmpc.plant.chief import mean_orbit_states
 
         return mean_orbit_states(
             ref.mean_sma_m, ref.inclination_rad, ref.raan_rad, angles_rad, ref.mu_m3_s2

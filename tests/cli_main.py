@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from orchestrator.cli.main import main
+from ringmpc.orchestrator.cli.main import main
 
 
 def ringmpc_in_process(*args: str, cwd: Path | None = None, env: dict | None = None):
@@ -36,6 +36,6 @@ def ringmpc_in_process(*args: str, cwd: Path | None = None, env: dict | None = N
 def ringmpc_process(*args: str, cwd: Path | None = None, env: dict | None = None, timeout=180):
     """The real entry point as a child process (for what only a process shows)."""
     return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
+        [sys.executable, "-m", "ringmpc.orchestrator", *args],
         capture_output=True, text=True, timeout=timeout, cwd=cwd, env=env,
     )  # fmt: skip

@@ -12,9 +12,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from agents.params import MpcParams
-from messages.blas import one_blas_thread
-from plant.orbit import ReferenceOrbit
+from ringmpc.agents.params import MpcParams
+from ringmpc.messages.blas import one_blas_thread
+from ringmpc.plant.orbit import ReferenceOrbit
 
 # The tests' own simulations (tests/sim_network.py) run BLAS as every ringmpc process does
 one_blas_thread()

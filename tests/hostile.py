@@ -12,8 +12,8 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 
-from messages import codec
-from messages.schemas import (
+from ringmpc.messages import codec
+from ringmpc.messages.schemas import (
     SCHEMA_VERSION,
     Command,
     NeighborPlan,

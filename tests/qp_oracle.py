@@ -9,7 +9,7 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
-from agents.model import discrete_hcw
+from ringmpc.agents.model import discrete_hcw
 
 
 def response(params, x0, horizon=None):

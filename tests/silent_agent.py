@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import sys
 
-from agents import node
-from agents.protocol import AgentProtocol
+from ringmpc.agents import node
+from ringmpc.agents.protocol import AgentProtocol
 
 
 def silence_from(step: int) -> None:

@@ -14,13 +14,13 @@ import itertools
 import random
 from dataclasses import replace
 
-from agents.central_protocol import CentralProtocol
-from agents.kinds import CENTMPC
-from agents.protocol import AgentProtocol, SendCommand, SendPlan
-from messages import keys
-from messages.liveness import Presence
-from orchestrator.scenario import Scenario, build
-from plant.protocol import PlantProtocol, PutSense, PutTruth
+from ringmpc.agents.central_protocol import CentralProtocol
+from ringmpc.agents.kinds import CENTMPC
+from ringmpc.agents.protocol import AgentProtocol, SendCommand, SendPlan
+from ringmpc.messages import keys
+from ringmpc.messages.liveness import Presence
+from ringmpc.orchestrator.scenario import Scenario, build
+from ringmpc.plant.protocol import PlantProtocol, PutSense, PutTruth
 
 TICK_S = 0.1
 PLANT, CENTRAL, ORCHESTRATOR = "plant", "central", "orchestrator"

@@ -32,7 +32,7 @@ class AtStep(threading.Thread):
 def run_beside(swarm, thread: threading.Thread, join_s: float = 5.0, stop=None) -> dict:
     """``run_swarm`` with ``thread`` started beside it; afterwards ``stop()`` (if given), the
     thread joined, and every process of the run killed, whatever happened."""
-    from orchestrator.swarm.supervisor import run_swarm
+    from ringmpc.orchestrator.swarm.supervisor import run_swarm
     from tests.test_swarm import kill_all, processes_with
 
     thread.start()

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.active_set import BoundSetShortcut
-from agents.cooperative import CoopAgent
-from agents.qp import ScaledModel
+from ringmpc.agents.active_set import BoundSetShortcut
+from ringmpc.agents.cooperative import CoopAgent
+from ringmpc.agents.qp import ScaledModel
 from tests.qp_oracle import solve_box_qp
 
 

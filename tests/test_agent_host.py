@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.host_node import AGENTS_PER_SESSION
-from orchestrator.scenario import Scenario
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-from plant.trace_file import load_traces
+from ringmpc.agents.host_node import AGENTS_PER_SESSION
+from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
+from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process
 from tests.test_swarm import ROOT, kill_all, processes_with
 
@@ -148,8 +148,8 @@ def test_a_shell_over_three_hosts_in_a_router_mesh_flies_the_one_host_run(tmp_pa
     """Three routers on loopback as three hosts, a plane on each (the plant and the viewer
     on the first): the same run as the in-process one, bit for bit. An agent on the third
     host reaches the plant only through the mesh."""
-    from orchestrator.scenario import scenario_from_dict
-    from orchestrator.swarm.supervisor import Swarm
+    from ringmpc.orchestrator.scenario import scenario_from_dict
+    from ringmpc.orchestrator.swarm.supervisor import Swarm
 
     scenario = scenario_from_dict({
         "orbit": {"inclination_deg": 53.0},

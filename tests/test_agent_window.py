@@ -8,13 +8,19 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.configs import AgentConfig
-from agents.node import AgentNode
-from agents.protocol import AgentProtocol
-from messages import codec
-from messages.schemas import NeighborPlan, RunControl, Sensing
-from messages.transport import MAX_AHEAD, Bus, client_config, free_loopback_port, router_config
-from orchestrator.scenario import Scenario, build
+from ringmpc.agents.configs import AgentConfig
+from ringmpc.agents.node import AgentNode
+from ringmpc.agents.protocol import AgentProtocol
+from ringmpc.messages import codec
+from ringmpc.messages.schemas import NeighborPlan, RunControl, Sensing
+from ringmpc.messages.transport import (
+    MAX_AHEAD,
+    Bus,
+    client_config,
+    free_loopback_port,
+    router_config,
+)
+from ringmpc.orchestrator.scenario import Scenario, build
 
 RUN = "window"
 

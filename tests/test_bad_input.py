@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from messages.transport import free_loopback_port
+from ringmpc.messages.transport import free_loopback_port
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_swarm import processes_with
 

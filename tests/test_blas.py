@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from messages.blas import one_blas_thread
-from orchestrator.sim.runner import run_in_process
+from ringmpc.messages.blas import one_blas_thread
+from ringmpc.orchestrator.sim.runner import run_in_process
 from tests.test_swarm import small
 
 
@@ -33,7 +33,7 @@ def test_the_run_is_the_same_whatever_blas_threads_the_caller_runs():
 
 
 def test_keep_one_blas_thread_keeps_the_limit_and_is_done_once_per_process_image():
-    import messages.blas as blas
+    import ringmpc.messages.blas as blas
 
     with threadpool_limits(limits=2, user_api="blas"):  # the limit is back after this test
         blas.keep_one_blas_thread.cache_clear()

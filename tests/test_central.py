@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.central import CentralController
-from messages.names import QpPath
+from ringmpc.agents.central import CentralController
+from ringmpc.messages.names import QpPath
 from tests.qp_oracle import central_problem, kkt_violation, objective, solve_box_qp
 
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from messages.transport import free_loopback_port, router_config
-from plant.trace_file import load_traces
+from ringmpc.messages.transport import free_loopback_port, router_config
+from ringmpc.plant.trace_file import load_traces
 from tests.test_swarm import stop_processes, wait_for_step
 
 pytestmark = pytest.mark.swarm  # every test here starts processes
@@ -34,7 +34,7 @@ CLAIMED = re.compile(r"claimed satellite (\d+)")
 def start(args, log: Path) -> subprocess.Popen:
     with open(log, "wb") as fh:
         return subprocess.Popen(
-            [sys.executable, "-m", "orchestrator", *args], cwd=ROOT, stdout=fh, stderr=fh
+            [sys.executable, "-m", "ringmpc.orchestrator", *args], cwd=ROOT, stdout=fh, stderr=fh
         )
 
 
@@ -115,8 +115,8 @@ def test_agent_hosts_claim_several_satellites_each_and_fly_the_in_process_run(tm
     at most 4 each, stop asking once the plant has none left, and fly the in-process run."""
     import numpy as np
 
-    from orchestrator.scenario import load_scenario
-    from orchestrator.sim.runner import run_in_process
+    from ringmpc.orchestrator.scenario import load_scenario
+    from ringmpc.orchestrator.sim.runner import run_in_process
 
     logs = fly(tmp_path, 6, [["--agents", "4"]] * 2)
     ids = [sorted(int(i) for i in CLAIMED.findall(log.read_text())) for log in logs]

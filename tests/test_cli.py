@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from orchestrator.sim.results import TRACE_COLUMNS, read_traces
+from ringmpc.orchestrator.sim.results import TRACE_COLUMNS, read_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.cli_main import ringmpc_process
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.scenario import Scenario, build
-from orchestrator.sim.metrics import equal_spacing_error_rad, position_error_km
-from orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.scenario import Scenario, build
+from ringmpc.orchestrator.sim.metrics import equal_spacing_error_rad, position_error_km
+from ringmpc.orchestrator.sim.runner import run_in_process
 
 
 def small_scenario(kind: str, steps: int = 48) -> Scenario:

@@ -72,7 +72,7 @@ def test_compose_matches_the_compose_spec_schema():
 
 @pytest.mark.parametrize("name", PROJECT_SERVICES)
 def test_service_command_parses_with_the_real_cli(compose, name):
-    from orchestrator.cli.main import build_parser
+    from ringmpc.orchestrator.cli.main import build_parser
 
     parser = build_parser()
     command = command_of(compose, name)
@@ -154,7 +154,7 @@ def test_outputs_go_to_the_results_volume(compose):
 
 
 def test_scenario_file_exists_and_agent_count_matches(compose):
-    from orchestrator.scenario import load_scenario
+    from ringmpc.orchestrator.scenario import load_scenario
 
     paths = {
         p for name in PROJECT_SERVICES for p in option(command_of(compose, name), "--scenario")

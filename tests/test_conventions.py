@@ -10,12 +10,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agents.central import CentralController
-from agents.model import THETA
-from agents.qp import LocalQP, ScaledModel
-from orchestrator.experiments.sweep import SweepError, SweepParams, run_sweep
-from orchestrator.scenario import Scenario, ScenarioError, build, load_scenario
-from orchestrator.sim.runner import make_plant
+from ringmpc.agents.central import CentralController
+from ringmpc.agents.model import THETA
+from ringmpc.agents.qp import LocalQP, ScaledModel
+from ringmpc.orchestrator.experiments.sweep import SweepError, SweepParams, run_sweep
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError, build, load_scenario
+from ringmpc.orchestrator.sim.runner import make_plant
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.qp_oracle import central_problem, local_problem, objective, solve_box_qp
 from tests.test_bad_input import assert_refused
@@ -95,8 +95,8 @@ def test_the_defaults_are_the_formulas_ringmpc_had():
     """The default readings give exactly the cost and the start the code had before the
     options: alpha_u on every input as a fraction of u_max, a ring at rest in a Keplerian
     chief's frame."""
-    from plant.frames import cylindrical_to_eci
-    from plant.world import ring_initial_state
+    from ringmpc.plant.frames import cylindrical_to_eci
+    from ringmpc.plant.world import ring_initial_state
 
     s = Scenario()
     m = ScaledModel(build(s).params)

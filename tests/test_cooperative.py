@@ -8,12 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from agents.central import CentralController
-from agents.cooperative import CoopAgent, numpy_sum, solve_together
-from agents.params import CoopSettings
-from messages.names import PATH_CODES, QpPath
-from orchestrator.scenario import Scenario, build
-from orchestrator.sim.runner import run_in_process
+from ringmpc.agents.central import CentralController
+from ringmpc.agents.cooperative import CoopAgent, numpy_sum, solve_together
+from ringmpc.agents.params import CoopSettings
+from ringmpc.messages.names import PATH_CODES, QpPath
+from ringmpc.orchestrator.scenario import Scenario, build
+from ringmpc.orchestrator.sim.runner import run_in_process
 from tests.qp_oracle import central_problem, kkt_violation, objective, solve_box_qp
 
 TIGHT = CoopSettings(iterations=20_000, tolerance=1e-13)

@@ -11,8 +11,8 @@ import sys
 import pytest
 import zenoh
 
-from messages.transport import free_loopback_port
-from plant.trace_file import load_traces
+from ringmpc.messages.transport import free_loopback_port
+from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_claiming import ROOT, SCENARIO
 from tests.test_swarm import stop_processes
@@ -51,7 +51,7 @@ def test_generated_credentials_run_a_secured_swarm_by_hand(tmp_path):
 
             def start(name, args):
                 child_env = env | env_file(creds / f"{name}.env")
-                cmd = [sys.executable, "-m", "orchestrator", *args]
+                cmd = [sys.executable, "-m", "ringmpc.orchestrator", *args]
                 with open(tmp_path / f"{name}.log", "wb") as log:
                     procs.append(
                         subprocess.Popen(cmd, cwd=ROOT, env=child_env, stdout=log, stderr=log)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.dynamics import two_body_rhs
-from plant.frames import rtn_to_eci
-from plant.orbit import ReferenceOrbit
-from plant.world import ring_initial_state
+from ringmpc.plant.dynamics import two_body_rhs
+from ringmpc.plant.frames import rtn_to_eci
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.world import ring_initial_state
 
 
 def test_fast_rhs_equals_gravity_plus_thrust_rotated_from_rtn(rng):
@@ -26,7 +26,7 @@ def test_fast_rhs_equals_gravity_plus_thrust_rotated_from_rtn(rng):
 
 
 def test_the_rhs_cross_product_is_numpys_bit_for_bit(rng):
-    from plant.dynamics import _cross
+    from ringmpc.plant.dynamics import _cross
 
     a, b = rng.normal(size=(200, 3)) * 7e6, rng.normal(size=(200, 3)) * 7e3
     np.testing.assert_array_equal(_cross(a, b), np.cross(a, b))

@@ -12,13 +12,13 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.scenario import Scenario, ScenarioError, build
-from orchestrator.sim.metrics import position_error_km
-from orchestrator.sim.results import summarize
-from orchestrator.sim.runner import make_plant, run_in_process
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
-from plant.record import PATH_CODES
-from plant.trace_file import load_traces
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError, build
+from ringmpc.orchestrator.sim.metrics import position_error_km
+from ringmpc.orchestrator.sim.results import summarize
+from ringmpc.orchestrator.sim.runner import make_plant, run_in_process
+from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
+from ringmpc.plant.record import PATH_CODES
+from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_faults import faulty
 from tests.test_swarm import (
@@ -147,7 +147,7 @@ def test_bad_event_flags_exit_2_naming_the_flag(tmp_path, flags, named):
 def test_sigterm_during_a_faulty_run_leaves_no_process_and_flushes_partial_results(tmp_path):
     out = tmp_path / "run"
     orch = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
+        [sys.executable, "-m", "ringmpc.orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
          "--steps", "5000", "--link-drop", "0.3", "--crash", "4@3:6", "--viewer", "none",
          "--out", str(out)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,

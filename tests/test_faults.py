@@ -7,14 +7,14 @@ import json
 import numpy as np
 import pytest
 
-from agents.plans import PlanMemory, PlanSettings, shift_plan
-from messages.links import LinkFaults
-from messages.typed import from_jsonable, to_jsonable
-from orchestrator.scenario import Scenario, ScenarioError
-from orchestrator.sim.metrics import equal_spacing_error_rad
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-from plant.trace_file import load_traces
+from ringmpc.agents.plans import PlanMemory, PlanSettings, shift_plan
+from ringmpc.messages.links import LinkFaults
+from ringmpc.messages.typed import from_jsonable, to_jsonable
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError
+from ringmpc.orchestrator.sim.metrics import equal_spacing_error_rad
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
+from ringmpc.plant.trace_file import load_traces
 from tests.test_swarm import kill_all, processes_with
 
 
@@ -80,7 +80,7 @@ def fly_both(scenario: Scenario, tmp_path):
 
 def swarm_equals_run(scenario: Scenario, tmp_path) -> dict:
     """``fly_both``, and the same fault counts; return the swarm's fault totals."""
-    from orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.results import summarize
 
     expected, result, _got = fly_both(scenario, tmp_path)
     assert result["faults"]["total"] == summarize(expected)["faults"]["total"]

@@ -10,11 +10,11 @@ import brahe
 import numpy as np
 import pytest
 
-from orchestrator.scenario import Scenario, ScenarioError, build, scenario_from_dict
-from orchestrator.sim.runner import make_plant, run_in_process
-from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-from plant.dynamics import propagate
-from plant.forces import (
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError, build, scenario_from_dict
+from ringmpc.orchestrator.sim.runner import make_plant, run_in_process
+from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
+from ringmpc.plant.dynamics import propagate
+from ringmpc.plant.forces import (
     ForceModel,
     Perturbations,
     Spacecraft,
@@ -22,9 +22,9 @@ from plant.forces import (
     illumination,
     zonal_chief_rates,
 )  # fmt: skip
-from plant.forces_library import LibraryPerturbations
-from plant.spec import IntegratorSettings
-from plant.trace_file import load_traces
+from ringmpc.plant.forces_library import LibraryPerturbations
+from ringmpc.plant.spec import IntegratorSettings
+from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_bad_input import assert_refused
 from tests.test_swarm import kill_all, processes_with
@@ -91,7 +91,7 @@ def test_zonal_gravity_with_the_point_mass_is_brahes_field_to_1e_9(rng):
 
 
 def test_harris_priester_density_is_brahes_at_the_same_inputs(rng):
-    from plant.forces import harris_priester_density
+    from ringmpc.plant.forces import harris_priester_density
 
     r, _ = random_leo(rng, 300)
     r_sun = np.asarray(brahe.sun_position(brahe.Epoch(EPOCH) + float(rng.uniform(0, 3e7))))
@@ -103,7 +103,7 @@ def test_harris_priester_density_is_brahes_at_the_same_inputs(rng):
 
 
 def test_the_geodetic_height_is_brahes_to_a_micrometre(rng):
-    from plant.forces import geodetic_height_m
+    from ringmpc.plant.forces import geodetic_height_m
 
     r, _ = random_leo(rng, 500)
     r[:3] = [[0.0, 0.0, K.r_earth_m], [0.0, 0.0, -7e6], [7e6, 0.0, 0.0]]  # poles, equator
@@ -375,7 +375,7 @@ def test_an_inclined_ring_stays_near_its_slots_with_the_mean_orbit_chief(inclina
 
 
 def test_the_mean_orbit_chief_turns_at_the_first_order_j2_rates():
-    from plant.chief import zonal_mean_chief
+    from ringmpc.plant.chief import zonal_mean_chief
 
     radius, inc = K.r_earth_m + 500e3, math.radians(53.0)
     _, rate, node = zonal_mean_chief(radius, inc, K.gm_earth, 2)
@@ -385,7 +385,7 @@ def test_the_mean_orbit_chief_turns_at_the_first_order_j2_rates():
 
 def test_the_mean_orbit_start_is_symmetric_in_the_mean_anomaly():
     """brahe 1.8 maps mean anomalies in (pi, 2 pi) to a node 0.3 deg off; ours wraps them."""
-    from plant.chief import mean_orbit_states
+    from ringmpc.plant.chief import mean_orbit_states
 
     radius, inc = K.r_earth_m + 500e3, math.radians(53.0)
     x = mean_orbit_states(radius, inc, 0.0, [0.785, 2 * math.pi - 0.785], K.gm_earth)
@@ -397,9 +397,9 @@ def test_schweighart_sedwick_predicts_the_j2_plant_better_than_hcw():
     """A satellite 300 m below its slot, swinging and drifting, free, on the equator under
     J2..J6 (zonal chief): the model's one-orbit prediction against the plant's truth. HCW
     misses J2's radial pull."""
-    from agents.model import discrete_hcw
-    from plant.frames import cylindrical_to_eci
-    from plant.world import Plant
+    from ringmpc.agents.model import discrete_hcw
+    from ringmpc.plant.frames import cylindrical_to_eci
+    from ringmpc.plant.world import Plant
 
     errors = {}
     for model in ("hcw", "schweighart-sedwick"):

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from plant.frames import cylindrical_to_eci, eci_to_cylindrical, rtn_basis, rtn_to_eci
-from plant.orbit import ReferenceOrbit
+from ringmpc.plant.frames import cylindrical_to_eci, eci_to_cylindrical, rtn_basis, rtn_to_eci
+from ringmpc.plant.orbit import ReferenceOrbit
 
 TWO_PI = 2.0 * np.pi
 BASE = ReferenceOrbit()

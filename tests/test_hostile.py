@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from messages import keys
-from messages.schemas import Truth
-from messages.transport import Bus, client_config, next_event
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions
-from plant.trace_file import load_traces
+from ringmpc.messages import keys
+from ringmpc.messages.schemas import Truth
+from ringmpc.messages.transport import Bus, client_config, next_event
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions
+from ringmpc.plant.trace_file import load_traces
 from tests.hostile import MUTATIONS, payload
 from tests.swarm_watch import run_beside
 from tests.test_swarm import small

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from agents.qp import scaled_model
-from orchestrator.scenario import Scenario, build
-from orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess, _as_json, start_node
-from orchestrator.swarm.warm import build_swarm_model, handed_over, swarm_of
+from ringmpc.agents.qp import scaled_model
+from ringmpc.orchestrator.scenario import Scenario, build
+from ringmpc.orchestrator.swarm.launcher import WARM_PARAMS_ENV, ForkedProcess, _as_json, start_node
+from ringmpc.orchestrator.swarm.warm import build_swarm_model, handed_over, swarm_of
 
 PROBE = ["-m", "tests.forked_probe"]
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,7 +131,7 @@ def test_a_fresh_swarm_s_agents_inherit_their_model_from_the_server(tmp_path):
     out = tmp_path / "run"
     env = {k: v for k, v in os.environ.items() if k != WARM_PARAMS_ENV}
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", "swarm", "--scenario", str(scenario),
+        [sys.executable, "-m", "ringmpc.orchestrator", "swarm", "--scenario", str(scenario),
          "--sats", "6", "--deorbit", "1", "--steps", "3", "--viewer", "none", "--out", str(out)],
         capture_output=True, text=True, timeout=180, cwd=ROOT, env=env,
     )  # fmt: skip
@@ -177,7 +177,7 @@ def _early_servers() -> set[int]:
 def test_a_swarm_command_refused_for_bad_input_leaves_no_server_behind(tmp_path):
     before = _early_servers()
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", "swarm", "--sats", "-3",
+        [sys.executable, "-m", "ringmpc.orchestrator", "swarm", "--sats", "-3",
          "--out", str(tmp_path / "x")],
         capture_output=True, text=True, timeout=120, cwd=ROOT,
     )  # fmt: skip
@@ -193,9 +193,10 @@ def test_a_swarm_command_refused_for_bad_input_leaves_no_server_behind(tmp_path)
 LAUNCH_PATH = """
 import sys
 from pathlib import Path
-from orchestrator.cli.main import build_parser, scenario_from_args
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions
-import orchestrator.cli.progress, orchestrator.viewer.node  # the viewer's modules, exec'ed cold
+from ringmpc.orchestrator.cli.main import build_parser, scenario_from_args
+from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions
+# the viewer's modules, exec'ed cold
+import ringmpc.orchestrator.cli.progress, ringmpc.orchestrator.viewer.node
 for kind in ("centmpc", "dmpc-is", "dmpc-coop"):
     args = build_parser().parse_args(["swarm", "--controller", kind])
     swarm = Swarm(scenario_from_args(args), Path(sys.argv[1]) / kind, SwarmOptions())
@@ -203,7 +204,7 @@ for kind in ("centmpc", "dmpc-is", "dmpc-coop"):
 SOLVERS = {"scipy", "clarabel", "matplotlib"}
 print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
 # what writes the result once the nodes are gone (supervisor.run_swarm), named on its own
-import orchestrator.sim.results, orchestrator.swarm.result, plant.trace_file
+import ringmpc.orchestrator.sim.results, ringmpc.orchestrator.swarm.result, ringmpc.plant.trace_file
 print(sorted({name.split(".")[0] for name in sys.modules} & SOLVERS))
 """
 
@@ -228,9 +229,9 @@ def test_a_node_that_cannot_be_preloaded_is_execed_and_the_others_forked(tmp_pat
     """The viewer's Rerun starts threads at import (launcher.COLD_MODULES): exec'ed, as
     `python -m`, with the log and the exit status a forked node has."""
     log = tmp_path / "viewer.log"
-    cold = start_node(["-m", "orchestrator.viewer.node", "--help"], dict(os.environ), log)
+    cold = start_node(["-m", "ringmpc.orchestrator.viewer.node", "--help"], dict(os.environ), log)
     assert isinstance(cold, subprocess.Popen) and cold.wait(60) == 0
-    assert "usage: python -m orchestrator.viewer.node" in log.read_text()
+    assert "usage: python -m ringmpc.orchestrator.viewer.node" in log.read_text()
     forked = start_node([*PROBE, "exit", "4"], {}, tmp_path / "probe.log")
     assert isinstance(forked, ForkedProcess) and forked.wait(30) == 4
     with pytest.raises(ValueError, match="-m"):

@@ -15,8 +15,9 @@ LAYERS = ("cli", "experiments", "swarm", "viewer", "sim", "scenario")
 
 
 def module_name(path: Path) -> str:
+    """The installed name of a module of the four top-level folders (ringmpc.<folder>...)."""
     parts = path.relative_to(ROOT).with_suffix("").parts
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+    return ".".join(("ringmpc", *(parts[:-1] if parts[-1] == "__init__" else parts)))
 
 
 def our_modules() -> dict[str, Path]:
@@ -78,10 +79,10 @@ def layer_graph() -> dict[str, set[str]]:
 
 
 def layer_of(module: str) -> int | None:
-    """The index in LAYERS of an orchestrator.<layer> module; None for any other."""
+    """The index in LAYERS of a ringmpc.orchestrator.<layer> module; None for any other."""
     parts = module.split(".")
-    if len(parts) > 1 and parts[0] == "orchestrator" and parts[1] in LAYERS:
-        return LAYERS.index(parts[1])
+    if len(parts) > 2 and parts[:2] == ["ringmpc", "orchestrator"] and parts[2] in LAYERS:
+        return LAYERS.index(parts[2])
     return None
 
 
@@ -139,25 +140,33 @@ def test_no_layer_of_the_orchestrator_imports_one_above_it():
 
 def test_the_layer_check_finds_a_planted_upward_import(tmp_path):
     graph = {
-        "orchestrator.sim.x": {"orchestrator.cli.y", "orchestrator.scenario.z", "plant.w"},
-        "orchestrator.cli.y": {"orchestrator.sim.x", "orchestrator.cli.v"},
-        "agents.u": {"orchestrator.cli.y"},  # not a layer's (the purity test's concern)
+        "ringmpc.orchestrator.sim.x": {
+            "ringmpc.orchestrator.cli.y",
+            "ringmpc.orchestrator.scenario.z",
+            "ringmpc.plant.w",
+        },
+        "ringmpc.orchestrator.cli.y": {"ringmpc.orchestrator.sim.x", "ringmpc.orchestrator.cli.v"},
+        # not a layer's (the purity test's concern)
+        "ringmpc.agents.u": {"ringmpc.orchestrator.cli.y"},
     }
-    assert upward_edges(graph) == ["orchestrator.sim.x imports orchestrator.cli.y"]
+    assert upward_edges(graph) == ["ringmpc.orchestrator.sim.x imports ringmpc.orchestrator.cli.y"]
     planted = tmp_path / "planted.py"
-    planted.write_text('CMD = ["-m", "orchestrator.cli.y", "-m"]\nname = "orchestrator.sim.x"\n')
-    known = {"orchestrator.cli.y", "orchestrator.sim.x"}
-    assert modules_named_in_strings(planted, known) == {"orchestrator.cli.y"}
+    planted.write_text(
+        'CMD = ["-m", "ringmpc.orchestrator.cli.y", "-m"]\nname = "ringmpc.orchestrator.sim.x"\n'
+    )
+    known = {"ringmpc.orchestrator.cli.y", "ringmpc.orchestrator.sim.x"}
+    assert modules_named_in_strings(planted, known) == {"ringmpc.orchestrator.cli.y"}
     preloads = modules_named_in_strings(ROOT / "orchestrator" / "swarm" / "launcher.py", known)
     assert preloads == set()  # what it names is the nodes' and its own layer's
     graph = layer_graph()
-    assert "orchestrator.viewer.node" in graph["orchestrator.swarm.launcher"]  # COLD_MODULES
-    assert "orchestrator.viewer.node" in graph["orchestrator.swarm.nodes"]  # ["-m", ...]
+    viewer = "ringmpc.orchestrator.viewer.node"
+    assert viewer in graph["ringmpc.orchestrator.swarm.launcher"]  # COLD_MODULES
+    assert viewer in graph["ringmpc.orchestrator.swarm.nodes"]  # ["-m", ...]
 
 
 def test_the_old_cli_cycle_is_gone():
     graph = import_graph()
-    assert "orchestrator.cli.main" not in graph["orchestrator.cli.sweep"]
+    assert "ringmpc.orchestrator.cli.main" not in graph["ringmpc.orchestrator.cli.sweep"]
 
 
 def test_orchestrator_is_one_subpackage_per_concern():
@@ -173,20 +182,39 @@ def test_the_pure_packages_import_nothing_of_the_orchestrator():
     bad = [
         f"{m} imports {t}"
         for m, targets in graph.items()
-        if m.split(".")[0] in ("agents", "plant", "messages")
+        if m.split(".")[1] in ("agents", "plant", "messages")
         for t in targets
-        if t.startswith("orchestrator")
+        if t.startswith("ringmpc.orchestrator")
     ]
     assert bad == []
 
 
-def test_every_package_is_installed_by_the_build():
-    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    include = config["tool"]["setuptools"]["packages"]["find"]["include"]
+def test_every_package_is_installed_by_the_build_under_ringmpc():
+    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     packages = {
         module_name(p.parent) for pkg in PACKAGES for p in (ROOT / pkg).rglob("__init__.py")
     }
-    from fnmatch import fnmatch
+    assert set(setuptools["packages"]) == packages | {"ringmpc"}
+    assert setuptools["package-dir"] == {"ringmpc": "ringmpc"} | {
+        f"ringmpc.{pkg}": pkg for pkg in PACKAGES
+    }
+    for pkg in PACKAGES:  # the same tree in a checkout, for tools that read files (mypy)
+        assert (ROOT / "ringmpc" / pkg).resolve() == ROOT / pkg
 
-    missed = sorted(p for p in packages if not any(fnmatch(p, pattern) for pattern in include))
-    assert missed == []
+
+def test_every_import_of_ours_goes_through_ringmpc():
+    """No module imports a top-level ``agents``, ``plant``, ... (a checkout has them on the
+    path, an installed ringmpc does not)."""
+    sources = [
+        p for d in (*PACKAGES, "tests", "benchmarks", "tools") for p in (ROOT / d).rglob("*.py")
+    ]
+    bad = []
+    for path in sources:
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            bad += [f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in PACKAGES]
+    assert bad == []

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from messages import keys
-from messages.liveness import Liveness
+from ringmpc.messages import keys
+from ringmpc.messages.liveness import Liveness
 
 
 def joined(live: Liveness, *keys: str, now: float = 0.0) -> None:

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.model import THETA
-from agents.plans import PlanMemory, PlanSettings, extrapolate_plan, shift_plan
-from messages.links import LinkFaults, _chain_block, gilbert_elliott_rates
-from messages.typed import from_jsonable, to_jsonable
-from orchestrator.experiments.links import (
+from ringmpc.agents.model import THETA
+from ringmpc.agents.plans import PlanMemory, PlanSettings, extrapolate_plan, shift_plan
+from ringmpc.messages.links import LinkFaults, _chain_block, gilbert_elliott_rates
+from ringmpc.messages.typed import from_jsonable, to_jsonable
+from ringmpc.orchestrator.experiments.links import (
     LinkStudyParams,
     collect,
     expand,
@@ -22,11 +22,11 @@ from orchestrator.experiments.links import (
     run_study,
     write_links_report,
 )
-from orchestrator.experiments.sweep import SweepError
-from orchestrator.scenario import Scenario, ScenarioError, load_scenario
-from orchestrator.sim.results import summarize
-from orchestrator.sim.runner import run_in_process
-from plant.trace_file import load_traces
+from ringmpc.orchestrator.experiments.sweep import SweepError
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError, load_scenario
+from ringmpc.orchestrator.sim.results import summarize
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.test_bad_input import assert_refused
 

@@ -20,10 +20,10 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from messages import keys
-from messages.codec import MAX_ROWS, SMALL_ARRAY, DecodeError, decode, encode
-from messages.names import NODE_ROLES, QP_PATHS, ControlAction
-from messages.schemas import (
+from ringmpc.messages import keys
+from ringmpc.messages.codec import MAX_ROWS, SMALL_ARRAY, DecodeError, decode, encode
+from ringmpc.messages.names import NODE_ROLES, QP_PATHS, ControlAction
+from ringmpc.messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
@@ -989,9 +989,9 @@ def test_check_run_rejects_everything_outside_the_pattern(run):
 
 
 def test_a_config_s_field_types_nested_too_are_resolved_once_and_reused():
-    from agents.configs import AgentNodeConfig
-    from messages.typed import field_types, from_jsonable, resolve_types, to_jsonable
-    from orchestrator.scenario import Scenario, build
+    from ringmpc.agents.configs import AgentNodeConfig
+    from ringmpc.messages.typed import field_types, from_jsonable, resolve_types, to_jsonable
+    from ringmpc.orchestrator.scenario import Scenario, build
 
     field_types.cache_clear()
     resolve_types(AgentNodeConfig)

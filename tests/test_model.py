@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from agents.model import continuous_hcw, discrete_hcw, prediction_matrices
+from ringmpc.agents.model import continuous_hcw, discrete_hcw, prediction_matrices
 
 
 def test_zoh_matches_integrating_the_continuous_model_with_held_input(params, rng):

@@ -7,7 +7,7 @@ import ast
 import itertools
 from pathlib import Path
 
-from messages.names import (
+from ringmpc.messages.names import (
     NODE_ROLES,
     PATH_CODES,
     PATH_NAMES,
@@ -111,7 +111,7 @@ def test_no_exit_status_is_a_bare_number():
 
 def test_the_checks_catch_what_they_are_for():
     planted = 'def f(role):\n    if role == "plant":\n        return 3\n    x = {"viewer": 1}\n'
-    planted += 'cmd = ["-m", "plant"]\nax.plot(mfc="none")\n'
+    planted += 'cmd = ["-m", "ringmpc.plant"]\nax.plot(mfc="none")\n'
     assert bare_words(planted) == [(2, "plant")]
     assert bare_exit_statuses(planted) == [3]
 

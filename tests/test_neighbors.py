@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.neighbors import (
+from ringmpc.agents.neighbors import (
     Neighbors,
     neighbor_offsets,
     select_neighbors,
@@ -106,8 +106,8 @@ def test_predicted_angles_move_neighbors_by_the_wrapped_change():
 
 def test_odd_or_non_positive_p_is_rejected_by_the_scenario():
     """The one place a neighbor count is checked (the core trusts its configuration)."""
-    from orchestrator.scenario import Scenario, ScenarioError
-    from orchestrator.scenario.rules import neighbors_ok
+    from ringmpc.orchestrator.scenario import Scenario, ScenarioError
+    from ringmpc.orchestrator.scenario.rules import neighbors_ok
 
     assert [p for p in (-2, 0, 1, 2, 3, 4, 10) if neighbors_ok(p)] == [2, 4, 10]
     for p in (0, 1, 3, -2):
@@ -127,7 +127,7 @@ def test_the_scalar_angle_forms_are_numpys_bit_for_bit():
     """The per-step path's float forms (agents/neighbors.py) against the array forms."""
     import math
 
-    from agents.neighbors import _ahead, _wrap, offset_ahead, setpoint_offset, wrap_angle
+    from ringmpc.agents.neighbors import _ahead, _wrap, offset_ahead, setpoint_offset, wrap_angle
 
     rng = np.random.default_rng(7)
     values = rng.uniform(-20, 20, (20000, 2)) * rng.choice([1e-9, 1.0, 1e3], (20000, 1))

@@ -42,7 +42,7 @@ def test_run_and_swarm_need_no_matplotlib_and_no_test_extras(tmp_path, broken_en
     out = tmp_path / verb
     viewer = ["--viewer", "save"]
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", verb, *FLAGS, *viewer, "--out", str(out)],
+        [sys.executable, "-m", "ringmpc.orchestrator", verb, *FLAGS, *viewer, "--out", str(out)],
         env=broken_env, capture_output=True, text=True, timeout=180, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr

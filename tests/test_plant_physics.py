@@ -12,13 +12,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from agents.model import discrete_hcw
-from plant.dynamics import propagate
-from plant.frames import cylindrical_to_eci, eci_to_cylindrical
-from plant.orbit import ReferenceOrbit
-from plant.sensing import sensed_sets
-from plant.spec import IntegratorSettings
-from plant.world import Plant, ring_initial_state
+from ringmpc.agents.model import discrete_hcw
+from ringmpc.plant.dynamics import propagate
+from ringmpc.plant.frames import cylindrical_to_eci, eci_to_cylindrical
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.sensing import sensed_sets
+from ringmpc.plant.spec import IntegratorSettings
+from ringmpc.plant.world import Plant, ring_initial_state
 
 REF = ReferenceOrbit()
 MU = REF.mu_m3_s2

@@ -11,12 +11,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agents.configs import AgentConfig
-from agents.protocol import RESEND_EVERY_S, AgentProtocol, SendCommand
-from messages.links import LinkFaults
-from messages.schemas import NeighborPlan, Sensing
-from orchestrator.scenario import Scenario, build
-from orchestrator.sim.runner import make_plant, run_in_process
+from ringmpc.agents.configs import AgentConfig
+from ringmpc.agents.protocol import RESEND_EVERY_S, AgentProtocol, SendCommand
+from ringmpc.messages.links import LinkFaults
+from ringmpc.messages.schemas import NeighborPlan, Sensing
+from ringmpc.orchestrator.scenario import Scenario, build
+from ringmpc.orchestrator.sim.runner import make_plant, run_in_process
 
 
 def scenario(drop: float = 0.0) -> Scenario:

@@ -11,8 +11,8 @@ import sys
 
 import pytest
 
-from messages.transport import free_loopback_port
-from orchestrator.sim.results import read_traces
+from ringmpc.messages.transport import free_loopback_port
+from ringmpc.orchestrator.sim.results import read_traces
 from tests.test_swarm import ROOT, kill_all, processes_with
 
 pytestmark = pytest.mark.swarm  # every test here starts processes
@@ -88,7 +88,7 @@ def test_a_client_written_from_the_document_watches_a_live_swarm(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     # the client needs the router first: an external one, as a third party would have
     router = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator.swarm.router_node", "--listen", endpoint],
+        [sys.executable, "-m", "ringmpc.orchestrator.swarm.router_node", "--listen", endpoint],
         cwd=ROOT, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     client = swarm = None
@@ -101,7 +101,7 @@ def test_a_client_written_from_the_document_watches_a_live_swarm(tmp_path):
         assert client.stdout.readline().strip() == "ready"
         out = tmp_path / "swarm"
         swarm = subprocess.run(
-            [sys.executable, "-m", "orchestrator", "swarm", "--run", run, "--connect", endpoint,
+            [sys.executable, "-m", "ringmpc", "swarm", "--run", run, "--connect", endpoint,
              "--sats", "6", "--deorbit", "1", "--steps", "12", "--viewer", "none",
              "--out", str(out)],
             cwd=ROOT, capture_output=True, text=True, timeout=180,

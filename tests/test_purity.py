@@ -15,16 +15,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE_PACKAGES = ("agents", "plant")
-CORE_MESSAGES = (
-    "messages.schemas", "messages.links", "messages.keys", "messages.liveness", "messages.names",
-)  # fmt: skip
+CORE_MESSAGES = tuple(
+    f"ringmpc.messages.{m}" for m in ("schemas", "links", "keys", "liveness", "names")
+)
 
 
 def is_adapter(name: str) -> bool:
-    """Adapters are named so: a node (``node``, ``*_node``), an entry point (``__main__``)
-    or a file format (``*_file``). Every other module of agents/ and plant/ is core."""
+    """Adapters are named so: a node (``node``, ``*_node``), an entry point (``__main__``),
+    a file format (``*_file``) or the registry of installed controllers (``registry``: it
+    reads the packages' metadata). Every other module of agents/ and plant/ is core."""
     leaf = name.rsplit(".", 1)[-1]
-    return leaf in ("node", "__main__") or leaf.endswith(("_node", "_file"))
+    return leaf in ("node", "__main__", "registry") or leaf.endswith(("_node", "_file"))
 
 
 def core_modules() -> list[str]:
@@ -32,14 +33,14 @@ def core_modules() -> list[str]:
     found = []
     for package in CORE_PACKAGES:
         for path in sorted((ROOT / package).glob("*.py")):
-            name = f"{package}.{path.stem}" if path.stem != "__init__" else package
+            name = f"ringmpc.{package}" + (f".{path.stem}" if path.stem != "__init__" else "")
             if not is_adapter(name):
                 found.append(name)
     return found + list(CORE_MESSAGES)
 
 
 def module_path(name: str) -> Path:
-    path = ROOT / Path(*name.split("."))
+    path = ROOT / Path(*name.split(".")[1:])  # ringmpc.<folder>...: the folder's file
     return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
 
 
@@ -48,19 +49,20 @@ def module_path(name: str) -> Path:
 FORBIDDEN = (
     "zenoh", "msgpack", "rerun", "socket", "subprocess", "threading", "asyncio",
     "multiprocessing", "time", "datetime", "os", "io", "pathlib", "importlib", "signal",
-    "orchestrator", "messages.transport", "messages.codec", "messages.security",
+    "ringmpc.orchestrator", "ringmpc.messages.transport", "ringmpc.messages.codec",
+    "ringmpc.messages.security",
 )  # fmt: skip
-NEVER_LOADED = ("zenoh", "msgpack", "rerun", "orchestrator")  # not even by a library
+NEVER_LOADED = ("zenoh", "msgpack", "rerun", "ringmpc.orchestrator")  # not even by a library
 TRACER = """
 import builtins, json, sys
-OURS = ("agents", "plant", "messages")
+OURS = ("ringmpc.agents", "ringmpc.plant", "ringmpc.messages")
 FORBIDDEN = tuple(json.loads(sys.argv[1]))
 found = []
 real_import = builtins.__import__
 
 def traced(name, globals=None, locals=None, fromlist=(), level=0):
     importer = (globals or {}).get("__name__", "")
-    if level == 0 and importer.split(".")[0] in OURS:
+    if level == 0 and ".".join(importer.split(".")[:2]) in OURS:
         wanted = [name] + [f"{name}.{f}" for f in fromlist or ()]
         for w in wanted:
             if any(w == f or w.startswith(f + ".") for f in FORBIDDEN):
@@ -77,8 +79,13 @@ print(json.dumps({"found": found, "loaded": loaded}))
 
 def test_the_core_is_found_on_disk_and_includes_the_protocols():
     core = core_modules()
-    assert {"agents.protocol", "agents.controllers", "agents.qp", "plant.world"} <= set(core)
-    assert not {"agents.node", "plant.node", "plant.trace_file"} & set(core)
+    assert {
+        "ringmpc.agents.protocol",
+        "ringmpc.agents.controllers",
+        "ringmpc.agents.qp",
+        "ringmpc.plant.world",
+    } <= set(core)
+    assert not {"ringmpc.agents.node", "ringmpc.plant.node", "ringmpc.plant.trace_file"} & set(core)
 
 
 @pytest.mark.swarm
@@ -122,7 +129,7 @@ def test_the_agent_controller_never_receives_the_ring_size():
     """decide() takes own state, sensed neighbors and plans: nothing that counts the ring."""
     import inspect
 
-    from agents.controllers import LocalController
+    from ringmpc.agents.controllers import LocalController
 
     params = list(inspect.signature(LocalController.decide).parameters)
     assert params == ["self", "own_state", "sensed", "plans"]

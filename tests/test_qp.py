@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.model import THETA
-from agents.qp import LocalQP, ScaledModel, clarabel_settings
-from messages.names import QpPath
+from ringmpc.agents.model import THETA
+from ringmpc.agents.qp import LocalQP, ScaledModel, clarabel_settings
+from ringmpc.messages.names import QpPath
 from tests.qp_oracle import kkt_violation, local_problem, objective, solve_box_qp
 
 

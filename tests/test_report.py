@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.cli.sweep import main as cli_main
-from orchestrator.experiments.report import (
+from ringmpc.orchestrator.cli.sweep import main as cli_main
+from ringmpc.orchestrator.experiments.report import (
     angular_difference_deg,
     input_per_satellite,
     write_report,
 )
-from orchestrator.experiments.sweep import SweepParams, run_sweep
-from orchestrator.scenario import scenario_from_dict
+from ringmpc.orchestrator.experiments.sweep import SweepParams, run_sweep
+from ringmpc.orchestrator.scenario import scenario_from_dict
 
 PARAMS = SweepParams(
     scenarios=2, neighbors=(2, 4), controllers=("centmpc", "fd-mpc", "dmpc-is"),

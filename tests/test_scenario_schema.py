@@ -15,14 +15,20 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from orchestrator.cli.main import build_parser
-from orchestrator.scenario import Scenario, ScenarioError, as_built, build, scenario_from_dict
-from orchestrator.scenario.checks import DECLARED
-from orchestrator.scenario.flags import flagged
-from orchestrator.scenario.json_schema import scenario_json_schema, schema_text
-from orchestrator.scenario.options import item_type
-from orchestrator.scenario.reference import reference_markdown
-from orchestrator.sim.runner import run_in_process
+from ringmpc.messages.options import item_type
+from ringmpc.orchestrator.cli.main import build_parser
+from ringmpc.orchestrator.scenario import (
+    Scenario,
+    ScenarioError,
+    as_built,
+    build,
+    scenario_from_dict,
+)
+from ringmpc.orchestrator.scenario.checks import DECLARED
+from ringmpc.orchestrator.scenario.flags import flagged
+from ringmpc.orchestrator.scenario.json_schema import scenario_json_schema, schema_text
+from ringmpc.orchestrator.scenario.reference import reference_markdown
+from ringmpc.orchestrator.sim.runner import run_in_process
 from tests.cli_main import ringmpc_in_process as ringmpc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +84,7 @@ def _flag_value(d):
 def test_each_flag_sets_its_field(d):
     text, value = _flag_value(d)
     args = build_parser().parse_args(["swarm", d.option.flag, text])
-    from orchestrator.scenario.flags import scenario_from_args
+    from ringmpc.orchestrator.scenario.flags import scenario_from_args
 
     scenario = scenario_from_args(args)
     assert getattr(getattr(scenario, d.section), d.name) == value
@@ -106,22 +112,31 @@ def test_a_wrong_type_and_an_unknown_field_are_refused_naming_them():
 
 
 def test_the_shipped_json_schema_and_reference_page_are_the_generated_ones():
-    assert (ROOT / "scenarios" / "scenario.schema.json").read_text() == schema_text()
-    assert (ROOT / "docs" / "SCENARIO.md").read_text() == reference_markdown()
-    page = reference_markdown()
+    assert (ROOT / "scenarios" / "scenario.schema.json").read_text() == schema_text(False)
+    assert (ROOT / "docs" / "SCENARIO.md").read_text() == reference_markdown(False)
+    page = reference_markdown(False)
     for d in DECLARED:
         assert f"`{d.name}`" in page and f"## [{d.section}]" in page
         assert d.option.flag is None or f"`{d.option.flag}`" in page
 
 
 def test_ringmpc_schema_prints_the_shipped_schema_and_page():
-    proc = ringmpc("schema")
-    assert proc.returncode == 0 and proc.stdout == schema_text()
-    assert ringmpc("schema", "--markdown").stdout == reference_markdown()
+    proc = ringmpc("schema", "--builtin")
+    assert proc.returncode == 0 and proc.stdout == schema_text(False)
+    assert ringmpc("schema", "--markdown", "--builtin").stdout == reference_markdown(False)
+    # without --builtin: the installed plugins' options too (examples/spacing-law's)
+    installed = json.loads(ringmpc("schema").stdout)["properties"]
+    assert (
+        "--spacing-law-settle-orbits"
+        in installed["spacing-law"]["properties"]["settle_orbits"]["description"]
+    )
+    assert (
+        "## [spacing-law] (a plugin controller's options)" in ringmpc("schema", "--markdown").stdout
+    )
 
 
 def test_the_json_schema_accepts_every_shipped_scenario_and_rejects_planted_errors():
-    schema = scenario_json_schema()
+    schema = scenario_json_schema(installed=False)
     jsonschema.Draft202012Validator.check_schema(schema)
     validator = jsonschema.Draft202012Validator(schema)
     for path in SHIPPED:
@@ -130,7 +145,7 @@ def test_the_json_schema_accepts_every_shipped_scenario_and_rejects_planted_erro
         scenario_from_dict(data)  # and the loader agrees
     planted = [
         {"ring": {"satellites": "forty"}},  # a wrong type
-        {"controller": {"kind": "dmpc-xx"}},  # not an allowed value
+        {"conventions": {"input_weight_unit": "furlong"}},  # not an allowed value
         {"faults": {"link_drop": 1.5}},  # out of range
         {"plant": {"forces": ["two-body", "warp"]}},  # a list item not allowed
         {"run": {"stepz": 3}},  # an unknown field
@@ -140,12 +155,17 @@ def test_the_json_schema_accepts_every_shipped_scenario_and_rejects_planted_erro
         assert list(validator.iter_errors(data)), data
         with pytest.raises(ScenarioError):
             scenario_from_dict(data)
+    # a controller's name: the built-ins are the editor's examples, a plugin's is allowed too;
+    # the loader asks the registry
+    with pytest.raises(ScenarioError, match="controller.kind: must be one of centmpc, "):
+        scenario_from_dict({"controller": {"kind": "dmpc-xx"}})
 
 
 def _entries_into_the_package(call) -> list[str]:
     """The functions of orchestrator/scenario/ called from outside it while ``call`` runs."""
     entries: list[str] = []
-    inside = str(PACKAGE)
+    # the package's files, by the checkout's path or the ringmpc/ links' (how it is imported)
+    inside = (str(PACKAGE), str(ROOT / "ringmpc" / "orchestrator" / "scenario"))
 
     def profile(frame, event, arg):
         if event != "call" or not frame.f_code.co_filename.startswith(inside):
@@ -172,8 +192,8 @@ def test_a_run_enters_the_scenario_package_once():
 
 
 def test_a_swarm_takes_the_same_bundle_and_enters_once(tmp_path):
-    from orchestrator.swarm.nodes import SwarmOptions
-    from orchestrator.swarm.supervisor import Swarm
+    from ringmpc.orchestrator.swarm.nodes import SwarmOptions
+    from ringmpc.orchestrator.swarm.supervisor import Swarm
 
     scenario = Scenario().replace("ring", satellites=8, deorbit=1).replace("run", steps=3)
 

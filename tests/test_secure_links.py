@@ -14,8 +14,8 @@ from contextlib import contextmanager
 import pytest
 import zenoh
 
-from messages import keys
-from messages.security import (
+from ringmpc.messages import keys
+from ringmpc.messages.security import (
     ENV_PASSWORD,
     ENV_USER,
     RunCredentials,
@@ -23,7 +23,7 @@ from messages.security import (
     agent_user,
     secure_router_config,
 )
-from messages.transport import client_config, free_loopback_port, router_config
+from ringmpc.messages.transport import client_config, free_loopback_port, router_config
 
 RUN = "sec-test"
 

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import zenoh
 
-from messages import keys
-from messages.schemas import Command
-from messages.security import client_auth
-from messages.transport import Bus, client_config
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
-from plant.trace_file import load_traces
+from ringmpc.messages import keys
+from ringmpc.messages.schemas import Command
+from ringmpc.messages.security import client_auth
+from ringmpc.messages.transport import Bus, client_config
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
+from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.swarm_watch import run_beside
 from tests.test_swarm import kill_all, port_open, processes_with, small

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.scenario import Scenario, ScenarioError, build, scenario_from_dict
-from orchestrator.sim.results import summarize
-from orchestrator.sim.runner import make_plant, run_in_process
-from plant.frames import eci_to_cylindrical
-from plant.shell import Shell
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError, build, scenario_from_dict
+from ringmpc.orchestrator.sim.results import summarize
+from ringmpc.orchestrator.sim.runner import make_plant, run_in_process
+from ringmpc.plant.frames import eci_to_cylindrical
+from ringmpc.plant.shell import Shell
 
 INCLINATION_DEG = 53.0
 
@@ -191,8 +191,8 @@ def test_shell_plane_orbits_turn_only_the_node():
 @pytest.mark.swarm
 def test_a_shell_swarm_equals_the_in_process_run(tmp_path):
     """Real processes over a real router: one agent per satellite of every plane."""
-    from orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-    from plant.trace_file import load_traces
+    from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
+    from ringmpc.plant.trace_file import load_traces
     from tests.test_swarm import kill_all, processes_with
 
     s = shell(planes=3, per_plane=4, phasing=1, gone=(1, 6), steps=12)

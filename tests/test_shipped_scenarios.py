@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.scenario import Scenario, load_scenario
-from orchestrator.sim.results import summarize
-from orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.scenario import Scenario, load_scenario
+from ringmpc.orchestrator.sim.results import summarize
+from ringmpc.orchestrator.sim.runner import run_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted((ROOT / "scenarios").glob("*.toml"))
@@ -46,7 +46,7 @@ def test_the_coop_file_is_the_paper_s_scenario_with_dmpc_coop_s_measured_setting
 
 
 def test_the_bursty_file_is_the_paper_s_scenario_under_bursts_as_the_link_study_flies_it():
-    from orchestrator.experiments.links import LinkStudyParams, expand
+    from ringmpc.orchestrator.experiments.links import LinkStudyParams, expand
 
     bursty = load_scenario(ROOT / "scenarios" / "bursty-links.toml")
     assert bursty == Scenario().replace(

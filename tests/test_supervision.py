@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from messages.names import Role
-from messages.schemas import MAX_AHEAD
-from messages.security import DICTIONARY_FILE
-from messages.signals import ENV_PARENT_PID, StopFlag
-from orchestrator.sim.results import read_traces
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions
-from plant.trace_file import load_traces
+from ringmpc.messages.names import Role
+from ringmpc.messages.schemas import MAX_AHEAD
+from ringmpc.messages.security import DICTIONARY_FILE
+from ringmpc.messages.signals import ENV_PARENT_PID, StopFlag
+from ringmpc.orchestrator.sim.results import read_traces
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions
+from ringmpc.plant.trace_file import load_traces
 from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import (
     ROOT,
@@ -39,7 +39,7 @@ GONE_WITHIN_S = 10.0  # parent poll 0.25 s, the router's 2 s grace, the plant's 
 
 def start_swarm(out: Path, *flags: str) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
+        [sys.executable, "-m", "ringmpc.orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
          "--steps", "5000", "--out", str(out), *flags],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip

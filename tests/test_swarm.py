@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.params import MpcParams
-from messages import keys
-from messages.schemas import RunControl, Truth
-from messages.transport import (
+from ringmpc.agents.params import MpcParams
+from ringmpc.messages import keys
+from ringmpc.messages.schemas import RunControl, Truth
+from ringmpc.messages.transport import (
     LINGER_S,
     Bus,
     client_config,
@@ -29,10 +29,10 @@ from messages.transport import (
     next_event,
     router_config,
 )
-from orchestrator.scenario import Scenario, build
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
-from plant.trace_file import load_traces
+from ringmpc.orchestrator.scenario import Scenario, build
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
+from ringmpc.plant.trace_file import load_traces
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -205,7 +205,7 @@ def test_swarm_equals_the_in_process_run(tmp_path, kind):
 
 
 def _metrics(out):
-    from orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.results import summarize
 
     s = summarize(out)
     return {
@@ -232,7 +232,7 @@ def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
         assert result["complete"] is True
         assert msg["deadline_misses"] == 3
         assert msg["deadline_misses_per_sat"] == {"0": 0, "1": 0, "2": 0, "3": 3, "5": 0}
-        from orchestrator.sim.results import read_traces
+        from ringmpc.orchestrator.sim.results import read_traces
 
         tr = read_traces(tmp_path / "run" / "traces.csv")
         silent = (tr["sat"] == 3) & (tr["step"] >= 2) & (tr["step"] < 5)
@@ -295,7 +295,7 @@ def test_the_plant_starts_only_when_every_agent_is_ready(tmp_path):
 def test_sigterm_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     out = tmp_path / "run"
     orch = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
+        [sys.executable, "-m", "ringmpc.orchestrator", "swarm", "--sats", "8", "--deorbit", "2",
          "--steps", "400", "--out", str(out)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
     )  # fmt: skip
@@ -339,9 +339,11 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         "neighbors",
         "params",
         "plan_wait_s",
+        "exchange",
         "faults",
         "plans",
         "coop",
+        "options",
     }
     assert set(config["params"]) == set(MpcParams.__dataclass_fields__)
     assert set(config["plans"]) == {
@@ -378,7 +380,7 @@ def test_a_profiled_swarm_writes_each_node_s_profile_and_flies_as_before(tmp_pat
     cProfile and leaves a readable profile of its main loop; the flight is the run's."""
     import pstats
 
-    from orchestrator.swarm.launcher import PROFILE_ENV
+    from ringmpc.orchestrator.swarm.launcher import PROFILE_ENV
 
     scenario = small("dmpc-is", steps=5, sats=5, ids=(2,))
     folder = tmp_path / "profiles"
@@ -390,7 +392,8 @@ def test_a_profiled_swarm_writes_each_node_s_profile_and_flies_as_before(tmp_pat
     got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     np.testing.assert_allclose(got.eci_m, expected.eci_m, rtol=0, atol=1e-9)
     kinds = sorted(p.name.rsplit("-", 1)[0] for p in folder.glob("*.prof"))
-    assert kinds == ["agents"] * 4 + ["orchestrator.swarm.router_node", "plant"], kinds
-    for path in folder.glob("agents-*.prof"):
+    nodes = ["ringmpc.orchestrator.swarm.router_node", "ringmpc.plant"]
+    assert kinds == ["ringmpc.agents"] * 4 + nodes, kinds
+    for path in folder.glob("ringmpc.agents-*.prof"):
         names = {name for _, _, name in pstats.Stats(str(path)).stats}
         assert "decide" in names and "put" in names, path

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.cli.sweep import main as sweep_main
-from orchestrator.experiments.sweep import (
+from ringmpc.orchestrator.cli.sweep import main as sweep_main
+from ringmpc.orchestrator.experiments.sweep import (
     RunSpec,
     SweepError,
     SweepParams,
@@ -23,7 +23,7 @@ from orchestrator.experiments.sweep import (
     read_result,
     run_dir,
 )
-from orchestrator.scenario import Scenario
+from ringmpc.orchestrator.scenario import Scenario
 
 SMALL = SweepParams(
     scenarios=3, neighbors=(2, 4), controllers=("fd-mpc", "dmpc-is"), satellites=12,
@@ -135,7 +135,15 @@ TINY = SweepParams(2, (2, 4), ("fd-mpc", "centmpc"), 8, 1, 24, 0)
 
 def _start_sweep(out: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "orchestrator.cli.sweep", "sweep", *TINY_FLAGS, "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "ringmpc.orchestrator.cli.sweep",
+            "sweep",
+            *TINY_FLAGS,
+            "--out",
+            str(out),
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,  # its own process group: the pool workers die with it
@@ -194,7 +202,7 @@ def test_a_killed_sweep_resumes_without_redoing_completed_runs(tmp_path):
     assert 1 <= len(before) < 8, "the kill should land mid-sweep"
     half = _fake_half_written_run(out, before)
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator.cli.sweep", "sweep", *TINY_FLAGS, "--out", str(out)],
+        [sys.executable, "-m", "ringmpc", "sweep", *TINY_FLAGS, "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -279,7 +287,7 @@ def test_a_sweep_without_out_is_a_usage_error(capsys):
 def test_the_command_line_reports_bad_flags_in_one_line_as_a_real_process(tmp_path):
     out = tmp_path / "never"
     proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator.cli.sweep", "sweep", "--neighbors", "5",
+        [sys.executable, "-m", "ringmpc.orchestrator.cli.sweep", "sweep", "--neighbors", "5",
          "--out", str(out)],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip

@@ -13,9 +13,9 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from messages.transport import free_loopback_port  # noqa: E402
-from orchestrator.experiments.executors import store_run  # noqa: E402
-from orchestrator.experiments.sweep import (  # noqa: E402
+from ringmpc.messages.transport import free_loopback_port  # noqa: E402
+from ringmpc.orchestrator.experiments.executors import store_run  # noqa: E402
+from ringmpc.orchestrator.experiments.sweep import (  # noqa: E402
     SweepParams,
     expand_grid,
     run_dir,

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from messages.schemas import Truth
-from orchestrator.sim.results import read_traces
-from orchestrator.viewer.node import ViewerNode
+from ringmpc.messages.schemas import Truth
+from ringmpc.orchestrator.sim.results import read_traces
+from ringmpc.orchestrator.viewer.node import ViewerNode
 from tests.cli_main import ringmpc_in_process
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from messages.names import Role
-from orchestrator.scenario import Scenario
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
+from ringmpc.messages.names import Role
+from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import kill_all, processes_with
 
@@ -52,7 +52,7 @@ def warnings(stderr: str) -> list[str]:
 def assert_complete_without_the_viewer(result, scenario, steps, reason, stderr) -> None:
     """The run went to the end, says why its viewer failed, warned once, and its metrics are
     those of a run without a viewer."""
-    from orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.results import summarize
 
     assert result["complete"] is True
     assert result["messaging"]["steps_completed"] == steps
@@ -67,7 +67,7 @@ def assert_complete_without_the_viewer(result, scenario, steps, reason, stderr) 
 def test_run_with_a_viewer_that_cannot_record_still_writes_complete_results(tmp_path):
     out = tmp_path / "run"
     block_recording(out)
-    cmd = [sys.executable, "-m", "orchestrator", "run", *FLAGS, "--viewer", "save"]
+    cmd = [sys.executable, "-m", "ringmpc.orchestrator", "run", *FLAGS, "--viewer", "save"]
     proc = subprocess.run(
         [*cmd, "--out", str(out)], capture_output=True, text=True, timeout=120, cwd=ROOT
     )
@@ -78,14 +78,14 @@ def test_run_with_a_viewer_that_cannot_record_still_writes_complete_results(tmp_
     assert viewer["status"] == "failed" and "Failed to create file" in viewer["reason"]
     assert viewer["recording_complete"] is False
     expected = run_in_process(small(6))
-    from orchestrator.sim.results import summarize
+    from ringmpc.orchestrator.sim.results import summarize
 
     assert metrics(result) == pytest.approx(metrics(summarize(expected)), rel=1e-12)
 
 
 def test_run_with_a_working_viewer_reports_a_complete_recording(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "orchestrator", "run", *FLAGS, "--viewer", "save"]
+    cmd = [sys.executable, "-m", "ringmpc.orchestrator", "run", *FLAGS, "--viewer", "save"]
     proc = subprocess.run(
         [*cmd, "--out", str(out)], capture_output=True, text=True, timeout=120, cwd=ROOT
     )
@@ -127,7 +127,7 @@ def test_swarm_whose_viewer_is_killed_mid_run_runs_to_the_end(tmp_path, capfd):
 def test_a_swarm_that_fails_before_its_launch_leaves_no_viewer_server_child_or_secret(tmp_path):
     """Its viewer server (``--viewer serve``) is stopped with the children, and a secured run's
     passwords are deleted, whichever start-up step fails (here: the configs cannot be written)."""
-    from messages.signals import StopFlag
+    from ringmpc.messages.signals import StopFlag
     from tests.test_swarm import small
 
     out = tmp_path / "run"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from messages.node_args import endpoint, id_list  # noqa: F401  (one rule for every node, too)
+from ringmpc.messages.node_args import endpoint, id_list  # noqa: F401  (one rule for every node, too)
 
 
 def integer(text: str) -> int:

@@ -13,9 +13,10 @@ import json
 import os
 from pathlib import Path
 
-from messages.names import Controller, Role
-from messages.security import DICTIONARY_FILE, RunCredentials, acl_config
-from orchestrator.cli.argtypes import endpoint
+from ringmpc.agents.registry import controller_spec
+from ringmpc.messages.names import Role
+from ringmpc.messages.security import DICTIONARY_FILE, RunCredentials, acl_config
+from ringmpc.orchestrator.cli.argtypes import endpoint
 
 ROUTER_CONFIG = "router.json5"
 
@@ -44,7 +45,7 @@ def private_write(path: Path, text: str) -> None:
 def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path=None) -> list:
     """Write the users, the router config and one .env per node into ``out`` (must not
     exist); returns the users."""
-    brain = Role.CENTRAL if scenario.controller.kind == Controller.CENTMPC else Role.AGENT
+    brain = Role.CENTRAL if controller_spec(scenario.controller.kind).central else Role.AGENT
     roles = (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)
     sats = scenario.survivor_ids()
     creds = RunCredentials(sats, roles)
@@ -67,8 +68,8 @@ def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path
 
 
 def cmd_credentials(args) -> int:
-    from orchestrator.cli.nodes import scenario_and_run
-    from orchestrator.scenario import ScenarioError
+    from ringmpc.orchestrator.cli.nodes import scenario_and_run
+    from ringmpc.orchestrator.scenario import ScenarioError
 
     scenario, run = scenario_and_run(args)
     if args.out.exists():

@@ -15,11 +15,11 @@ NO_SWARM = {"-h", "--help", "--dry-run"}  # a swarm command that starts no swarm
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else list(argv)
     if args[:1] == ["swarm"] and not NO_SWARM & set(args):
-        from orchestrator.swarm.launcher import start_server_early
+        from ringmpc.orchestrator.swarm.launcher import start_server_early
 
         # multiprocessing re-imports the parent's main script in each child (as __mp_main__);
         # for the `ringmpc` console script that is the CLI: preloaded, it costs nothing
-        start_server_early(also=("orchestrator.cli.main",))
-    from orchestrator.cli.main import main as run_command
+        start_server_early(also=("ringmpc.orchestrator.cli.main",))
+    from ringmpc.orchestrator.cli.main import main as run_command
 
     return run_command(args, started_s=STARTED_S)

@@ -6,16 +6,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from messages.names import Exit, ViewerMode
-from messages.node_args import run_id
-from orchestrator.cli.argtypes import at_least, endpoint, seconds
-from orchestrator.cli.credentials import add_credentials_parser
-from orchestrator.cli.nodes import add_node_parsers
-from orchestrator.cli.parsing import OneLineParser
-from orchestrator.cli.preflight import check_out_dir, check_reachable
-from orchestrator.cli.sweep import add_links_parser, add_report_parser, add_sweep_parser
-from orchestrator.scenario import Built, Scenario, ScenarioError, build
-from orchestrator.scenario.flags import add_scenario_flags, scenario_from_args
+from ringmpc.messages.names import Exit, ViewerMode
+from ringmpc.messages.node_args import run_id
+from ringmpc.orchestrator.cli.argtypes import at_least, endpoint, seconds
+from ringmpc.orchestrator.cli.credentials import add_credentials_parser
+from ringmpc.orchestrator.cli.nodes import add_node_parsers
+from ringmpc.orchestrator.cli.parsing import OneLineParser
+from ringmpc.orchestrator.cli.preflight import check_out_dir, check_reachable
+from ringmpc.orchestrator.cli.sweep import add_links_parser, add_report_parser, add_sweep_parser
+from ringmpc.orchestrator.scenario import Built, Scenario, ScenarioError, build
+from ringmpc.orchestrator.scenario.flags import add_scenario_flags, scenario_from_args
 
 
 def add_scenario_options(p: argparse.ArgumentParser, command: str) -> None:
@@ -46,10 +46,10 @@ def dry_run(verb: str, scenario: Scenario, out_dir: Path) -> int:
 
 
 def cmd_run(args) -> int:
-    from orchestrator.cli.progress import step_progress
-    from orchestrator.sim.results import human_summary, write_run
-    from orchestrator.sim.runner import run_in_process
-    from orchestrator.viewer.observer import keep_serving, viewer_report
+    from ringmpc.orchestrator.cli.progress import step_progress
+    from ringmpc.orchestrator.sim.results import human_summary, write_run
+    from ringmpc.orchestrator.sim.runner import run_in_process
+    from ringmpc.orchestrator.viewer.observer import keep_serving, viewer_report
 
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "run")
@@ -82,7 +82,7 @@ def cmd_run(args) -> int:
 def open_view(mode: str, run: Built, out_dir: Path):
     """(GuardedView or None, ViewerTarget) for ``--viewer``; imports Rerun only when used.
     A viewer that cannot start is a warning and a failed GuardedView, never a failed run."""
-    from orchestrator.viewer.observer import GuardedView, prepare
+    from ringmpc.orchestrator.viewer.observer import GuardedView, prepare
 
     (out_dir / "logs").mkdir(exist_ok=True)
     target = prepare(mode, out_dir)
@@ -91,7 +91,7 @@ def open_view(mode: str, run: Built, out_dir: Path):
     if mode == ViewerMode.NONE:
         return None, target
     try:
-        from orchestrator.viewer.ring_view import RingLogger, open_recording
+        from ringmpc.orchestrator.viewer.ring_view import RingLogger, open_recording
 
         rec = open_recording(f"run-{out_dir.name}", target.save_path, target.grpc_url)
     except Exception as exc:  # Rerun missing or broken, an unwritable recording path
@@ -102,16 +102,46 @@ def open_view(mode: str, run: Built, out_dir: Path):
     return view, target
 
 
+def cmd_controllers(args) -> int:
+    """The installed controllers: the built-ins and every plugin's, with their options."""
+    from ringmpc.agents.registry import controllers
+    from ringmpc.messages.options import section_fields
+
+    for name, spec in controllers().items():
+        where = "built-in" if spec.builtin else "plugin"
+        central = ", central" if spec.central else ""
+        print(f"{name:<14} {where}, exchanges {spec.exchange}{central}: {spec.summary}")
+        for d in section_fields(name, spec.options) if spec.options else ():
+            flag = f" ({d.option.flag})" if d.option.flag else ""
+            unit = f" {d.option.unit}" if d.option.unit else ""
+            print(f"    [{name}] {d.name} = {d.default!r}{unit}{flag}: {d.option.help}")
+    return Exit.OK
+
+
+def cmd_check_controller(args) -> int:
+    """The conformance kit on an installed controller (orchestrator/experiments/conformance.py)."""
+    from ringmpc.agents.registry import RegistryError
+    from ringmpc.orchestrator.experiments.conformance import check_controller, passed, report
+
+    try:
+        checks = check_controller(args.name, swarm=not args.no_swarm, budget_ms=args.budget_ms)
+    except RegistryError as exc:
+        raise ScenarioError(f"NAME: {exc}") from None
+    print(report(checks))
+    return Exit.OK if passed(checks) else Exit.FAILED
+
+
 def cmd_schema(args) -> int:
     """The scenario's JSON Schema (editors check scenario files with it) or reference page."""
+    installed = not args.builtin
     if args.markdown:
-        from orchestrator.scenario.reference import reference_markdown
+        from ringmpc.orchestrator.scenario.reference import reference_markdown
 
-        print(reference_markdown(), end="")
+        print(reference_markdown(installed), end="")
     else:
-        from orchestrator.scenario.json_schema import schema_text
+        from ringmpc.orchestrator.scenario.json_schema import schema_text
 
-        print(schema_text(), end="")
+        print(schema_text(installed), end="")
     return Exit.OK
 
 
@@ -120,7 +150,7 @@ def cmd_view(args) -> int:
     import os
     import subprocess
 
-    from orchestrator.viewer.observer import RECORDING, rerun_cli
+    from ringmpc.orchestrator.viewer.observer import RECORDING, rerun_cli
 
     path = args.dir / RECORDING if args.dir.is_dir() else args.dir
     if not path.is_file():
@@ -139,9 +169,9 @@ def cmd_view(args) -> int:
 
 
 def cmd_swarm(args) -> int:
-    from orchestrator.cli.progress import step_progress
-    from orchestrator.swarm.nodes import swarm_conflict
-    from orchestrator.swarm.supervisor import (
+    from ringmpc.orchestrator.cli.progress import step_progress
+    from ringmpc.orchestrator.swarm.nodes import swarm_conflict
+    from ringmpc.orchestrator.swarm.supervisor import (
         Swarm,
         SwarmError,
         SwarmInterrupted,
@@ -180,7 +210,7 @@ def cmd_swarm(args) -> int:
     except SwarmError as exc:
         print(f"ringmpc swarm: error: {exc}", file=sys.stderr)
         return Exit.FAILED
-    from orchestrator.sim.results import human_summary  # loaded with the swarm's supervisor
+    from ringmpc.orchestrator.sim.results import human_summary  # loaded with the swarm's supervisor
 
     msg = result["messaging"]
     print(human_summary(result))
@@ -255,7 +285,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--markdown", action="store_true",
         help="print the reference page (docs/SCENARIO.md) instead of the JSON Schema",
     )  # fmt: skip
+    schema.add_argument(
+        "--builtin", action="store_true",
+        help="the built-in sections only, as shipped (default: with the installed plugins')",
+    )  # fmt: skip
     schema.set_defaults(func=cmd_schema)
+    listed = sub.add_parser("controllers", help="list the installed controllers")
+    listed.set_defaults(func=cmd_controllers)
+    check = sub.add_parser("check-controller", help="fly a controller through the conformance kit")
+    check.add_argument("name", metavar="NAME", help="an installed controller (ringmpc controllers)")
+    check.add_argument("--no-swarm", action="store_true", help="skip the swarm == run check")
+    check.add_argument(
+        "--budget-ms", type=seconds(1e6), default=100.0, metavar="MS",
+        help="the decision time's budget (its p95), default 100 ms",
+    )  # fmt: skip
+    check.set_defaults(func=cmd_check_controller)
     view = sub.add_parser("view", help="open a run's Rerun recording")
     view.add_argument("dir", type=Path, metavar="DIR", help="a run folder (or a .rrd file)")
     view.add_argument("--web", action="store_true", help="serve the web viewer on loopback")

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from messages.names import Controller, Role, ViewerMode
-from orchestrator.cli.argtypes import at_least, endpoint, integer, seconds
+from ringmpc.agents.registry import controller_spec
+from ringmpc.messages.names import Role, ViewerMode
+from ringmpc.orchestrator.cli.argtypes import at_least, endpoint, integer, seconds
 
 ROLES = (Role.PLANT, Role.AGENT, Role.VIEWER)
 
@@ -49,8 +50,8 @@ def add_node_parsers(sub) -> None:
 
 def scenario_and_run(args):
     """--scenario loaded and --run checked; raises ScenarioError naming the option."""
-    from messages import keys
-    from orchestrator.scenario import ScenarioError, load_scenario
+    from ringmpc.messages import keys
+    from ringmpc.orchestrator.scenario import ScenarioError, load_scenario
 
     scenario = load_scenario(args.scenario)
     try:
@@ -61,9 +62,9 @@ def scenario_and_run(args):
 
 def cmd_node(args) -> int:
     """The node's typed configuration, built from the scenario as the swarm builds it."""
-    from messages.blas import keep_one_blas_thread
-    from orchestrator.scenario import build
-    from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
+    from ringmpc.messages.blas import keep_one_blas_thread
+    from ringmpc.orchestrator.scenario import build
+    from ringmpc.orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
 
     keep_one_blas_thread()  # as every node the swarm starts: the same numbers, bit for bit
 
@@ -82,24 +83,26 @@ def cmd_node(args) -> int:
     nodes = SwarmNodes(build(scenario), out, options, run)
     if args.role == Role.PLANT:
         out.mkdir(parents=True, exist_ok=True)
-        from plant.node import run_plant
+        from ringmpc.plant.node import run_plant
 
         return run_plant(nodes.plant_config(), run, args.connect)
     if args.role == Role.VIEWER:
         out.mkdir(parents=True, exist_ok=True)
-        from orchestrator.viewer.node import run_viewer
-        from orchestrator.viewer.observer import ViewerTarget
+        from ringmpc.orchestrator.viewer.node import run_viewer
+        from ringmpc.orchestrator.viewer.observer import ViewerTarget
 
         nodes.viewer = ViewerTarget(ViewerMode.SAVE, save_path=out / "recording.rrd")
         return run_viewer(nodes.viewer_config(), run, args.connect)
-    if scenario.controller.kind == Controller.CENTMPC:  # the one controller is the ground station
-        from agents.central_node import run_central
+    if controller_spec(
+        scenario.controller.kind
+    ).central:  # the one controller is the ground station
+        from ringmpc.agents.central_node import run_central
 
         return run_central(nodes.central_config(), run, args.connect)
     if args.agents > 1:
-        from agents.host_node import run_host
+        from ringmpc.agents.host_node import run_host
 
         return run_host(nodes.agent_config(), run, args.connect, count=args.agents)
-    from agents.node import run_agent
+    from ringmpc.agents.node import run_agent
 
     return run_agent(nodes.agent_config(), run, args.connect, args.sat, None)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from messages.names import Exit
+from ringmpc.messages.names import Exit
 
 
 class OneLineParser(argparse.ArgumentParser):

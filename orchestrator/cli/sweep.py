@@ -1,9 +1,9 @@
 """`ringmpc sweep` and `ringmpc report`: parser wiring and the two command functions.
 
 ``add_sweep_parser(subparsers)`` and ``add_report_parser(subparsers)`` add the subcommands to
-``ringmpc``'s parser. Until then (or for scripts) ``python -m orchestrator.cli.sweep sweep ...``
-runs the same code. Bad input: one line on stderr naming the option, exit status 2, nothing
-written.
+``ringmpc``'s parser. Until then (or for scripts) ``python -m ringmpc.orchestrator.cli.sweep
+sweep ...`` runs the same code. Bad input: one line on stderr naming the option, exit
+status 2, nothing written.
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from messages.names import Exit
-from orchestrator.cli.argtypes import at_least, integer
-from orchestrator.cli.parsing import OneLineParser, fail
+from ringmpc.messages.names import Exit
+from ringmpc.orchestrator.cli.argtypes import at_least, integer
+from ringmpc.orchestrator.cli.parsing import OneLineParser, fail
 
 DEFAULTS = "defaults: the paper's design, 10 scenarios x p in 2..10 x 3 controllers, Table 1"
 
@@ -40,7 +40,7 @@ def _float_list(text: str) -> tuple[float, ...]:
 
 
 def add_executor_arguments(p: argparse.ArgumentParser) -> None:
-    from orchestrator.experiments.executors import EXECUTORS
+    from ringmpc.orchestrator.experiments.executors import EXECUTORS
 
     p.add_argument(
         "--jobs", type=at_least(1), metavar="J", help="--executor local: workers, default all cores"
@@ -58,7 +58,7 @@ def add_executor_arguments(p: argparse.ArgumentParser) -> None:
 def scheduler_from_args(args) -> str | None:
     """The dask scheduler's address, or None for the local pool; ExecutorError names the flag
     that does not fit."""
-    from orchestrator.experiments.executors import ExecutorError
+    from ringmpc.orchestrator.experiments.executors import ExecutorError
 
     if args.executor == "dask" and not args.scheduler:
         raise ExecutorError("--scheduler: --executor dask needs the scheduler, tcp://HOST:PORT")
@@ -92,7 +92,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def add_links_parser(subparsers) -> argparse.ArgumentParser:
-    from orchestrator.experiments.links import DEFAULT_VARIANTS, VARIANTS
+    from ringmpc.orchestrator.experiments.links import DEFAULT_VARIANTS, VARIANTS
 
     p = subparsers.add_parser("links", help="the lossy-link study: error against drop rate")
     p.description = (
@@ -128,9 +128,13 @@ def add_links_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_links(args) -> int:
-    from orchestrator.experiments.executors import ExecutorError
-    from orchestrator.experiments.links import LinkStudyParams, run_study, write_links_report
-    from orchestrator.experiments.sweep import SweepError
+    from ringmpc.orchestrator.experiments.executors import ExecutorError
+    from ringmpc.orchestrator.experiments.links import (
+        LinkStudyParams,
+        run_study,
+        write_links_report,
+    )
+    from ringmpc.orchestrator.experiments.sweep import SweepError
 
     params = LinkStudyParams(
         scenarios=args.scenarios, drops=tuple(args.drops), models=tuple(args.models),
@@ -164,9 +168,9 @@ def add_report_parser(subparsers) -> argparse.ArgumentParser:
 
 def sweep_params_from_args(args):
     """SweepParams from the flags; raises ScenarioError for a bad --scenario file."""
-    from agents.kinds import PAPER_CONTROLLERS
-    from orchestrator.experiments.sweep import SweepParams
-    from orchestrator.scenario import Scenario, load_scenario
+    from ringmpc.agents.kinds import PAPER_CONTROLLERS
+    from ringmpc.orchestrator.experiments.sweep import SweepParams
+    from ringmpc.orchestrator.scenario import Scenario, load_scenario
 
     base = load_scenario(args.scenario) if args.scenario else Scenario()
     return SweepParams(
@@ -182,9 +186,9 @@ def sweep_params_from_args(args):
 
 
 def cmd_sweep(args) -> int:
-    from orchestrator.experiments.executors import ExecutorError
-    from orchestrator.experiments.sweep import SweepError, run_sweep
-    from orchestrator.scenario import ScenarioError
+    from ringmpc.orchestrator.experiments.executors import ExecutorError
+    from ringmpc.orchestrator.experiments.sweep import SweepError, run_sweep
+    from ringmpc.orchestrator.scenario import ScenarioError
 
     try:
         params = sweep_params_from_args(args)
@@ -202,9 +206,9 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from orchestrator.experiments import links
-    from orchestrator.experiments.report import ReportError, write_report
-    from orchestrator.experiments.sweep import SweepError
+    from ringmpc.orchestrator.experiments import links
+    from ringmpc.orchestrator.experiments.report import ReportError, write_report
+    from ringmpc.orchestrator.experiments.sweep import SweepError
 
     try:
         study = links.load_params(args.dir)

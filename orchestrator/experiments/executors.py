@@ -17,12 +17,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from messages.signals import exit_with
-from orchestrator.swarm.launcher import warm_context
+from ringmpc.messages.signals import exit_with
+from ringmpc.orchestrator.swarm.launcher import warm_context
 
 # A sweep's server preloads its workers' module too (in-process runs, its results and report:
 # 0.06-0.1 s of imports a swarm's server does not spend on the way to its first step).
-SWEEP_PRELOAD = ("orchestrator.experiments.sweep",)
+SWEEP_PRELOAD = ("ringmpc.orchestrator.experiments.sweep",)
 EXECUTORS = ("local", "dask")
 RUNS_DIR = "runs"
 CONNECT_TIMEOUT_S = 10.0
@@ -42,8 +42,8 @@ def execute_run(spec, out_dir: str) -> str:
     """Run one spec (a RunSpec or any spec with name, scenario_index, scenario()) into its
     folder ``out_dir/runs/<name>``, from scratch (the pool workers' entry point); returns its
     name."""
-    from orchestrator.sim.results import write_run
-    from orchestrator.sim.runner import run_in_process
+    from ringmpc.orchestrator.sim.results import write_run
+    from ringmpc.orchestrator.sim.runner import run_in_process
 
     folder = run_dir(Path(out_dir), spec)
     if folder.exists():

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.kinds import DMPC_COOP, DMPC_IS, FD_MPC
-from messages.links import LOSS_MODELS, gilbert_elliott_rates
-from messages.typed import ConfigError, from_jsonable
-from orchestrator.experiments.executors import executor_for
-from orchestrator.experiments.sweep import (
+from ringmpc.agents.kinds import DMPC_COOP, DMPC_IS, FD_MPC
+from ringmpc.messages.links import LOSS_MODELS, gilbert_elliott_rates
+from ringmpc.messages.typed import ConfigError, from_jsonable
+from ringmpc.orchestrator.experiments.executors import executor_for
+from ringmpc.orchestrator.experiments.sweep import (
     SweepError,
     check_scenarios,
     check_sweep_file,
@@ -35,8 +35,8 @@ from orchestrator.experiments.sweep import (
     run_specs,
     write_sweep_file,
 )
-from orchestrator.scenario import Scenario
-from orchestrator.scenario.rules import link_drop_ok, neighbors_ok
+from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.orchestrator.scenario.rules import link_drop_ok, neighbors_ok
 
 STUDY_FILE = "links.json"
 _DEFAULTS = Scenario().to_dict()

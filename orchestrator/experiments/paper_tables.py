@@ -6,7 +6,7 @@ reported without a unit). Keys: (table, p, controller).
 
 from __future__ import annotations
 
-from agents.kinds import PAPER_CONTROLLERS
+from ringmpc.agents.kinds import PAPER_CONTROLLERS
 
 _CONTROLLERS = PAPER_CONTROLLERS
 _TABLE2 = {  # p: CentMPC, FD-MPC, DMPC-IS as (mu, sigma)

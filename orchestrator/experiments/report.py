@@ -18,18 +18,18 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents.kinds import CONTROLLERS, DMPC_COOP, PAPER_CONTROLLERS
-from agents.neighbors import wrap_angle
-from messages.typed import from_jsonable
-from orchestrator.experiments.paper_tables import PAPER, TABLE_METRICS
-from orchestrator.experiments.sweep import (
+from ringmpc.agents.kinds import CONTROLLERS, PAPER_CONTROLLERS
+from ringmpc.agents.neighbors import wrap_angle
+from ringmpc.messages.typed import from_jsonable
+from ringmpc.orchestrator.experiments.paper_tables import PAPER, TABLE_METRICS
+from ringmpc.orchestrator.experiments.sweep import (
     RUNS_CSV,
     SWEEP_FILE,
     SweepParams,
     collect_rows,
     expand_grid,
 )
-from orchestrator.sim.results import read_traces
+from ringmpc.orchestrator.sim.results import read_traces
 
 REPORT_DIR = "report"
 LABELS = {"centmpc": "CentMPC", "fd-mpc": "FD-MPC", "dmpc-is": "DMPC-IS", "dmpc-coop": "DMPC-coop"}
@@ -41,10 +41,27 @@ COLORS = {
 }
 
 
+PLUGIN_COLORS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+
+
 def shown(controllers) -> list[str]:
-    """The paper's three always (a missing one says so), and any other that ran."""
+    """The paper's three always (a missing one says so), and any other that ran: the other
+    built-in, then the plugins' in name order."""
     ran = set(controllers)
-    return [c for c in CONTROLLERS if c in PAPER_CONTROLLERS or c in ran]
+    built_in = [c for c in CONTROLLERS if c in PAPER_CONTROLLERS or c in ran]
+    return built_in + sorted(ran - set(CONTROLLERS))
+
+
+def label(c: str) -> str:
+    return LABELS.get(c, c)  # a plugin's: its name
+
+
+def color(c: str, others: list[str]) -> str:
+    """A built-in's own colour; a plugin's by its place among ``others`` that ran."""
+    if c in COLORS:
+        return COLORS[c]
+    plugins = sorted(set(others) - set(COLORS))
+    return PLUGIN_COLORS[plugins.index(c) % len(PLUGIN_COLORS)]
 
 
 def _ran(rows: list[dict]) -> set[str]:
@@ -146,7 +163,7 @@ def metric_table(
     """One line per value of ``key`` (p, or a shell's plane), one column per controller."""
     stats, columns = cell_stats(rows, metric, key), shown(_ran(rows))
     header = "\\|N\\|" if key == "neighbors" else key
-    lines = [f"| {header} | " + " | ".join(LABELS[c] for c in columns) + " |"]
+    lines = [f"| {header} | " + " | ".join(label(c) for c in columns) + " |"]
     lines.append("|---|" + "---|" * len(columns))
     for p in ps:
         cells = [format_cell(stats.get((p, c)), full) for c in columns]
@@ -165,13 +182,13 @@ def time_table(rows: list[dict]) -> list[str]:
     for c in shown(_ran(rows)):
         mine = [r for r in rows if r["controller"] == c]
         if not mine:
-            lines.append(f"| {LABELS[c]} | - | - | - | 0 |")
+            lines.append(f"| {label(c)} | - | - | - | 0 |")
             continue
         opt = np.mean([r["optimization_time_s"] for r in mine])
         wall = np.mean([r["wall_time_s"] for r in mine])
         counted = [r["exchanges_per_step"] for r in mine if r.get("exchanges_per_step")]
-        exchanges = f"{np.mean(counted):.2f}" if c == DMPC_COOP and counted else "-"
-        lines.append(f"| {LABELS[c]} | {opt:.2f} | {wall:.2f} | {exchanges} | {len(mine)} |")
+        exchanges = f"{np.mean(counted):.2f}" if counted else "-"
+        lines.append(f"| {label(c)} | {opt:.2f} | {wall:.2f} | {exchanges} | {len(mine)} |")
     return lines
 
 
@@ -313,18 +330,25 @@ def fig1_angular_difference(traces: dict[str, dict], picks: dict[str, dict]) -> 
 
 def _run_label(controller: str, row: dict | None) -> str:
     if row is None:
-        return f"{LABELS[controller]}: no run"
-    return f"{LABELS[controller]}, |N| = {row['neighbors']}, scenario {row['scenario']}"
+        return f"{label(controller)}: no run"
+    return f"{label(controller)}, |N| = {row['neighbors']}, scenario {row['scenario']}"
 
 
 def fig2_total_input(traces: dict[str, dict], picks: dict[str, dict], satellites: int) -> Figure:
     fig = Figure(figsize=(9, 4.5), layout="constrained")
     ax = fig.subplots()
-    for c in CONTROLLERS:
+    for c in shown(traces):
         if c in traces:
             totals = input_per_satellite(traces[c])
             ids = sorted(totals)
-            ax.plot(ids, [totals[i] for i in ids], "o-", ms=3, color=COLORS[c], label=LABELS[c])
+            ax.plot(
+                ids,
+                [totals[i] for i in ids],
+                "o-",
+                ms=3,
+                color=color(c, list(traces)),
+                label=label(c),
+            )
     gone = _deorbited(picks)
     ax.plot(gone, np.zeros(len(gone)), "o", ms=8, mfc="none", mec="black", clip_on=False,
             label="deorbited")  # fmt: skip
@@ -349,10 +373,11 @@ def fig3_error_and_input(rows: list[dict], ps: list[int]) -> Figure:
     top, bottom = fig.subplots(2, 1, sharex=True)
     error = cell_stats(rows, "position_error_mean_km")
     total = cell_stats(rows, "total_input")
-    for c in CONTROLLERS:
+    ran = sorted({c for _, c in error})
+    for c in shown(ran):
         have = [p for p in ps if (p, c) in error]
         if have:
-            style = {"color": COLORS[c], "marker": "o", "label": LABELS[c]}
+            style = {"color": color(c, ran), "marker": "o", "label": label(c)}
             top.plot(have, [error[(p, c)][0] for p in have], **style)
             bottom.plot(have, [total[(p, c)][0] for p in have], **style)
     top.set_yscale("log")

@@ -19,10 +19,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from agents.kinds import CONTROLLERS, PAPER_CONTROLLERS
-from orchestrator.experiments.executors import RUNS_DIR, executor_for, run_dir
-from orchestrator.scenario import Scenario, ScenarioError, scenario_from_dict
-from orchestrator.scenario.rules import neighbors_ok
+from ringmpc.agents.kinds import CONTROLLERS, PAPER_CONTROLLERS
+from ringmpc.agents.registry import controllers
+from ringmpc.orchestrator.experiments.executors import RUNS_DIR, executor_for, run_dir
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError, scenario_from_dict
+from ringmpc.orchestrator.scenario.rules import neighbors_ok
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
@@ -112,8 +113,9 @@ def validate_params(params: SweepParams) -> None:
     _require(not bad_p, f"--neighbors: each must be a positive even number, got {bad_p}")
     _require(len(set(params.neighbors)) == len(params.neighbors), "--neighbors: duplicates")
     _require(bool(params.controllers), "--controllers: give at least one controller")
-    bad_c = [c for c in params.controllers if c not in CONTROLLERS]
-    _require(not bad_c, f"--controllers: unknown {bad_c}; choose from {', '.join(CONTROLLERS)}")
+    known = CONTROLLERS if set(params.controllers) <= set(CONTROLLERS) else tuple(controllers())
+    bad_c = [c for c in params.controllers if c not in known]
+    _require(not bad_c, f"--controllers: unknown {bad_c}; choose from {', '.join(known)}")
     _require(len(set(params.controllers)) == len(params.controllers), "--controllers: duplicates")
     _require(params.steps >= 1, f"--steps: must be >= 1, got {params.steps}")
 

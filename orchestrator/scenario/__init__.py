@@ -6,10 +6,10 @@
 editor schema and docs/SCENARIO.md from the schema.
 """
 
-from orchestrator.scenario.build import Built, as_built, build
-from orchestrator.scenario.errors import ScenarioError
-from orchestrator.scenario.load import load_scenario, scenario_from_dict
-from orchestrator.scenario.scenario import Scenario
+from ringmpc.orchestrator.scenario.build import Built, as_built, build
+from ringmpc.orchestrator.scenario.errors import ScenarioError
+from ringmpc.orchestrator.scenario.load import load_scenario, scenario_from_dict
+from ringmpc.orchestrator.scenario.scenario import Scenario
 
 __all__ = [
     "Built",

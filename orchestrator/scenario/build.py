@@ -14,22 +14,23 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from agents.configs import AgentNodeConfig, CentralNodeConfig
-from agents.kinds import CENTMPC
-from agents.params import CoopSettings, MpcParams, PlanSettings
-from messages.links import LinkFaults
-from messages.names import Role
-from messages.typed import to_jsonable
-from orchestrator.scenario.forces import force_model, uses_zonal_chief
-from orchestrator.scenario.options import pick
-from orchestrator.scenario.ring import deorbited_ids, walker
-from orchestrator.scenario.scenario import Scenario
-from orchestrator.scenario.schema import PlantConfig
-from plant.events import Crash, RunEvents
-from plant.forces import ForceModel, Spacecraft
-from plant.orbit import ReferenceOrbit
-from plant.shell import Shell
-from plant.spec import IntegratorSettings, WorldSpec
+from ringmpc.agents.api import ControllerSpec
+from ringmpc.agents.configs import AgentNodeConfig, CentralNodeConfig
+from ringmpc.agents.params import CoopSettings, MpcParams, PlanSettings
+from ringmpc.agents.registry import controller_spec
+from ringmpc.messages.links import LinkFaults
+from ringmpc.messages.names import Role
+from ringmpc.messages.options import pick
+from ringmpc.messages.typed import to_jsonable
+from ringmpc.orchestrator.scenario.forces import force_model, uses_zonal_chief
+from ringmpc.orchestrator.scenario.ring import deorbited_ids, walker
+from ringmpc.orchestrator.scenario.scenario import Scenario
+from ringmpc.orchestrator.scenario.schema import PlantConfig
+from ringmpc.plant.events import Crash, RunEvents
+from ringmpc.plant.forces import ForceModel, Spacecraft
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.shell import Shell
+from ringmpc.plant.spec import IntegratorSettings, WorldSpec
 
 SPREAD_TAG = 0xD7A6  # the ballistic spread's random stream, apart from the deorbit draw's
 
@@ -40,7 +41,8 @@ class Built:
     a run reads them and never comes back here."""
 
     scenario: Scenario
-    controller: str  # the controller's kind
+    controller: str  # the controller's kind (its name)
+    spec: ControllerSpec  # what it is (agents/api.py): central, what it exchanges
     deorbited: tuple[int, ...]
     survivors: tuple[int, ...]
     shell: Shell
@@ -58,6 +60,7 @@ class Built:
 def build(scenario: Scenario) -> Built:
     """Everything a run of the (validated) ``scenario`` needs."""
     s, c = scenario, scenario.controller
+    spec = controller_spec(c.kind)
     deorbited = tuple(deorbited_ids(s))
     gone = set(deorbited)
     survivors = tuple(i for i in range(s.ring.satellites) if i not in gone)
@@ -69,8 +72,9 @@ def build(scenario: Scenario) -> Built:
     links, events = link_faults(s), run_events(s)
     planes = () if shell.planes == 1 else tuple(tuple(p) for p in shell.members(survivors))
     agent = AgentNodeConfig(
-        kind=c.kind, neighbors=c.neighbors, params=params, faults=links,
+        kind=c.kind, neighbors=c.neighbors, params=params, exchange=spec.exchange, faults=links,
         plans=pick(PlanSettings, c, s.faults), coop=pick(CoopSettings, c),
+        options=to_jsonable(s.section(c.kind)) if spec.options is not None else {},
     )  # fmt: skip
     one_ring = shell.planes == 1 and shell.phasing == 0
     perturbed = {"model": dataclasses.asdict(forces), "craft": dataclasses.asdict(craft)}
@@ -82,14 +86,14 @@ def build(scenario: Scenario) -> Built:
         steps=s.run.steps,
         per_side=c.neighbors // 2,
         integrator=dataclasses.asdict(pick(IntegratorSettings, s.plant)),
-        controller=Role.CENTRAL if c.kind == CENTMPC else Role.AGENT,
+        controller=Role.CENTRAL if spec.central else Role.AGENT,
         events=to_jsonable(events),
         forces=perturbed if forces.perturbed else {},
         shell={} if one_ring else dataclasses.asdict(shell),
     )
     return Built(
-        scenario=s, controller=c.kind, deorbited=deorbited, survivors=survivors, shell=shell,
-        reference=reference, forces=forces, craft=craft, params=params, links=links,
+        scenario=s, controller=c.kind, spec=spec, deorbited=deorbited, survivors=survivors,
+        shell=shell, reference=reference, forces=forces, craft=craft, params=params, links=links,
         events=events, agent=agent, central=CentralNodeConfig(params, c.neighbors, planes),
         world=world,
     )  # fmt: skip
@@ -109,7 +113,7 @@ def reference_orbit(s: Scenario, forces: ForceModel) -> ReferenceOrbit:
     )  # fmt: skip
     if not uses_zonal_chief(s.plant):
         return ref
-    from plant.reference import zonal_reference
+    from ringmpc.plant.reference import zonal_reference
 
     return zonal_reference(ref, forces.degree)
 
@@ -121,7 +125,7 @@ def mpc_params(s: Scenario, ref: ReferenceOrbit, forces: ForceModel) -> MpcParam
     frame_rate = ref.mean_motion_rad_s + ref.raan_rate_rad_s * math.cos(ref.inclination_rad)
     stiffness = 0.0  # HCW's 3 n^2
     if c.model != "hcw" and forces.degree > 0:
-        from plant.reference import schweighart_sedwick_stiffness_s2
+        from ringmpc.plant.reference import schweighart_sedwick_stiffness_s2
 
         stiffness = schweighart_sedwick_stiffness_s2(ref, forces.degree)
     return MpcParams(

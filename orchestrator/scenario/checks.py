@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import math
 
-from orchestrator.scenario.errors import ScenarioError
-from orchestrator.scenario.options import Declared, item_type, section_fields
-from orchestrator.scenario.rules import check_rules
-from orchestrator.scenario.schema import SECTIONS
+from ringmpc.messages.options import Declared, item_type, section_fields
+from ringmpc.orchestrator.scenario.errors import ScenarioError
+from ringmpc.orchestrator.scenario.rules import check_rules
+from ringmpc.orchestrator.scenario.schema import SECTIONS
 
 # every declared field, section by section, in schema order
 DECLARED = tuple(d for name, cls in SECTIONS.items() for d in section_fields(name, cls))
@@ -19,6 +19,9 @@ def checked(scenario):
     bad field and what is allowed."""
     for declared in DECLARED:
         check_field(declared, getattr(getattr(scenario, declared.section), declared.name))
+    for name, options in scenario.plugins.items():
+        for declared in section_fields(name, type(options)):
+            check_field(declared, getattr(options, declared.name))
     check_rules(scenario)
     return scenario
 
@@ -27,10 +30,14 @@ def check_field(d: Declared, value) -> None:
     """The field's own range and allowed values (of each item, for a list)."""
     o, items = d.option, value if isinstance(value, list) else [value]
     if o.choices:
-        bad = [v for v in items if v not in o.choices]
+        allowed = o.choices
+        bad = [v for v in items if v not in allowed]
+        if bad and o.more_choices is not None:  # read only for a value that is not built in
+            allowed = (*allowed, *(c for c in o.more_choices() if c not in allowed))
+            bad = [v for v in bad if v not in allowed]
         each = "each " if isinstance(value, list) else ""
         shown = bad if isinstance(value, list) else repr(value)
-        _require(not bad, f"{d.dotted}: {each}must be one of {', '.join(o.choices)}, got {shown}")
+        _require(not bad, f"{d.dotted}: {each}must be one of {', '.join(allowed)}, got {shown}")
     if o.low is None:
         return
     integral = item_type(d.type) is int

@@ -7,17 +7,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from orchestrator.scenario.checks import DECLARED
-from orchestrator.scenario.errors import ScenarioError
-from orchestrator.scenario.flag_types import integer, number
-from orchestrator.scenario.load import load_scenario
-from orchestrator.scenario.options import Declared, item_type
-from orchestrator.scenario.scenario import Scenario
+from ringmpc.messages.options import Declared, item_type
+from ringmpc.orchestrator.scenario.checks import DECLARED
+from ringmpc.orchestrator.scenario.errors import ScenarioError
+from ringmpc.orchestrator.scenario.flag_types import integer, number
+from ringmpc.orchestrator.scenario.load import load_scenario
+from ringmpc.orchestrator.scenario.plugins import plugin_declared
+from ringmpc.orchestrator.scenario.scenario import Scenario
 
 
 def flagged(command: str) -> list[Declared]:
     """The fields with a flag on ``command`` ("run" or "swarm"), in schema order."""
-    return [d for d in DECLARED if d.option.flag and command in d.option.commands]
+    declared = (*DECLARED, *plugin_declared())  # a plugin's options have flags too
+    return [d for d in declared if d.option.flag and command in d.option.commands]
 
 
 def dest(d: Declared) -> str:
@@ -41,8 +43,10 @@ def add_scenario_flags(p: argparse.ArgumentParser, command: str) -> None:
         if o.exclusive:
             target = groups.setdefault(o.exclusive, p.add_mutually_exclusive_group())
         kw: dict = {"dest": dest(d), "help": _help(d), "metavar": o.metavar}
-        if o.choices and not isinstance(d.default, list):
-            kw |= {"choices": list(o.choices), "metavar": None}
+        if o.choices and o.more_choices is None and not isinstance(d.default, list):
+            kw |= {"choices": [str(c) for c in o.choices], "metavar": None}
+        elif o.choices and not isinstance(d.default, list):  # the scenario checks the name
+            kw |= {"metavar": "{" + ",".join(map(str, o.choices)) + ",...}"}
         elif o.parse is not None:
             kw["type"] = o.parse
         else:

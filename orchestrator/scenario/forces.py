@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from orchestrator.scenario.options import pick
-from orchestrator.scenario.schema import PlantConfig
-from plant.forces import ForceModel
+from ringmpc.messages.options import pick
+from ringmpc.orchestrator.scenario.schema import PlantConfig
+from ringmpc.plant.forces import ForceModel
 
 
 def force_model(plant: PlantConfig) -> ForceModel:

@@ -8,9 +8,10 @@ from __future__ import annotations
 import json
 import typing
 
-from orchestrator.scenario.checks import DECLARED
-from orchestrator.scenario.options import Declared
-from orchestrator.scenario.schema import SECTIONS
+from ringmpc.messages.options import Declared
+from ringmpc.orchestrator.scenario.checks import DECLARED
+from ringmpc.orchestrator.scenario.plugins import option_sections, plugin_declared
+from ringmpc.orchestrator.scenario.schema import SECTIONS
 
 SCHEMA_ID = "https://ringmpc.invalid/scenario.schema.json"  # a name, not a place to fetch
 SCALARS = {int: "integer", float: "number", str: "string", bool: "boolean"}
@@ -22,8 +23,10 @@ def _type_schema(tp, d: Declared) -> dict:
         return {"type": "array", "items": _type_schema(item, d)}
     out: dict = {"type": SCALARS[tp]}
     o = d.option
-    if o.choices:
-        out["enum"] = list(o.choices)
+    if o.choices and o.more_choices is None:
+        out["enum"] = [str(c) for c in o.choices]
+    elif o.choices:  # plugins add more: the built-in ones are examples
+        out["examples"] = [str(c) for c in o.choices]
     if o.low is not None:
         out |= {"minimum": o.low, "maximum": o.high}
     return out
@@ -39,13 +42,16 @@ def field_schema(d: Declared) -> dict:
     }
 
 
-def scenario_json_schema() -> dict:
+def scenario_json_schema(installed: bool = True) -> dict:
+    """The schema; ``installed``: with the sections of the installed plugins' options (the
+    shipped file has the built-ins' only)."""
+    plugins = option_sections() if installed else {}
     sections: dict[str, dict] = {}
-    for d in DECLARED:
+    for d in (*DECLARED, *(plugin_declared() if installed else ())):
         sections.setdefault(d.section, {})[d.name] = field_schema(d)
     properties = {}
     for name, fields in sections.items():
-        cls = SECTIONS[name]
+        cls = SECTIONS.get(name) or plugins[name]
         properties[name] = {
             "type": "object",
             "description": " ".join((cls.__doc__ or name).split()),
@@ -64,5 +70,5 @@ def scenario_json_schema() -> dict:
     }
 
 
-def schema_text() -> str:
-    return json.dumps(scenario_json_schema(), indent=2) + "\n"
+def schema_text(installed: bool = True) -> str:
+    return json.dumps(scenario_json_schema(installed), indent=2) + "\n"

@@ -5,24 +5,37 @@ from __future__ import annotations
 
 import tomllib
 
-from messages.typed import from_jsonable
-from orchestrator.scenario.checks import checked
-from orchestrator.scenario.errors import ScenarioError
-from orchestrator.scenario.scenario import Scenario
-from orchestrator.scenario.schema import SECTIONS
+from ringmpc.messages.typed import from_jsonable
+from ringmpc.orchestrator.scenario.checks import checked
+from ringmpc.orchestrator.scenario.errors import ScenarioError
+from ringmpc.orchestrator.scenario.scenario import Scenario
+from ringmpc.orchestrator.scenario.schema import SECTIONS
 
 
 def scenario_from_dict(data: dict) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"the scenario must be a table of sections, got {data!r}")
-    parts = {}
+    parts, plugins = {}, {}
     for key, value in data.items():
-        if key not in SECTIONS:
-            raise ScenarioError(f"{key}: unknown section (allowed: {', '.join(sorted(SECTIONS))})")
+        cls = SECTIONS.get(key) or _plugin_options(key)
         if not isinstance(value, dict):
             raise ScenarioError(f"{key}: expected a table, got {value!r}")
-        parts[key] = from_jsonable(SECTIONS[key], value, key, ScenarioError)
-    return checked(Scenario(**parts))
+        if key in SECTIONS:
+            parts[key] = from_jsonable(cls, value, key, ScenarioError)
+        else:
+            plugins[key] = from_jsonable(cls, value, key, ScenarioError)
+    return checked(Scenario(**parts, plugins=plugins))
+
+
+def _plugin_options(key: str) -> type:
+    """The options class of a plugin controller named ``key``; an unknown section is named."""
+    from ringmpc.orchestrator.scenario.plugins import option_sections
+
+    found = option_sections()
+    if key not in found:
+        allowed = ", ".join([*sorted(SECTIONS), *found])
+        raise ScenarioError(f"{key}: unknown section (allowed: {allowed})")
+    return found[key]
 
 
 def load_scenario(path) -> Scenario:

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import typing
 
-from orchestrator.scenario.checks import DECLARED
-from orchestrator.scenario.options import Declared, item_type
-from orchestrator.scenario.rules import RULES
-from orchestrator.scenario.schema import SECTIONS
+from ringmpc.messages.options import Declared, item_type
+from ringmpc.orchestrator.scenario.checks import DECLARED
+from ringmpc.orchestrator.scenario.plugins import option_sections, plugin_declared
+from ringmpc.orchestrator.scenario.rules import RULES
+from ringmpc.orchestrator.scenario.schema import SECTIONS
 
 HEAD = """# The scenario file
 
@@ -60,16 +61,19 @@ def _row(d: Declared) -> str:
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
 
 
-def reference_markdown() -> str:
+def reference_markdown(installed: bool = True) -> str:
+    """The page; ``installed``: with the installed plugins' option sections (docs/SCENARIO.md
+    has the built-ins' only)."""
     out = [HEAD]
-    classes = SECTIONS
+    classes = SECTIONS | (option_sections() if installed else {})
     section = None
-    for d in DECLARED:
+    for d in (*DECLARED, *(plugin_declared() if installed else ())):
         if d.section != section:
             section = d.section
             doc = " ".join((classes[section].__doc__ or "").split())
             doc = "" if doc.startswith(classes[section].__name__ + "(") else doc
-            out += ["", f"## [{section}]", ""] + ([doc, ""] if doc else [])
+            plugin = "" if section in SECTIONS else " (a plugin controller's options)"
+            out += ["", f"## [{section}]{plugin}", ""] + ([doc, ""] if doc else [])
             out += ["| field | type | default | unit | allowed | flag | meaning |",
                     "|---|---|---|---|---|---|---|"]  # fmt: skip
         out.append(_row(d))

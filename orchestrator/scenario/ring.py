@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from plant.shell import Shell
+from ringmpc.plant.shell import Shell
 
 
 def walker(scenario) -> Shell:

@@ -6,11 +6,13 @@ from __future__ import annotations
 import math
 from datetime import datetime
 
-from agents.kinds import CENTMPC, DMPC_COOP, HOLDER, TREND_STEPS
-from messages.links import gilbert_elliott_rates
-from orchestrator.scenario.errors import ScenarioError
-from orchestrator.scenario.forces import uses_zonal_chief
-from orchestrator.scenario.ring import plane_members, survivor_ids, walker
+from ringmpc.agents.kinds import HOLDER, TREND_STEPS
+from ringmpc.agents.registry import controller_spec
+from ringmpc.messages.links import gilbert_elliott_rates
+from ringmpc.messages.names import Exchange
+from ringmpc.orchestrator.scenario.errors import ScenarioError
+from ringmpc.orchestrator.scenario.forces import uses_zonal_chief
+from ringmpc.orchestrator.scenario.ring import plane_members, survivor_ids, walker
 
 MAX_SAT_STEPS = 2_000_000  # ring.satellites x run.steps: the traces stay near 300 MB
 EPOCH_FORMATS = ("%Y-%m-%dT%H:%M:%SZ", "%Y-%m-%dT%H:%M:%S.%fZ")
@@ -138,9 +140,9 @@ def _check_faults(s) -> None:
     )
     # a round message late by whole steps would come after its step's exchanges are over
     _require(
-        f.link_delay_steps == 0 or s.controller.kind != DMPC_COOP,
-        "faults.link_delay_steps: must be 0 for dmpc-coop (its exchanges all happen within "
-        f"one step; a message steps late is a lost one: use link_drop), got "
+        f.link_delay_steps == 0 or controller_spec(s.controller.kind).exchange != Exchange.ROUNDS,
+        f"faults.link_delay_steps: must be 0 for {s.controller.kind} (its exchanges all happen "
+        f"within one step; a message steps late is a lost one: use link_drop), got "
         f"{f.link_delay_steps}",
     )
     if f.link_loss == "gilbert-elliott":
@@ -168,8 +170,9 @@ def _check_faults(s) -> None:
 def _check_events(s) -> None:
     f, survivors, steps = s.faults, set(survivor_ids(s)), s.run.steps
     _require(
-        not f.crashes or s.controller.kind != CENTMPC,
-        "faults.crashes: agent crashes need a local controller (fd-mpc, dmpc-is), not centmpc",
+        not f.crashes or not controller_spec(s.controller.kind).central,
+        "faults.crashes: agent crashes need a local controller (fd-mpc, dmpc-is), not "
+        f"{s.controller.kind}",
     )
     crashed = set()
     for c in f.crashes:

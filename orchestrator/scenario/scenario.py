@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from orchestrator.scenario.checks import checked
-from orchestrator.scenario.errors import ScenarioError
-from orchestrator.scenario.ring import deorbited_ids, survivor_ids
-from orchestrator.scenario.schema import (
+from ringmpc.orchestrator.scenario.checks import checked
+from ringmpc.orchestrator.scenario.errors import ScenarioError
+from ringmpc.orchestrator.scenario.ring import deorbited_ids, survivor_ids
+from ringmpc.orchestrator.scenario.schema import (
+    SECTIONS,
     ControllerConfig,
     ConventionsConfig,
     FaultsConfig,
@@ -30,6 +31,8 @@ class Scenario:
     plant: PlantConfig = field(default_factory=PlantConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
     conventions: ConventionsConfig = field(default_factory=ConventionsConfig)
+    # the options of plugin controllers, by controller name (orchestrator/scenario/plugins.py)
+    plugins: dict = field(default_factory=dict)
 
     def replace(self, section: str, **values) -> Scenario:
         """A copy with some fields of one section changed, then checked again."""
@@ -44,15 +47,31 @@ class Scenario:
         by_section: dict[str, dict] = {}
         for dotted, value in values.items():
             section, _, name = dotted.partition(".")
-            known = getattr(self, section, None)
-            if not dataclasses.is_dataclass(known) or name not in known.__dataclass_fields__:
+            known = self.section(section)
+            if known is None or name not in known.__dataclass_fields__:
                 raise ScenarioError(f"{dotted}: no such scenario field")
             by_section.setdefault(section, {})[name] = value
-        parts = {k: dataclasses.replace(getattr(self, k), **v) for k, v in by_section.items()}
-        return checked(dataclasses.replace(self, **parts))
+        changed = {k: dataclasses.replace(self.section(k), **v) for k, v in by_section.items()}
+        plugins = {k: v for k, v in changed.items() if k not in SECTIONS}
+        parts = {k: v for k, v in changed.items() if k in SECTIONS}
+        return checked(dataclasses.replace(self, **parts, plugins=self.plugins | plugins))
+
+    def section(self, name: str):
+        """A section by name: built in, or a plugin's options (its defaults if not given)."""
+        if name in SECTIONS:
+            return getattr(self, name)
+        if name in self.plugins:
+            return self.plugins[name]
+        from ringmpc.orchestrator.scenario.plugins import options_class
+
+        cls = options_class(name)
+        return None if cls is None else cls()
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The scenario file's form: the sections, then each plugin's options section."""
+        out = {f.name: dataclasses.asdict(getattr(self, f.name)) for f in dataclasses.fields(self)
+               if f.name != "plugins"}  # fmt: skip
+        return out | {name: dataclasses.asdict(opts) for name, opts in self.plugins.items()}
 
     def deorbited_ids(self) -> list[int]:
         return deorbited_ids(self)

@@ -7,14 +7,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agents.kinds import COOP_EDGES, MODELS, STALE_PLANS, TREND_STEPS, Controller
-from messages.links import LOSS_MODELS
-from messages.node_args import id_list
-from orchestrator.scenario.flag_types import crash_spec, deorbit_spec, int_tuple
-from orchestrator.scenario.options import option
-from plant.forces import BACKENDS, CHIEFS, DENSITY_MODELS, FORCES, MAX_ZONAL_DEGREE, SHADOW_MODELS
-from plant.orbit import MU_EARTH_M3_S2, R_EARTH_M
-from plant.spec import INTEGRATORS
+from ringmpc.agents.kinds import COOP_EDGES, MODELS, STALE_PLANS, TREND_STEPS, Controller
+from ringmpc.messages.links import LOSS_MODELS
+from ringmpc.messages.node_args import id_list
+from ringmpc.messages.options import option
+from ringmpc.orchestrator.scenario.flag_types import crash_spec, deorbit_spec, int_tuple
+from ringmpc.plant.forces import (
+    BACKENDS,
+    CHIEFS,
+    DENSITY_MODELS,
+    FORCES,
+    MAX_ZONAL_DEGREE,
+    SHADOW_MODELS,
+)
+from ringmpc.plant.orbit import MU_EARTH_M3_S2, R_EARTH_M
+from ringmpc.plant.spec import INTEGRATORS
 
 SHELL_FAILURES = ("shell", "per-plane")
 INPUT_WEIGHT_UNITS = ("fraction", "m_s2", "newton")
@@ -76,12 +83,19 @@ class ShellConfig:
                            "many in every plane", choices=SHELL_FAILURES)  # fmt: skip
 
 
+def _installed_controllers() -> tuple[str, ...]:
+    from ringmpc.agents.registry import controllers  # reads the metadata: only when asked
+
+    return tuple(controllers())
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """The controller every satellite flies (or CentMPC's station), and its settings."""
 
-    kind: str = option(Controller.DMPC_IS, "the controller", choices=tuple(Controller),
-                       flag="--controller")  # fmt: skip
+    kind: str = option(Controller.DMPC_IS, "the controller: a built-in, or one a plugin "
+                       "registers (ringmpc controllers)", choices=tuple(Controller),
+                       more_choices=_installed_controllers, flag="--controller")  # fmt: skip
     neighbors: int = option(2, "p: the neighbors each satellite plans against, p / 2 ahead and "
                             "p / 2 behind; below the survivors (of the smallest plane)", low=2,
                             high=4998, rule="even", flag="--neighbors", metavar="P")  # fmt: skip

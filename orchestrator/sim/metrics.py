@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.shell import rows_by_plane
+from ringmpc.plant.shell import rows_by_plane
 
 
 def position_error_km(r_eci_m: np.ndarray, thetas_rad: np.ndarray, radius_m: float) -> dict:

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from orchestrator.scenario import Built, Scenario
-from plant.record import Traces
+from ringmpc.orchestrator.scenario import Built, Scenario
+from ringmpc.plant.record import Traces
 
 
 @dataclass

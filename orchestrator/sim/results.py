@@ -9,17 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.kinds import CENTMPC, DMPC_COOP
-from messages.names import PATH_CODES, PATH_NAMES, QpPath
-from messages.typed import to_jsonable
-from orchestrator.sim.metrics import (
+from ringmpc.messages.names import PATH_CODES, PATH_NAMES, Exchange, QpPath
+from ringmpc.messages.typed import to_jsonable
+from ringmpc.orchestrator.sim.metrics import (
     input_totals,
     position_error_km,
     shell_position_error_km,
     timing_stats,
 )  # fmt: skip
-from orchestrator.sim.output import RunOutput
-from plant.shell import rows_by_plane
+from ringmpc.orchestrator.sim.output import RunOutput
+from ringmpc.plant.shell import rows_by_plane
 
 TRACE_COLUMNS = (
     "step", "t_s", "sat",
@@ -37,8 +36,9 @@ def summarize(out: RunOutput) -> dict:
     dt_s = s.controller.dt_s
     total_input, delta_v = input_totals(tr.accel_rtn_m_s2, dt_s)
     # CentMPC solves one joint QP per step; the local controllers one per satellite and step.
-    per_qp = tr.step_solve_s if kind == CENTMPC else tr.solve_s.ravel()
-    paths = tr.qp_path[:, :1] if kind == CENTMPC else tr.qp_path
+    central = out.run.spec.central
+    per_qp = tr.step_solve_s if central else tr.solve_s.ravel()
+    paths = tr.qp_path[:, :1] if central else tr.qp_path
     counts = {name: int(np.sum(paths == code)) for name, code in PATH_CODES.items()}
     run = out.run
     shell = run.shell
@@ -73,7 +73,7 @@ def summarize(out: RunOutput) -> dict:
         "plant_rhs_evaluations": out.rhs_evaluations,
         "scenario": s.to_dict(),
     }
-    if kind == DMPC_COOP:
+    if out.run.spec.exchange == Exchange.ROUNDS:
         result["coop"] = coop_section(s, tr)
     if planes is not None:
         result["shell"] = shell_section(run, tr, planes, per_plane)

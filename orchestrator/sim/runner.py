@@ -16,19 +16,18 @@ import time
 
 import numpy as np
 
-from agents.central_protocol import CentralProtocol
-from agents.coop_protocol import agent_protocol
-from agents.kinds import CENTMPC, DMPC_IS
-from agents.protocol import AgentProtocol, SendCommand, SendPlan
-from agents.qp import scaled_model
-from messages.blas import one_blas_thread
-from messages.links import fault_counters
-from messages.names import PATH_CODES, ControlAction, PlantPhase, QpPath, Role
-from orchestrator.scenario import Built, Scenario, as_built
-from orchestrator.sim.output import RunOutput
-from plant.protocol import PlantProtocol, Put, PutControl, PutSense, PutTruth, build_plant
-from plant.record import Traces
-from plant.world import Plant
+from ringmpc.agents.central_protocol import CentralProtocol
+from ringmpc.agents.coop_protocol import agent_protocol
+from ringmpc.agents.protocol import AgentProtocol, SendCommand, SendPlan
+from ringmpc.agents.qp import scaled_model
+from ringmpc.messages.blas import one_blas_thread
+from ringmpc.messages.links import fault_counters
+from ringmpc.messages.names import PATH_CODES, ControlAction, Exchange, PlantPhase, QpPath, Role
+from ringmpc.orchestrator.scenario import Built, Scenario, as_built
+from ringmpc.orchestrator.sim.output import RunOutput
+from ringmpc.plant.protocol import PlantProtocol, Put, PutControl, PutSense, PutTruth, build_plant
+from ringmpc.plant.record import Traces
+from ringmpc.plant.world import Plant
 
 
 def make_plant(scenario: Scenario | Built) -> Plant:
@@ -75,7 +74,8 @@ class LocalSwarm:
 
     def _agent(self, sat: int, from_step: int) -> AgentProtocol:
         cfg = self.config.for_sat(sat, from_step)
-        return agent_protocol(cfg, time.perf_counter, self.model)
+        plugin = self.run.spec if self.run.spec.make is not None else None
+        return agent_protocol(cfg, time.perf_counter, self.model, plugin)
 
     @property
     def counts(self) -> dict[int, dict]:
@@ -153,7 +153,7 @@ class LocalSwarm:
         return commands
 
     def plans(self) -> dict | None:
-        if self.config.kind != DMPC_IS:
+        if self.config.exchange != Exchange.PLANS:
             return None
         return {sat: d.plan for sat, d in self.decided.items()}
 
@@ -205,7 +205,7 @@ def _run_in_process(run: Built, progress, view, observe) -> RunOutput:
     t_start = time.perf_counter()
     spec = run.world
     plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)
-    local = run.controller != CENTMPC  # CentMPC has no agents to crash
+    local = not run.spec.central  # CentMPC's station has no agents to crash
     brain = LocalSwarm(run, plant) if local else CentralStation(run, plant)
     events = run.events
     puts = plant.poll(0.0)

@@ -16,11 +16,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from messages.names import Role
-from messages.procfs import proc_stat, pss_mb
-from messages.signals import child_env
-from messages.transport import ENV_PASSWORD, ENV_USER
-from orchestrator.swarm.launcher import ForkedProcess, start_node
+from ringmpc.messages.names import Role
+from ringmpc.messages.procfs import proc_stat, pss_mb
+from ringmpc.messages.signals import child_env
+from ringmpc.messages.transport import ENV_PASSWORD, ENV_USER
+from ringmpc.orchestrator.swarm.launcher import ForkedProcess, start_node
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
 RESTARTED = "-restarted"  # the suffix of an agent started again after its crash

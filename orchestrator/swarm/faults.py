@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from orchestrator.scenario import Built
-from orchestrator.swarm.children import RESTARTED, Children
+from ringmpc.orchestrator.scenario import Built
+from ringmpc.orchestrator.swarm.children import RESTARTED, Children
 
 
 class FaultInjector:

@@ -10,10 +10,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from messages import keys
-from messages.names import MessageKind
-from messages.schemas import NodeStats, Truth
-from messages.transport import MAX_AHEAD, Bus, next_event
+from ringmpc.messages import keys
+from ringmpc.messages.names import MessageKind
+from ringmpc.messages.schemas import NodeStats, Truth
+from ringmpc.messages.transport import MAX_AHEAD, Bus, next_event
 
 
 class Follower:

@@ -47,17 +47,19 @@ from setproctitle import setproctitle
 # The forked node programs' modules: with them numpy, scipy, Clarabel, msgpack and Zenoh.
 # Nothing here starts a thread at import (the viewer, whose Rerun does, is exec'ed instead).
 NODE_MODULES = [
-    "agents.node",
-    "agents.host_node",
-    "agents.central_node",
-    "plant.node",
+    "ringmpc.agents.node",
+    "ringmpc.agents.host_node",
+    "ringmpc.agents.central_node",
+    "ringmpc.plant.node",
 ]
-WARM = "orchestrator.swarm.warm"  # imported last: first calls made once, then the heap frozen
+WARM = (
+    "ringmpc.orchestrator.swarm.warm"  # imported last: first calls made once, then the heap frozen
+)
 PRELOAD = [*NODE_MODULES, WARM]
 # A layer above adds its own modules to a server it starts (``also``: the CLI its main, a
 # sweep its workers'), between NODE_MODULES and WARM; this layer names none of them.
 # Node programs that start threads at import, so that no server can preload them: exec'ed.
-COLD_MODULES = {"orchestrator.viewer.node"}  # Rerun starts four
+COLD_MODULES = {"ringmpc.orchestrator.viewer.node"}  # Rerun starts four
 
 
 # One BLAS thread (messages/blas.py), from the server's start: no pool of idle OpenBLAS workers

@@ -11,13 +11,13 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
-from agents.configs import AgentNodeConfig, CentralNodeConfig
-from agents.kinds import CENTMPC, DMPC_IS
-from messages.config_file import write_config
-from messages.names import Role, ViewerMode
-from orchestrator.scenario import Built, Scenario
-from orchestrator.viewer.observer import ViewerNodeConfig, ViewerTarget
-from plant.spec import PlantNodeConfig, WorldSpec
+from ringmpc.agents.configs import AgentNodeConfig, CentralNodeConfig
+from ringmpc.agents.registry import controller_spec
+from ringmpc.messages.config_file import write_config
+from ringmpc.messages.names import Exchange, Role, ViewerMode
+from ringmpc.orchestrator.scenario import Built, Scenario
+from ringmpc.orchestrator.viewer.observer import ViewerNodeConfig, ViewerTarget
+from ringmpc.plant.spec import PlantNodeConfig, WorldSpec
 
 
 @dataclass
@@ -50,12 +50,15 @@ def swarm_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
             return "--hosts: router restarts need the one router of --hosts 1"
         if options.secure:
             return "--hosts: --secure needs the one router of --hosts 1"
-        if scenario.controller.kind == CENTMPC:
-            return "--hosts: centmpc has one ground station, nothing to spread over hosts"
+        if controller_spec(scenario.controller.kind).central:
+            return f"--hosts: {scenario.controller.kind} has one ground station, nothing to spread"
     if options.agents_per_process == 1:
         return None
-    if scenario.controller.kind == CENTMPC:
-        return "--agents-per-process: centmpc has no agents (one ground station), drop it"
+    if controller_spec(scenario.controller.kind).central:
+        return (
+            f"--agents-per-process: {scenario.controller.kind} has no agents (one ground "
+            "station), drop it"
+        )
     if options.secure:
         return "--agents-per-process: --secure binds each agent's process to its satellite; use 1"
     return None
@@ -93,7 +96,7 @@ class SwarmNodes:
         return self.run.central
 
     def viewer_config(self) -> ViewerNodeConfig:
-        v, plans = self.viewer, self.scenario.controller.kind == DMPC_IS
+        v, plans = self.viewer, self.run.spec.exchange == Exchange.PLANS
         save = None if v.save_path is None else str(v.save_path)
         return ViewerNodeConfig(self.world(), save, v.grpc_url, plans)
 
@@ -101,7 +104,7 @@ class SwarmNodes:
         return self.out_dir / "nodes" / f"{role}.json"
 
     def write_configs(self) -> None:
-        central = self.scenario.controller.kind == CENTMPC
+        central = self.run.spec.central
         configs = {Role.PLANT: self.plant_config()}
         configs |= {Role.CENTRAL: self.central_config()} if central else {}
         configs |= {} if central else {Role.AGENT: self.agent_config()}
@@ -117,14 +120,19 @@ class SwarmNodes:
         return ["--run", self.run_id, "--connect", endpoint, "--config", config]
 
     def plant_args(self, endpoint: str) -> list[str]:
-        return ["-m", "plant", *self.node_args(endpoint, Role.PLANT)]
+        return ["-m", "ringmpc.plant", *self.node_args(endpoint, Role.PLANT)]
 
     def controller_args(self, endpoint: str) -> dict[str, list[str]]:
         """Command lines of the controllers by process name."""
-        s, o = self.scenario, self.options
-        if s.controller.kind == CENTMPC:
+        o = self.options
+        if self.run.spec.central:
             return {
-                Role.CENTRAL: ["-m", "agents", "--central", *self.node_args(endpoint, Role.CENTRAL)]
+                Role.CENTRAL: [
+                    "-m",
+                    "ringmpc.agents",
+                    "--central",
+                    *self.node_args(endpoint, Role.CENTRAL),
+                ]
             }
         out = {}
         if o.agents_per_process == 1:
@@ -138,12 +146,12 @@ class SwarmNodes:
             name = f"agents-{group[0]}-{group[-1]}"
             sats = ",".join(map(str, group))
             where = self.endpoint_of(group[0], endpoint)
-            out[name] = ["-m", "agents", "--sats", sats, *self.agent_args(where)]
+            out[name] = ["-m", "ringmpc.agents", "--sats", sats, *self.agent_args(where)]
             self.hosted[name] = len(group)
         return out
 
     def _one_agent(self, sat: int, endpoint: str) -> list[str]:
-        program = self.options.agent_program.get(sat, ["-m", "agents"])
+        program = self.options.agent_program.get(sat, ["-m", "ringmpc.agents"])
         return [*program, "--sat", str(sat), *self.agent_args(self.endpoint_of(sat, endpoint))]
 
     @cached_property
@@ -193,12 +201,26 @@ class SwarmNodes:
         otherwise it claims the orphan from the plant, as a deployment would."""
         claim = ["--sat", str(sat)] if bound else []
         where = self.endpoint_of(sat, endpoint)
-        return ["-m", "agents", *claim, "--from-step", str(from_step), *self.agent_args(where)]
+        return [
+            "-m",
+            "ringmpc.agents",
+            *claim,
+            "--from-step",
+            str(from_step),
+            *self.agent_args(where),
+        ]
 
     def router_args(self, endpoint: str, secure_dir: str | None, peers=()) -> list[str]:
         """The swarm's own router; ``secure_dir``: its user dictionary and access list;
         ``peers``: the routers it joins (a mesh)."""
-        args = ["-m", "orchestrator.swarm.router_node", "--listen", endpoint, "--run", self.run_id]
+        args = [
+            "-m",
+            "ringmpc.orchestrator.swarm.router_node",
+            "--listen",
+            endpoint,
+            "--run",
+            self.run_id,
+        ]
         for peer in peers:
             args += ["--peer", peer]
         if secure_dir is not None:
@@ -209,8 +231,8 @@ class SwarmNodes:
     def viewer_args(self, endpoint: str) -> list[str] | None:
         if self.viewer.mode == ViewerMode.NONE:
             return None
-        return ["-m", "orchestrator.viewer.node", *self.node_args(endpoint, Role.VIEWER)]
+        return ["-m", "ringmpc.orchestrator.viewer.node", *self.node_args(endpoint, Role.VIEWER)]
 
     def roles(self) -> tuple[str, ...]:
-        brain = Role.CENTRAL if self.scenario.controller.kind == CENTMPC else Role.AGENT
+        brain = Role.CENTRAL if self.run.spec.central else Role.AGENT
         return (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from messages.names import PATH_CODES, QpPath, Role, RunStatus, ViewerMode
-from messages.stats import quantiles
-from orchestrator.sim.output import RunOutput
-from orchestrator.viewer.observer import viewer_report, warn
-from plant.record import Traces
+from ringmpc.messages.names import PATH_CODES, QpPath, Role, RunStatus, ViewerMode
+from ringmpc.messages.stats import quantiles
+from ringmpc.orchestrator.sim.output import RunOutput
+from ringmpc.orchestrator.viewer.observer import viewer_report, warn
+from ringmpc.plant.record import Traces
 
 
 def swarm_faults(swarm, meta: dict) -> dict[int, dict]:

@@ -17,16 +17,16 @@ import time
 
 import zenoh
 
-from messages import keys
-from messages.node_args import endpoint, id_list
-from messages.run_node import node_session
-from messages.security import ROLES, acl_config, router_auth
-from messages.transport import router_config
+from ringmpc.messages import keys
+from ringmpc.messages.node_args import endpoint, id_list
+from ringmpc.messages.run_node import node_session
+from ringmpc.messages.security import ROLES, acl_config, router_auth
+from ringmpc.messages.transport import router_config
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
-        prog="python -m orchestrator.swarm.router_node", description=__doc__
+        prog="python -m ringmpc.orchestrator.swarm.router_node", description=__doc__
     )
     ap.add_argument("--listen", type=endpoint, required=True, help="e.g. tcp/127.0.0.1:7447")
     ap.add_argument(

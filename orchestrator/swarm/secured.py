@@ -10,8 +10,8 @@ import shutil
 import tempfile
 from collections.abc import Iterable
 
-from messages.names import Role
-from messages.security import RunCredentials, client_auth
+from ringmpc.messages.names import Role
+from ringmpc.messages.security import RunCredentials, client_auth
 
 
 class SecuredRun:

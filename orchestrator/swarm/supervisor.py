@@ -20,26 +20,26 @@ from pathlib import Path
 
 import zenoh
 
-from messages.names import Role, RunStatus, ViewerMode
-from messages.signals import StopFlag
-from messages.transport import Bus, client_config, free_loopback_port
-from orchestrator.scenario import Built, Scenario, as_built
-from orchestrator.sim.results import write_run
-from orchestrator.swarm.children import Children
-from orchestrator.swarm.faults import FaultInjector
-from orchestrator.swarm.follower import Follower
-from orchestrator.swarm.launcher import warm_context
-from orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
-from orchestrator.swarm.result import (
+from ringmpc.messages.names import Role, RunStatus, ViewerMode
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import Bus, client_config, free_loopback_port
+from ringmpc.orchestrator.scenario import Built, Scenario, as_built
+from ringmpc.orchestrator.sim.results import write_run
+from ringmpc.orchestrator.swarm.children import Children
+from ringmpc.orchestrator.swarm.faults import FaultInjector
+from ringmpc.orchestrator.swarm.follower import Follower
+from ringmpc.orchestrator.swarm.launcher import warm_context
+from ringmpc.orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
+from ringmpc.orchestrator.swarm.result import (
     messaging_section,
     swarm_output,
     traces_from_truths,
     unknown_commands,
     viewer_section,
 )
-from orchestrator.swarm.secured import SecuredRun
-from orchestrator.viewer.observer import keep_serving, prepare, warn
-from plant.trace_file import load_traces
+from ringmpc.orchestrator.swarm.secured import SecuredRun
+from ringmpc.orchestrator.viewer.observer import keep_serving, prepare, warn
+from ringmpc.plant.trace_file import load_traces
 
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
 LAST_WORDS_S = 0.2  # once they are stopped, how long the stats still missing may take to come

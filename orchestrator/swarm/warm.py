@@ -33,21 +33,25 @@ import os
 import time
 from pathlib import Path
 
-from agents import central_node
-from agents import node as agent_node
-from agents.configs import AgentNodeConfig, CentralNodeConfig
-from agents.controllers import LocalController
-from agents.cooperative import CoopAgent
-from agents.kinds import CONTROLLERS, DMPC_IS
-from agents.params import MpcParams
-from messages.blas import keep_one_blas_thread
-from messages.procfs import proc_stat
-from messages.typed import from_jsonable, resolve_types
-from orchestrator.scenario import Scenario
-from orchestrator.sim.runner import run_in_process
-from orchestrator.swarm.launcher import WARM_COMMAND_ENV, WARM_PARAMS_ENV, WARM_PARAMS_FILE_ENV
-from plant import node as plant_node
-from plant.spec import PlantNodeConfig
+from ringmpc.agents import central_node
+from ringmpc.agents import node as agent_node
+from ringmpc.agents.configs import AgentNodeConfig, CentralNodeConfig
+from ringmpc.agents.controllers import LocalController
+from ringmpc.agents.cooperative import CoopAgent
+from ringmpc.agents.kinds import CONTROLLERS, DMPC_IS
+from ringmpc.agents.params import MpcParams
+from ringmpc.messages.blas import keep_one_blas_thread
+from ringmpc.messages.procfs import proc_stat
+from ringmpc.messages.typed import from_jsonable, resolve_types
+from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.orchestrator.sim.runner import run_in_process
+from ringmpc.orchestrator.swarm.launcher import (
+    WARM_COMMAND_ENV,
+    WARM_PARAMS_ENV,
+    WARM_PARAMS_FILE_ENV,
+)
+from ringmpc.plant import node as plant_node
+from ringmpc.plant.spec import PlantNodeConfig
 
 HANDOVER_WAIT_S = 120.0  # at most, for the swarm of a command that still runs
 

@@ -12,17 +12,17 @@ import argparse
 
 import numpy as np
 
-from messages import keys
-from messages.names import MessageKind, Role
-from messages.node_args import node_parser
-from messages.run_node import client_bus, node_main
-from messages.schemas import NeighborPlan, NodeStats, Truth
-from messages.signals import StopFlag
-from messages.transport import MAX_AHEAD, Bus, Lifecycle
-from orchestrator.viewer.observer import ViewerNodeConfig
-from orchestrator.viewer.ring_view import RingLogger, open_recording
-from plant.orbit import ReferenceOrbit
-from plant.shell import Shell
+from ringmpc.messages import keys
+from ringmpc.messages.names import MessageKind, Role
+from ringmpc.messages.node_args import node_parser
+from ringmpc.messages.run_node import client_bus, node_main
+from ringmpc.messages.schemas import NeighborPlan, NodeStats, Truth
+from ringmpc.messages.signals import StopFlag
+from ringmpc.messages.transport import MAX_AHEAD, Bus, Lifecycle
+from ringmpc.orchestrator.viewer.observer import ViewerNodeConfig
+from ringmpc.orchestrator.viewer.ring_view import RingLogger, open_recording
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.shell import Shell
 
 
 class ViewerNode:
@@ -135,7 +135,7 @@ class ViewerNode:
 
 
 def main(argv=None) -> int:
-    parser = node_parser("python -m orchestrator.viewer.node", __doc__)
+    parser = node_parser("python -m ringmpc.orchestrator.viewer.node", __doc__)
     return node_main(parser, ViewerNodeConfig, start, argv, one_blas_thread=False)
 
 

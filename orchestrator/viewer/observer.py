@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
-from messages.names import RunStatus, ViewerMode
-from messages.transport import free_loopback_port
-from plant.spec import WorldSpec
+from ringmpc.messages.names import RunStatus, ViewerMode
+from ringmpc.messages.transport import free_loopback_port
+from ringmpc.plant.spec import WorldSpec
 
 
 @dataclass(frozen=True)

@@ -22,9 +22,9 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from plant.frames import cylindrical_to_eci
-from plant.orbit import ReferenceOrbit
-from plant.shell import Shell, rows_by_plane
+from ringmpc.plant.frames import cylindrical_to_eci
+from ringmpc.plant.orbit import ReferenceOrbit
+from ringmpc.plant.shell import Shell, rows_by_plane
 
 KM = 1e-3
 SAT_SERIES = {
@@ -138,7 +138,7 @@ class RingLogger:
 
     def _spacing_error_deg(self, theta: np.ndarray, on: np.ndarray) -> np.ndarray:
         """Each satellite's angle from equal spacing in its own ring (NaN once gone)."""
-        from orchestrator.sim.metrics import equal_spacing_error_rad
+        from ringmpc.orchestrator.sim.metrics import equal_spacing_error_rad
 
         out = np.full(len(on), np.nan)
         planes = self.planes if self.shell is not None else np.zeros(len(on), dtype=int)

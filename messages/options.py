@@ -1,10 +1,11 @@
 """How a scenario field is declared: once, with everything the tools built from it need.
 
-A section of the scenario is a frozen dataclass whose fields are declared with
+A section of the scenario (orchestrator/scenario/schema.py), or a plugin controller's options
+(agents/api.py ControllerSpec.options), is a frozen dataclass whose fields are declared with
 :func:`option`: the default, the unit, the range, the allowed values, the command-line flag
 and the help text live in the field's metadata. The loader's checks, the command line's
-flags (flags.py), the JSON Schema (json_schema.py) and the reference page (reference.py)
-all read them from here, so none of them spells an option again.
+flags, the JSON Schema and the reference page (orchestrator/scenario/) all read them from
+here, so none of them spells an option again. Pure: plain data, no I/O.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ class Option:
     low: float | None = None  # inclusive range
     high: float | None = None
     choices: tuple[str, ...] = ()  # allowed values: of the string, or of each list item
+    # more allowed values, found when a value is not among ``choices`` (installed plugins)
+    more_choices: Callable[[], tuple[str, ...]] | None = None
     flag: str | None = None  # the command-line flag that sets it; None: the file only
     metavar: str | None = None
     # a flag's own value syntax (e.g. SAT@STEP); default: the field's type
@@ -65,6 +68,8 @@ def section_fields(section: str, cls) -> Iterator[Declared]:
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+        if "option" not in f.metadata:
+            raise TypeError(f"{section}.{f.name}: declare it with messages.options.option(...)")
         yield Declared(section, f.name, hints[f.name], default, f.metadata["option"])
 
 
