@@ -93,3 +93,11 @@ def test_ringmpc_check_controller_passes_the_example_plugin_swarm_included():
     assert any("swarm == run" in line for line in lines)
     unknown = ringmpc("check-controller", "nope")
     assert unknown.returncode == 2 and "no controller named 'nope'" in unknown.stderr
+
+
+def test_the_pytest_helper_passes_a_good_law_and_raises_with_the_report_for_a_bad_one():
+    from ringmpc.orchestrator.experiments.conformance import assert_conforms
+
+    assert_conforms(_spec(_Law), swarm=False)
+    with pytest.raises(AssertionError, match="FAILED purity"):
+        assert_conforms(_spec(_ReadsTheClock), swarm=False)

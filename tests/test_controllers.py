@@ -131,3 +131,15 @@ def test_a_sweep_flies_the_plugin_beside_centmpc_and_reports_it(tmp_path):
     table = (out / "report" / "tables.md").read_text()
     header = next(line for line in table.splitlines() if line.startswith("| \\|N\\|"))
     assert header.endswith(f"| {PLUGIN} |"), header
+
+
+@pytest.mark.swarm
+def test_the_links_study_flies_a_plugin_by_name(tmp_path):
+    out = tmp_path / "links"
+    proc = ringmpc("links", "--variants", f"dmpc-is,{PLUGIN}", "--scenarios", "1", "--drops",
+                   "0,0.3", "--models", "independent", "--sats", "12", "--deorbit", "2",
+                   "--steps", "10", "--out", str(out))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert PLUGIN in (out / "report" / "links.md").read_text()
+    bad = ringmpc("links", "--variants", "nope", "--out", str(tmp_path / "x"))
+    assert bad.returncode == 2 and PLUGIN in bad.stderr, bad.stderr

@@ -239,6 +239,13 @@ def _swarm_equals_run(spec: ControllerSpec, scenario: Scenario, out_dir) -> Chec
                  else "the swarm's traces differ from the in-process run's")  # fmt: skip
 
 
+def assert_conforms(spec: ControllerSpec | str, **kw) -> list[Check]:
+    """For a plugin's own tests: every check passes, or an AssertionError with the report."""
+    checks = check_controller(spec, **kw)
+    assert passed(checks), "the controller does not conform:\n" + report(checks)
+    return checks
+
+
 def report(checks: list[Check]) -> str:
     width = max(len(c.name) for c in checks)
     lines = [f"{'ok    ' if c.ok else 'FAILED'} {c.name:<{width}}  {c.detail}" for c in checks]

@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from ringmpc.agents.kinds import DMPC_COOP, DMPC_IS, FD_MPC
+from ringmpc.agents.registry import controller_spec, controllers
 from ringmpc.messages.links import LOSS_MODELS, gilbert_elliott_rates
+from ringmpc.messages.names import Exchange
 from ringmpc.messages.typed import ConfigError, from_jsonable
 from ringmpc.orchestrator.experiments.executors import executor_for
 from ringmpc.orchestrator.experiments.sweep import (
@@ -85,6 +87,17 @@ VARIANTS = {
         {"controller.kind": DMPC_COOP, "controller.coop_drift": 0.6, "controller.tolerance": 5e-5}
     ),
 }
+
+
+def variant(name: str) -> Variant:
+    """A named variant of the study, or any installed controller flown with its defaults
+    (a plugin's: its links count when it exchanges anything)."""
+    if name in VARIANTS:
+        return VARIANTS[name]
+    spec = controller_spec(name)
+    return Variant({"controller.kind": name}, uses_links=spec.exchange != Exchange.SENSING)
+
+
 # what makes a run of the study that run: the fields the study sets, and those its variants do
 # (not the whole scenario: a later version that adds an option with its default still finds
 # the old runs)
@@ -148,7 +161,7 @@ class LinkRunSpec:
         }  # fmt: skip
         if self.model == "gilbert-elliott":
             fields |= {"faults.link_loss": self.model, "faults.link_burst_steps": p.burst_steps}
-        return Scenario().with_fields(fields | VARIANTS[self.variant].fields)
+        return Scenario().with_fields(fields | variant(self.variant).fields)
 
     def matches(self, result: dict) -> bool:
         """Does ``result`` say it is this run (its IDENTITY fields)?"""
@@ -182,10 +195,11 @@ def validate_params(p: LinkStudyParams) -> None:
     bad = [m for m in p.models if m not in LOSS_MODELS]
     need(bool(p.models) and not bad, f"--models: choose from {', '.join(LOSS_MODELS)}")
     need(len(set(p.models)) == len(p.models), "--models: duplicates")
-    bad = [v for v in p.variants if v not in VARIANTS]
+    known = [*VARIANTS, *(c for c in controllers() if c not in VARIANTS)]
+    bad = [v for v in p.variants if v not in known]
     need(
         bool(p.variants) and not bad,
-        f"--variants: unknown {bad}; choose from {', '.join(VARIANTS)}",
+        f"--variants: unknown {bad}; choose from {', '.join(known)}",
     )
     need(len(set(p.variants)) == len(p.variants), "--variants: duplicates")
     need(
@@ -212,7 +226,7 @@ def expand(p: LinkStudyParams) -> list[LinkRunSpec]:
         deorbited = deorbited_for(p, j)
         for name in p.variants:
             cells = [(NO_LOSS, 0.0)]
-            if VARIANTS[name].uses_links:
+            if variant(name).uses_links:
                 cells += [(m, d) for m in p.models for d in p.drops if d > 0.0]
             for model, drop in cells:
                 specs.append(LinkRunSpec(j, p.seed + j, name, model, drop, p, deorbited))
@@ -298,7 +312,7 @@ def cells(rows: list[dict], p: LinkStudyParams) -> list[dict]:
     for name in p.variants:
         for model in p.models:
             for drop in sorted(p.drops):
-                if drop == 0.0 or not VARIANTS[name].uses_links:
+                if drop == 0.0 or not variant(name).uses_links:
                     mine = [r for r in rows if r["variant"] == name and r["drop"] == 0.0]
                 else:
                     mine = [
