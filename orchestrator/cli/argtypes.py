@@ -1,18 +1,13 @@
-"""argparse value types shared by every ``ringmpc`` subcommand (one-line error messages)."""
+"""argparse value types shared by every ``ringmpc`` subcommand (one-line error messages): the
+scenario's own (orchestrator/scenario/flag_types.py) and the nodes' (messages/node_args.py),
+and the bounds of the commands' own options."""
 
 from __future__ import annotations
 
 import argparse
-import math
 
 from ringmpc.messages.node_args import endpoint, id_list  # noqa: F401  (one rule for every node, too)
-
-
-def integer(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+from ringmpc.orchestrator.scenario.flag_types import integer, number
 
 
 def at_least(lower: int):
@@ -25,17 +20,6 @@ def at_least(lower: int):
     return parse
 
 
-def number(text: str) -> float:
-    """A finite number; its range is the scenario's to check (one rule per field)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return value
-
-
 def seconds(max_s: float):
     """A duration in seconds: finite, > 0 and at most ``max_s``."""
 
@@ -46,41 +30,3 @@ def seconds(max_s: float):
         return value
 
     return parse
-
-
-def crash_spec(text: str) -> list[int]:
-    """SAT@STEP or SAT@STEP:RESTART -> [sat, step] or [sat, step, restart]."""
-    try:
-        sat, _, when = text.partition("@")
-        step, _, restart = when.partition(":")
-        spec = [int(sat), int(step)] + ([int(restart)] if restart else [])
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"must be SAT@STEP or SAT@STEP:RESTART_STEP, got {text!r}"
-        ) from None
-    return spec
-
-
-def int_tuple(count: str, meaning: str):
-    """Comma-separated integers: exactly ``count`` of them ("4") or at least ("3+")."""
-
-    def parse(text: str) -> list[int]:
-        try:
-            values = [int(p) for p in text.split(",")]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {meaning}, got {text!r}") from None
-        n = int(count.rstrip("+"))
-        if len(values) < n or (not count.endswith("+") and len(values) != n):
-            raise argparse.ArgumentTypeError(f"must be {meaning}, got {text!r}")
-        return values
-
-    return parse
-
-
-def deorbit_spec(text: str) -> list[int]:
-    """SAT@STEP -> [sat, step]."""
-    sat, _, step = text.partition("@")
-    try:
-        return [int(sat), int(step)]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be SAT@STEP, got {text!r}") from None
