@@ -80,7 +80,7 @@ def scenario_of(scenario: Scenario | str | Path | None, fields: dict | None, fla
         for name in flags:
             dotted = by_dest[name].dotted
             if text.startswith(dotted + ":"):
-                raise ScenarioError(f"{name} ({dotted}){text[len(dotted):]}") from None
+                raise ScenarioError(f"{name} ({dotted}){text[len(dotted) :]}") from None
         raise
 
 
