@@ -150,7 +150,7 @@ class AgentProtocol:
         elif self.catching_up(msg.step):  # we were frozen and the plant ran far ahead
             self.counts["caught_up"] = self.counts.get("caught_up", 0) + 1
             self.pending, self.pending_since = msg, now_s
-            self.links.record(msg.step, msg.neighbor_ids, msg.links)
+            self.links.record(msg.step, msg.neighbor_ids, msg.links, msg.link_schedule)
         elif not self.newest() < msg.step <= self.newest() + MAX_AHEAD:
             self.reject(MessageKind.SENSE)  # long past, or further ahead than any plant can run
             if msg.step > self.newest():
@@ -160,10 +160,10 @@ class AgentProtocol:
             # wait longer than the plant's deadline would start again at every step
             self.counts["skipped"] = self.counts.get("skipped", 0) + 1
             self.pending = msg
-            self.links.record(msg.step, msg.neighbor_ids, msg.links)
+            self.links.record(msg.step, msg.neighbor_ids, msg.links, msg.link_schedule)
         else:  # the next step
             self.pending, self.pending_since = msg, now_s
-            self.links.record(msg.step, msg.neighbor_ids, msg.links)
+            self.links.record(msg.step, msg.neighbor_ids, msg.links, msg.link_schedule)
         return []
 
     def on_plan(self, msg: NeighborPlan, key_sender: int | None) -> None:

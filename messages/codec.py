@@ -14,15 +14,18 @@ from typing import cast
 import msgpack
 import numpy as np
 
-from ringmpc.messages.links import LINK_COLUMNS
-from ringmpc.messages.names import NODE_ROLES, QP_PATHS, ControlAction, MessageKind
+from ringmpc.messages.links import LINK_COLUMNS, LinkSchedule
+from ringmpc.messages.names import NODE_ROLES, QP_PATHS, ControlAction, InjectAction, MessageKind
 from ringmpc.messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
+    NOW,
     SCHEMA_VERSION,
     TYPE_TAGS,
     Command,
     CoopRound,
+    Injection,
+    InjectReply,
     NeighborPlan,
     NodeStats,
     PluginRound,
@@ -46,6 +49,11 @@ def _pack_value(value):
         return np.ascontiguousarray(value, dtype="<f8").tobytes()
     if isinstance(value, tuple):
         return list(value)
+    if isinstance(value, LinkSchedule):  # [cuts, partitions, windows], rows as lists
+        return [[list(row) for row in rows] for rows in (value.cuts, value.partitions,
+                                                          value.windows)]  # fmt: skip
+    if isinstance(value, Injection):
+        return {name: _pack_value(getattr(value, name)) for name in _FIELD_NAMES[Injection]}
     return value
 
 
@@ -142,7 +150,53 @@ def _sense(b):
         neighbor_ids=ids,
         neighbor_states=_array(b, "neighbor_states", (len(ids), 6)),
         links=_links(b, len(ids)),
+        link_schedule=_schedule(_present(b, "link_schedule")),
     )
+
+
+def _present(body, name):
+    """A field that must be there, nil or not."""
+    if name not in body:
+        raise DecodeError(f"{name}: missing")
+    return body[name]
+
+
+def _schedule(value) -> LinkSchedule | None:
+    """A sensing's link schedule: nil, or [cuts, partitions, windows] (messages/links.py)."""
+    if value is None:
+        return None
+    if not isinstance(value, list) or len(value) != 3:
+        raise DecodeError("link_schedule: expected [cuts, partitions, windows]")
+    cuts, parts, windows = (_rows(value[i], name) for i, name in enumerate(_SCHEDULE_PARTS))
+    bad = [r for r in cuts if len(r) != 4 or not all(_whole(v) for v in r)]
+    bad += [r for r in parts if len(r) < 3 or not all(_whole(v) for v in r)]
+    bad += [r for r in windows if len(r) != 5 or not all(_finite(v) for v in r)]
+    if bad:
+        raise DecodeError(f"link_schedule: bad row {bad[0]!r:.60}")
+    return LinkSchedule(
+        tuple(tuple(r) for r in cuts),
+        tuple(tuple(r) for r in parts),
+        tuple((float(a), float(b), float(c), float(d), float(e)) for a, b, c, d, e in windows),
+    )
+
+
+_SCHEDULE_PARTS = ("cuts", "partitions", "windows")
+
+
+def _rows(value, name: str) -> list:
+    if not isinstance(value, list) or len(value) > MAX_ROWS:
+        raise DecodeError(f"link_schedule: {name}: expected a list of rows")
+    if not all(isinstance(r, list) and len(r) <= MAX_ROWS for r in value):
+        raise DecodeError(f"link_schedule: {name}: expected a list of rows")
+    return value
+
+
+def _whole(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _links(b, count: int) -> np.ndarray:
@@ -244,12 +298,34 @@ def _control(b):
     if not isinstance(reason, str):
         raise DecodeError("reason: expected a string")
     sats = _ids(b, "sats") if "sats" in b else ()
+    injection = _present(b, "injection")
+    if injection is not None and not isinstance(injection, dict):
+        raise DecodeError("injection: expected a map")
     return RunControl(
         step=_int(b, "step"),
         action=ControlAction(_str(b, "action", CONTROL_ACTIONS)),
         reason=reason,
         sats=sats,
+        injection=None if injection is None else _inject(injection),
     )
+
+
+def _inject(b):
+    return Injection(
+        step=_int(b, "step", lower=NOW),
+        action=InjectAction(_str(b, "action", tuple(InjectAction))),
+        sats=_ids(b, "sats"),
+        drop=_float(b, "drop"),
+        burst_steps=_float(b, "burst_steps"),
+        burst_loss=_float(b, "burst_loss"),
+    )
+
+
+def _inject_reply(b):
+    text = b.get("text")
+    if not isinstance(text, str) or len(text) > 1000:
+        raise DecodeError("text: expected a line")
+    return InjectReply(step=_int(b, "step"), accepted=_bool(b, "accepted"), text=text)
 
 
 def _stats(b):
@@ -273,6 +349,8 @@ _DECODERS = {
     MessageKind.TRUTH: _truth,
     MessageKind.CONTROL: _control,
     MessageKind.STATS: _stats,
+    MessageKind.INJECT: _inject,
+    MessageKind.INJECT_REPLY: _inject_reply,
 }
 assert set(_DECODERS) == set(MESSAGE_TYPES)
 
@@ -301,6 +379,8 @@ __all__ = [
     "Command",
     "CoopRound",
     "DecodeError",
+    "InjectReply",
+    "Injection",
     "NeighborPlan",
     "NodeStats",
     "RunControl",

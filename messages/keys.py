@@ -16,6 +16,8 @@ ringmpc/<run>/alive/<role>/<node>/<i>   liveliness tokens (agent, plant, central
                                         <i>: one per process, so a restart is a new token;
                                         <i>-from<k>: a restarted agent answering from step k
 ringmpc/<run>/claim                     the plant's queryable: a satellite for an agent
+ringmpc/<run>/inject                    the plant's queryable: a fault injected live
+                                        (`ringmpc inject`, plant/injections.py)
 """
 
 from __future__ import annotations
@@ -174,3 +176,7 @@ def claim(run: str) -> str:
 def node_role(node: str) -> str:
     """The role of a node prefix ``ringmpc/<run>/alive/<role>/<node>``."""
     return str(node).rsplit("/", 2)[-2]
+
+
+def inject(run: str) -> str:
+    return f"{PREFIX}/{run}/inject"

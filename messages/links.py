@@ -23,7 +23,7 @@ the budget's draw loses it, or when the model above drops it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -35,6 +35,7 @@ LINK_STATES = ("direct", "relayed", "out")  # their names, in that order
 _BUDGET_TAG = 0x1B7D  # keeps the link budget's draws apart from the drop model's
 _CHAIN_BLOCK = 256  # steps of a link's chain drawn at once
 _CHAIN_TAG = 0x6745  # keeps the chain's draws apart from the per-message ones
+_WINDOW_TAG = 0x3D1F  # a drop window's draws: apart from the model's and each other's
 
 
 def gilbert_elliott_rates(
@@ -56,16 +57,18 @@ def gilbert_elliott_rates(
 
 
 @lru_cache(maxsize=4096)
-def _chain_block(seed: int, sender: int, receiver: int, enter: float, leave: float, block: int):
-    """(the chain's states over one block of steps, True: bad; its state after the block)."""
+def _chain_block(
+    seed: int, sender: int, receiver: int, enter: float, leave: float, block: int,
+    stream: tuple[int, ...] = (_CHAIN_TAG,),
+):  # fmt: skip
+    """(the chain's states over one block of steps, True: bad; its state after the block).
+    ``stream``: whose chain (the drop model's, or a drop window's: each its own draws)."""
     if block == 0:
-        start = np.random.default_rng([seed, sender, receiver, _CHAIN_TAG]).random()
+        start = np.random.default_rng([seed, sender, receiver, *stream]).random()
         bad = bool(start < enter / (enter + leave))  # the stationary share of bad steps
     else:
-        bad = _chain_block(seed, sender, receiver, enter, leave, block - 1)[1]
-    moves = np.random.default_rng([seed, sender, receiver, _CHAIN_TAG, block + 1]).random(
-        _CHAIN_BLOCK
-    )
+        bad = _chain_block(seed, sender, receiver, enter, leave, block - 1, stream)[1]
+    moves = np.random.default_rng([seed, sender, receiver, *stream, block + 1]).random(_CHAIN_BLOCK)
     states = np.empty(_CHAIN_BLOCK, dtype=bool)
     for i, u in enumerate(moves):
         states[i] = bad
@@ -87,6 +90,10 @@ class LinkFaults:
     geometric: bool = False  # the plant announces each link's state (plant/link_geometry.py)
     geometric_delay_max_steps: int = 0  # the most steps geometry can add to delay_steps
     geometric_sight_rad: float = 0.0  # the widest angle in direct sight on the ring (rad)
+    # (first, last, drop, burst_steps, burst_loss): a drop model of its own in steps
+    # first..last, composed with the one above; burst_steps 0: independent drops, else
+    # gilbert-elliott bursts (faults.drop_windows; injected live, messages/injections.py)
+    windows: tuple[tuple[float, float, float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.loss_model not in LOSS_MODELS:
@@ -96,7 +103,10 @@ class LinkFaults:
 
     @property
     def active(self) -> bool:
-        return bool(self.drop or self.delay_steps or self.cuts or self.partitions or self.geometric)
+        return bool(
+            self.drop or self.delay_steps or self.cuts or self.partitions or self.geometric
+            or self.windows
+        )  # fmt: skip
 
     def dropped(self, sender: int, receiver: int, step: int, rnd: int = 0) -> bool:
         """Is the message ``sender`` sends ``receiver`` at ``step`` lost? ``rnd``: the round
@@ -108,8 +118,16 @@ class LinkFaults:
         for first, last, group in self._partition_groups:
             if first <= step <= last and ((sender in group) != (receiver in group)):
                 return True
-        if self.drop <= 0.0:
-            return False
+        if self.drop > 0.0 and self._model_drops(sender, receiver, step, rnd):
+            return True
+        for i, window in enumerate(self.windows):
+            if window[0] <= step <= window[1] and self._window_drops(
+                i, sender, receiver, step, rnd
+            ):
+                return True
+        return False
+
+    def _model_drops(self, sender: int, receiver: int, step: int, rnd: int) -> bool:
         rate = self.drop
         if self.loss_model == "gilbert-elliott":
             if not self.link_bad(sender, receiver, step):
@@ -120,6 +138,41 @@ class LinkFaults:
         entropy = [self.seed, sender, receiver, step] + ([rnd] if rnd else [])
         draw = np.random.default_rng(entropy).random()
         return bool(draw < rate)
+
+    def _window_drops(self, i: int, sender: int, receiver: int, step: int, rnd: int) -> bool:
+        """Window i's own model: independent draws, or its own gilbert-elliott chain."""
+        _, _, rate, burst_steps, burst_loss = self.windows[i]
+        if burst_steps > 0:
+            enter, leave = self._window_rates[i]
+            block, at = divmod(step, _CHAIN_BLOCK)
+            stream = self._window_streams[i]
+            if not _chain_block(self.seed, sender, receiver, enter, leave, block, stream)[0][at]:
+                return False
+            rate = burst_loss
+            if rate >= 1.0:
+                return True
+        entropy = [self.seed, sender, receiver, step, rnd, *self._window_streams[i]]
+        return bool(np.random.default_rng(entropy).random() < rate)
+
+    @cached_property
+    def _window_streams(self) -> tuple[tuple[int, int, int], ...]:
+        """Each window's draws: keyed by its first step and its place among the windows that
+        share it, not by its index, so a window that ends early (a live "drop-stop",
+        plant/injections.py) leaves every other window's draws as they were."""
+        streams: list[tuple[int, int, int]] = []
+        seen: dict[int, int] = {}
+        for w in self.windows:
+            first = int(w[0])
+            seen[first] = seen.get(first, -1) + 1
+            streams.append((_WINDOW_TAG, first, seen[first]))
+        return tuple(streams)
+
+    @cached_property
+    def _window_rates(self) -> tuple[tuple[float, float], ...]:
+        return tuple(
+            gilbert_elliott_rates(w[2], w[3], w[4]) if w[3] > 0 else (0.0, 1.0)
+            for w in self.windows
+        )
 
     @cached_property
     def _chain_rates(self) -> tuple[float, float]:
@@ -137,6 +190,25 @@ class LinkFaults:
 
 
 NO_FAULTS = LinkFaults()
+
+
+@dataclass(frozen=True)
+class LinkSchedule:
+    """The scheduled link faults in force once faults were injected live (messages/schemas.py
+    Injection): LinkFaults' cuts, partitions and drop windows, whole. The plant sends it with
+    every sensing from then on, so every agent, a restarted one too, holds the same."""
+
+    cuts: tuple[tuple[int, int, int, int], ...] = ()
+    partitions: tuple[tuple[int, ...], ...] = ()
+    windows: tuple[tuple[float, float, float, float, float], ...] = ()
+
+    @classmethod
+    def of(cls, faults: LinkFaults) -> LinkSchedule:
+        return cls(faults.cuts, faults.partitions, faults.windows)
+
+    def onto(self, faults: LinkFaults) -> LinkFaults:
+        """``faults`` with this schedule in place of its own."""
+        return replace(faults, cuts=self.cuts, partitions=self.partitions, windows=self.windows)
 
 
 def planned_with(front: list[int], back: list[int], per_side: int) -> set[int]:
@@ -173,12 +245,15 @@ class LinkHistory:
     link are told the same row, so sender and receiver agree on every message."""
 
     def __init__(self, sat: int, faults: LinkFaults):
-        self.sat, self.faults = sat, faults
+        self.sat, self.faults, self.launched = sat, faults, faults
         self.by_step: dict[int, dict[int, tuple[int, int, float]]] = {}  # step -> other -> row
+        self.schedule: LinkSchedule | None = None  # the plant's, once faults were injected
 
-    def record(self, step: int, ids, rows) -> None:
+    def record(self, step: int, ids, rows, schedule: LinkSchedule | None = None) -> None:
         """Step ``step``'s announced rows [state, delay steps, loss, ...] of the links to
-        ``ids``."""
+        ``ids``, and the link schedule in force (None: the scenario's)."""
+        if schedule is not None and schedule != self.schedule:
+            self.schedule, self.faults = schedule, schedule.onto(self.launched)
         if self.faults.geometric and len(rows):
             self.by_step[step] = {
                 j: (int(r[0]), int(r[1]), float(r[2])) for j, r in zip(ids, rows, strict=True)

@@ -19,6 +19,7 @@ class Role(StrEnum):
     CENTRAL = "central"  # the CentMPC ground station
     VIEWER = "viewer"  # the Rerun recorder, an observer
     ORCHESTRATOR = "orchestrator"  # not a node: a user of the secured router only
+    OPERATOR = "operator"  # not a node: `ringmpc inject`'s user of the secured router
 
 
 NODE_ROLES = (Role.AGENT, Role.PLANT, Role.CENTRAL, Role.VIEWER)  # the ones that report stats
@@ -71,6 +72,8 @@ class MessageKind(StrEnum):
     TRUTH = "truth"  # plant -> observers: the step's states
     CONTROL = "control"  # plant -> everyone: a deorbit, the end
     STATS = "stats"  # node -> orchestrator: its counters at the end
+    INJECT = "inject"  # operator -> plant: a fault injected live (a query)
+    INJECT_REPLY = "inject-reply"  # plant -> operator: accepted from a step, or refused
 
 
 class ControlAction(StrEnum):
@@ -78,6 +81,21 @@ class ControlAction(StrEnum):
 
     STOP = "stop"  # the run is over
     DEORBIT = "deorbit"  # its ``sats`` leave the ring now
+    INJECTED = "injected"  # a fault injected live, accepted (its ``injection``)
+
+
+class InjectAction(StrEnum):
+    """What `ringmpc inject` does to a running swarm (messages/schemas.py Injection)."""
+
+    CUT = "cut"  # sats (sender, receiver): that directed link cut
+    RESTORE = "restore"  # sats (sender, receiver): its cut in force ended
+    PARTITION = "partition"  # sats: cut off from the rest of the ring
+    HEAL = "heal"  # every partition in force ended
+    DROP = "drop"  # drop (and burst_steps, burst_loss): a drop model on every link
+    DROP_STOP = "drop-stop"  # every drop model injected or scheduled (a window) in force ended
+    CRASH = "crash"  # sats (one): its agent dies
+    RESTART = "restart"  # sats (one): a crashed agent's successor answers
+    DEORBIT = "deorbit"  # sats (one): it leaves the ring
 
 
 class PlantPhase(StrEnum):

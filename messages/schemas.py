@@ -10,13 +10,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ringmpc.messages.links import LINK_COLUMNS, OUT
-from ringmpc.messages.names import ControlAction, MessageKind
+from ringmpc.messages.links import LINK_COLUMNS, OUT, LinkSchedule
+from ringmpc.messages.names import ControlAction, InjectAction, MessageKind
 
-SCHEMA_VERSION = 6  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
+SCHEMA_VERSION = 7  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
 # 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step);
 # 4: the truth's applied_* (what the plant applied over the step before: the viewer's commands);
-# 5: PluginRound (a plugin controller's rounds); 6: the sensing's and the truth's links
+# 5: PluginRound (a plugin controller's rounds); 6: the sensing's and the truth's links;
+# 7: faults injected live (Injection, InjectReply, the sensing's link_schedule)
 MAX_AHEAD = 100  # lockstep window: a node refuses a message further ahead of it than this
 
 
@@ -38,6 +39,8 @@ class Sensing:
     # RELAYED, OUT), delay in steps, loss probability, planned: both ends plan with it (1)
     # or not (0), messages.links.planned_with] of the link to each; (0, 4) otherwise
     links: np.ndarray = field(default_factory=lambda: np.zeros((0, LINK_COLUMNS)))
+    # once faults were injected live: the link faults in force (None: the scenario's)
+    link_schedule: LinkSchedule | None = None
 
     def sensed(self) -> dict[int, np.ndarray]:
         """The neighbors this satellite plans with: all it senses, or under geometric links
@@ -134,6 +137,46 @@ class Truth:
     links: np.ndarray = _no_rows(5)
 
 
+NOW = -1  # an Injection's step: the next step boundary
+
+
+@dataclass(frozen=True)
+class Injection:
+    """Operator -> plant (`ringmpc inject`, a query): a fault for a running swarm, from
+    ``step`` on (NOW: the next step boundary); once accepted, the plant's record of it, with
+    the step it takes effect from (plant/injections.py)."""
+
+    step: int
+    action: InjectAction
+    sats: tuple[int, ...] = ()  # cut, restore: (sender, receiver); partition: its ids; ...
+    drop: float = 0.0  # drop: the probability per directed link and message (the mean)
+    burst_steps: float = 0.0  # drop: 0 independent drops, else gilbert-elliott's mean burst
+    burst_loss: float = 1.0  # drop with bursts: the loss probability while bad
+
+    def describe(self) -> str:
+        """One line: what it does, from which step."""
+        a, ids = self.action, self.sats
+        what = {
+            InjectAction.CUT: lambda: f"cut {ids[0]} -> {ids[1]}",
+            InjectAction.RESTORE: lambda: f"restore {ids[0]} -> {ids[1]}",
+            InjectAction.PARTITION: lambda: "partition " + ",".join(map(str, ids)),
+            InjectAction.DROP: lambda: f"drop {self.drop:g}"
+            + (f" in bursts of {self.burst_steps:g} steps (loss {self.burst_loss:g})"
+               if self.burst_steps else ""),
+        }.get(a, lambda: f"{a} " + ",".join(map(str, ids)) if ids else str(a))()  # fmt: skip
+        return what + (" now" if self.step == NOW else f" from step {self.step}")
+
+
+@dataclass(frozen=True)
+class InjectReply:
+    """Plant -> operator: the injection accepted from ``step``, or refused (``text`` says
+    why in one line; ``step``: the plant's next step boundary)."""
+
+    step: int
+    accepted: bool
+    text: str
+
+
 @dataclass(frozen=True)
 class RunControl:
     """Plant / orchestrator -> everyone: lifecycle of the run."""
@@ -142,6 +185,7 @@ class RunControl:
     action: ControlAction  # stop: the run is over; deorbit: ``sats`` leave the ring now
     reason: str = ""
     sats: tuple[int, ...] = ()  # the satellites the action concerns (deorbit)
+    injection: Injection | None = None  # injected: the fault accepted (its step: from when)
 
 
 @dataclass(frozen=True)
@@ -163,6 +207,8 @@ MESSAGE_TYPES = {
     MessageKind.TRUTH: Truth,
     MessageKind.CONTROL: RunControl,
     MessageKind.STATS: NodeStats,
+    MessageKind.INJECT: Injection,
+    MessageKind.INJECT_REPLY: InjectReply,
 }
 TYPE_TAGS = {cls: tag for tag, cls in MESSAGE_TYPES.items()}
 CONTROL_ACTIONS = tuple(ControlAction)

@@ -1,7 +1,8 @@
 """`--secure` swarm mode: per-run user/password credentials and the router's access control.
 
 Every node of a run gets its own Zenoh user (``plant``, ``agent-<sat>``, ``central``,
-``viewer``, ``orchestrator``) with a fresh random password. The router authenticates each
+``viewer``, ``orchestrator``) with a fresh random password, and so does ``operator``, the one
+user that may inject faults into the running swarm (`ringmpc inject`). The router authenticates each
 client against a ``user:password`` dictionary file (mode 0600, in a private directory) and
 filters every message by who sent it and who would receive it: default deny, then one
 policy per user allowing exactly what that node does (agents/node.py, plant/node.py,
@@ -50,7 +51,7 @@ from ringmpc.messages.transport import ENV_PASSWORD, ENV_USER, router_config
 
 DICTIONARY_FILE = "zenoh-users.txt"
 
-PLANT, AGENT, CENTRAL, VIEWER, ORCHESTRATOR = Role  # an AGENT user per satellite: agent_user
+PLANT, AGENT, CENTRAL, VIEWER, ORCHESTRATOR, OPERATOR = Role  # AGENT: one per sat, agent_user
 ROLES = tuple(Role)
 
 
@@ -75,7 +76,7 @@ class RunCredentials:
         roles = _check_roles(roles)
         self.satellite_ids = tuple(sorted({int(s) for s in satellite_ids}))
         users = [agent_user(s) for s in self.satellite_ids] if AGENT in roles else []
-        users += [role for role in (CENTRAL, VIEWER, ORCHESTRATOR) if role in roles]
+        users += [role for role in (CENTRAL, VIEWER, ORCHESTRATOR, OPERATOR) if role in roles]
         if PLANT in roles:
             users.insert(0, PLANT)
         self._passwords = {user: secrets.token_urlsafe(24) for user in users}  # 192 bits
@@ -170,6 +171,9 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
         # The claim queryable is declared (plant/node.py always does with agents), but no
         # user may query it: an agent's credentials bind it to one satellite already.
         p.allow("ingress", ["declare_queryable"], [keys.claim(run)])
+        # the injections' queryable: queries from the operator in, the replies out
+        p.allow("ingress", ["declare_queryable", "reply"], [keys.inject(run)])
+        p.allow("egress", ["query"], [keys.inject(run)])
         out.append(p)
     if AGENT in roles:
         for sat in sorted({int(s) for s in satellite_ids}):
@@ -200,7 +204,12 @@ def _policies(run: str, satellite_ids: Iterable[int], roles: Iterable[str]) -> l
     if ORCHESTRATOR in roles:
         p = _Policy(ORCHESTRATOR)
         p.puts(keys.control(run))
-        p.subscribes(keys.truth(run), keys.stats_all(run))
+        p.subscribes(keys.truth(run), keys.stats_all(run), keys.control(run))  # injections
+        out.append(p)
+    if OPERATOR in roles:
+        p = _Policy(OPERATOR)  # asks the plant to inject a fault, and hears its answer
+        p.allow("ingress", ["query"], [keys.inject(run)])
+        p.allow("egress", ["reply"], [keys.inject(run)])
         out.append(p)
     return out
 

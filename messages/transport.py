@@ -206,6 +206,13 @@ class Bus:
         handler = zenoh.handlers.Callback(on_query, indirect=False)
         self._keep.append(self.session.declare_queryable(key, handler))
 
+    def declare_query_channel(self, key: str) -> zenoh.Queryable:
+        """A queryable whose queries wait in a channel (``try_recv``) for the node's own
+        loop to answer: for protocols that are not thread-safe."""
+        queryable = self.session.declare_queryable(key)
+        self._keep.append(queryable)
+        return queryable
+
     def ask(self, key: str, payload: bytes, timeout_s: float) -> bytes | None:
         """One query; the first successful reply's bytes, or None."""
         for reply in self.session.get(key, payload=payload, timeout=timeout_s):
@@ -316,9 +323,10 @@ POLL_S = 0.1  # how often a waiting node looks at its stop flag
 class Lifecycle:
     """When a node's run is over: the plant said "stop", or its token vanished after being seen."""
 
-    def __init__(self, bus: Bus, run: str, sat: int | None = None, step_now=None):
+    def __init__(self, bus: Bus, run: str, sat: int | None = None, step_now=None, on_injected=None):
         self.bus, self.run, self.sat = bus, run, sat
         self.step_now = step_now  # () -> the node's last step: a control for another is refused
+        self.on_injected = on_injected  # (Injection) -> None: a fault injected live (viewer)
         self.plant_seen = False
         self.stopping = False
         self.deorbited_at: int | None = None  # the step the plant said this satellite left
@@ -339,6 +347,9 @@ class Lifecycle:
                     self.bus.reject(MessageKind.CONTROL)
                     return True
             self.stopping |= msg is not None and msg.action == ControlAction.STOP
+            injected = msg is not None and msg.action == ControlAction.INJECTED
+            if injected and msg.injection is not None and self.on_injected is not None:
+                self.on_injected(msg.injection)
             if msg is not None and msg.action == ControlAction.DEORBIT and self.sat in msg.sats:
                 self.stopping, self.deorbited_at = True, msg.step
         else:

@@ -1,8 +1,9 @@
 """Plant node: the Zenoh adapter of plant.protocol.PlantProtocol (the clock and the truth).
 
-It feeds the protocol the liveliness of the controllers and observers, the commands and the
-time, and puts what the protocol returns; it also answers the claims of agents started without
-a satellite. At the end (or on SIGTERM) it writes the traces and publishes "stop".
+It feeds the protocol the liveliness of the controllers and observers, the commands, the
+faults injected live (`ringmpc inject`'s queries) and the time, and puts what the protocol
+returns; it also answers the claims of agents started without a satellite. At the end (or on
+SIGTERM) it writes the traces and publishes "stop".
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ import functools
 import threading
 import time
 
-from ringmpc.messages import keys
+import zenoh
+
+from ringmpc.messages import codec, keys
 from ringmpc.messages.liveness import Presence
 from ringmpc.messages.names import ControlAction, Exit, MessageKind, PlantPhase, Role, RunStatus
 from ringmpc.messages.node_args import node_parser
 from ringmpc.messages.run_node import client_bus, node_main
-from ringmpc.messages.schemas import Command, NodeStats, RunControl
+from ringmpc.messages.schemas import Command, Injection, InjectReply, NodeStats, RunControl
 from ringmpc.messages.signals import StopFlag
 from ringmpc.messages.transport import Bus, next_event
 from ringmpc.plant.protocol import PlantProtocol, Put, PutSense, PutTruth
@@ -31,15 +34,19 @@ CLAIM_HOLD_S = 30.0  # a claimed satellite is reserved this long for its agent's
 class PlantNode:
     """Zenoh adapter of the PlantProtocol, and the claims of anonymous agents."""
 
-    def __init__(self, bus: Bus, run: str, spec: WorldSpec, deadline_s: float, ready_s: float):
+    def __init__(
+        self, bus: Bus, run: str, spec: WorldSpec, deadline_s: float, ready_s: float,
+        live_crashes: bool = True,
+    ):  # fmt: skip
         self.bus, self.run, self.spec = bus, run, spec
-        self.protocol = PlantProtocol(spec, deadline_s, ready_s, time.perf_counter)
+        self.protocol = PlantProtocol(spec, deadline_s, ready_s, time.perf_counter, live_crashes)
         self.presence = Presence()
         self.alive = self.presence.nodes  # node prefixes (keys.alive) with a live token
         self.claims: dict[int, float] = {}  # satellite -> when it was handed out (monotonic s)
         self.claim_lock = threading.Lock()  # claims are answered on the network thread
         self.claim_count = 0
         self.publish_s: dict[int, float] = {}  # step -> seconds spent putting its messages
+        self.injects: zenoh.Queryable | None = None  # the queryable of faults injected live
 
     def declare(self) -> None:
         self.bus.subscribe(keys.command_all(self.run), MessageKind.CMD)
@@ -48,6 +55,7 @@ class PlantNode:
         self.bus.watch_liveliness(keys.alive_all(self.run, Role.VIEWER), "alive")
         if self.spec.controller != Role.CENTRAL:
             self.bus.declare_queryable(keys.claim(self.run), self.answer_claim)
+        self.injects = self.bus.declare_query_channel(keys.inject(self.run))
         self.bus.declare_token(keys.alive(self.run, Role.PLANT, 0))
 
     def handle(self, tag: str, key: str, data) -> None:
@@ -99,6 +107,25 @@ class PlantNode:
         while event is not None:
             self.handle(*event)
             event = next_event(self.bus, 0.0)
+        self.take_injections()
+
+    def take_injections(self) -> None:
+        """Answer the injections queued, on this thread (the protocol is not thread-safe);
+        an accepted one is announced to every node at once."""
+        while self.injects is not None and (query := self.injects.try_recv()) is not None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            notices: list[Put] = []
+            try:
+                wanted = codec.decode(payload, Injection)
+            except codec.DecodeError as exc:
+                self.bus.reject(MessageKind.INJECT)
+                reply = InjectReply(self.protocol.step, False, f"refused: {exc}")
+            else:
+                reply, notices = self.protocol.on_inject(wanted)
+            query.reply(query.key_expr, codec.encode(reply))
+            query.drop()
+            for notice in notices:
+                self.put(notice)
 
     def serve(self, stop: StopFlag) -> str:
         protocol = self.protocol
@@ -151,7 +178,8 @@ def start(config: PlantNodeConfig, args: argparse.Namespace) -> int:
 
 def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
     with client_bus(connect) as (bus, stop):
-        node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s)
+        node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s,
+                         config.live_crashes)  # fmt: skip
         node.declare()
         status: str = RunStatus.FAILED  # or the free-text status serve returns
         try:

@@ -20,10 +20,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ringmpc.messages.links import LinkSchedule
 from ringmpc.messages.names import ControlAction, PlantPhase, QpPath, Role, RunStatus
-from ringmpc.messages.schemas import Command, RunControl, Sensing, Truth
-from ringmpc.messages.typed import from_jsonable
+from ringmpc.messages.schemas import Command, Injection, InjectReply, RunControl, Sensing, Truth
+from ringmpc.messages.typed import from_jsonable, to_jsonable
 from ringmpc.plant.events import RunEvents
+from ringmpc.plant.injections import LiveFaults, RunState
 from ringmpc.plant.link_geometry import LinkGeometry
 from ringmpc.plant.orbit import ReferenceOrbit
 from ringmpc.plant.record import Traces
@@ -69,6 +71,13 @@ def perturbations(spec: WorldSpec, mu_m3_s2: float):
     return Perturbations(model, craft, mu_m3_s2)
 
 
+def ideal_rows(count: int) -> np.ndarray:
+    """Link rows for ``count`` ideal links: direct, no delay, no loss, planned."""
+    rows = np.zeros((count, 4))
+    rows[:, 3] = 1.0
+    return rows
+
+
 def named_pairs(named: list) -> np.ndarray:
     """The truth's link rows [a, b, state, loss, planned], each pair a < b once, from every
     sensing's (sat, ids, rows) (a pair is named from both ends: the lower keeps it)."""
@@ -107,20 +116,31 @@ Put = PutTruth | PutSense | PutControl
 
 class PlantProtocol:
     def __init__(
-        self, spec: WorldSpec, deadline_s: float, ready_s: float, timer: Callable[[], float]
-    ):
+        self, spec: WorldSpec, deadline_s: float, ready_s: float, timer: Callable[[], float],
+        live_crashes: bool = True,
+    ):  # fmt: skip
+        """``live_crashes``: an agent may be crashed live (each has a process of its own)."""
         self.spec, self.deadline_s, self.ready_s, self.timer = spec, deadline_s, ready_s, timer
         self.plant = build_plant(spec)
         self.ids = list(self.plant.ids)
         self.col = {sat: c for c, sat in enumerate(self.ids)}
         self.traces = Traces(self.ids, spec.steps)
         self.events = from_jsonable(RunEvents, spec.events, "world.events")
+        schedule = (from_jsonable(LinkSchedule, spec.link_schedule, "world.link_schedule")
+                    if spec.link_schedule else LinkSchedule())  # fmt: skip
+        local = spec.controller != Role.CENTRAL
+        self.live = LiveFaults(schedule, self.events, spec.steps, spec.satellites, local,
+                               live_crashes)  # fmt: skip
+        self.seen: dict[int, tuple[int, ...]] = {}  # whom each sensed last: the links there are
         self.geometry = (
             from_jsonable(LinkGeometry, spec.links, "world.links") if spec.links else None
         )
         # the step's links in the truth, for the viewer to draw: only when one is there to
-        # draw them (built, they cost as much as the links themselves on a shell)
-        self.links_in_truth = self.geometry is not None and bool(spec.observers)
+        # draw them (built, they cost as much as the links themselves on a shell), and under
+        # ideal links only when link faults may drop messages (the scenario's, or injected)
+        self.links_in_truth = bool(spec.observers) and (
+            self.geometry is not None or bool(spec.link_schedule)
+        )
         self.alive: set[tuple[str, int]] = set()  # (role, node) with a live token
         self.token_step: dict[int, int] = {}  # agent -> the step when its token appeared
         self.commands: dict = {}
@@ -165,6 +185,30 @@ class PlantProtocol:
         else:
             self.commands[msg.sat] = msg
             self.outstanding.discard(msg.sat)
+
+    def on_inject(self, wanted: Injection) -> tuple[InjectReply, list[Put]]:
+        """A fault injected live (plant/injections.py): the reply, and the notice to every
+        node of one accepted. It holds from the next step boundary on (or a later step)."""
+        if self.phase == PlantPhase.DONE:
+            return InjectReply(self.step, False, "refused: the run is over"), []
+        started = self.phase not in (PlantPhase.READY, PlantPhase.OBSERVERS)
+        boundary = self.step + 1 if started else 0
+        if not started and not self.seen:  # before step 0: whom each will sense at it
+            cyl = self.plant.cylindrical()
+            told = self.plant.told(cyl)
+            self.seen = {
+                sat: tuple(seen) for sat, seen, _ in self.sensed(cyl if told is None else told)
+            }
+        state = RunState(boundary, frozenset(self.plant.active_ids), self.seen)
+        reply = self.live.take(wanted, state)
+        if not reply.accepted:
+            return reply, []
+        self.events = self.live.events
+        self.links_in_truth |= self.live.links_changed and bool(self.spec.observers)
+        injection = self.live.accepted[-1][1]
+        notice = RunControl(self.step, ControlAction.INJECTED, injection.describe(),
+                            injection.sats, injection)  # fmt: skip
+        return reply, [PutControl(notice)]
 
     def stop(self, status: str = RunStatus.INTERRUPTED) -> None:
         """Stopped from outside (a signal, the orchestrator's death): the step in progress is
@@ -264,13 +308,14 @@ class PlantProtocol:
         self.sent_to = set()
         named, sent_states = [], []  # geometric links: every sensing's, and those sent
         for sat, seen, links in self.sensed(told):
-            if self.geometry is not None:
-                named.append((sat, seen, links))
+            if self.links_in_truth:  # ideal links: every sensed one direct, planned
+                named.append((sat, seen, links if len(links) else ideal_rows(len(seen))))
             if not self.events.controlled(sat, k):
                 continue  # a crashed agent gets nothing until its restart step
             rows = [self.col[j] for j in seen]
-            sensing = Sensing(k, sat, told[self.col[sat]], tuple(seen), told[rows].reshape(-1, 6),
-                              links)  # fmt: skip
+            self.seen[sat] = ids = tuple(seen)
+            sensing = Sensing(k, sat, told[self.col[sat]], ids, told[rows].reshape(-1, 6),
+                              links, self.live.announced)  # fmt: skip
             if self.geometry is not None:
                 sent_states.append(links[:, 0])
             self.step_puts.append(PutSense(sensing, sat))
@@ -278,7 +323,7 @@ class PlantProtocol:
                 self.sent_to.add(sat)
         if sent_states:
             self.traces.count_links(k, np.concatenate(sent_states))
-        pairs = named_pairs(named) if named and self.links_in_truth else NO_PAIRS
+        pairs = named_pairs(named) if named else NO_PAIRS
         self.step_puts.insert(truth_at, PutTruth(self.truth_message(cyl, pairs)))
         self.outstanding = (self.sent_to & due) - set(self.commands)
         self.phase, self.until = PlantPhase.COLLECT, now_s + self.deadline_s
@@ -381,8 +426,21 @@ class PlantProtocol:
         traces.record_mean(k, told)
         return told
 
+    def injections(self) -> dict:
+        """result.json's ``injections``: each fault injected live, accepted or refused, with
+        the step it came at (the plant's next boundary) and the faults the run flew with."""
+        live = self.live
+        if not live.accepted and not live.refused:
+            return {}
+        accepted = [to_jsonable(inj) | {"came_at_step": at, "text": inj.describe()}
+                    for at, inj in live.accepted]  # fmt: skip
+        refused = [to_jsonable(inj) | {"came_at_step": at, "why": why}
+                   for at, inj, why in live.refused]  # fmt: skip
+        return {"accepted": accepted, "refused": refused, "faults": live.as_faults()}
+
     def meta(self) -> dict:
         return {
+            "injections": self.injections(),
             "status": self.status,
             "steps_completed": self.steps_done,
             "deadline_misses": self.missed.tolist(),

@@ -44,6 +44,9 @@ class WorldSpec:
     # rows (a start from TLEs); []: each in its slot on the reference orbit
     links: dict = field(default_factory=dict)  # plant.link_geometry.LinkGeometry fields;
     # {}: ideal links (nothing announced)
+    # messages.links.LinkSchedule fields: the scenario's cuts, partitions and drop windows,
+    # which faults injected live start from (plant/injections.py); {}: no link faults at all
+    link_schedule: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -52,3 +55,5 @@ class PlantNodeConfig:
     traces: str  # where to write the traces (.npz)
     deadline_s: float = 30.0  # wait for a step's commands
     ready_s: float = 120.0  # wait for every controller at the start (and a restarting agent)
+    # an agent crashed live is SIGKILLed: only where each agent has a process of its own
+    live_crashes: bool = True

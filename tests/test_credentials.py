@@ -35,7 +35,7 @@ def test_generated_credentials_run_a_secured_swarm_by_hand(tmp_path):
     assert proc.returncode == 0, proc.stderr
     files = sorted(p.name for p in creds.iterdir())
     users = ["agent-0", "agent-1", "agent-2", "agent-3", "agent-4", "agent-7", "orchestrator"]
-    users += ["plant", "viewer"]
+    users += ["operator", "plant", "viewer"]
     assert files == sorted([f"{u}.env" for u in users] + ["router.json5", "zenoh-users.txt"])
     assert stat.S_IMODE(creds.stat().st_mode) == 0o700
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in creds.iterdir())

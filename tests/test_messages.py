@@ -22,14 +22,18 @@ from hypothesis.extra import numpy as hnp
 
 from ringmpc.messages import keys
 from ringmpc.messages.codec import MAX_ROWS, SMALL_ARRAY, DecodeError, decode, encode
-from ringmpc.messages.names import NODE_ROLES, QP_PATHS, ControlAction
+from ringmpc.messages.links import LinkSchedule
+from ringmpc.messages.names import NODE_ROLES, QP_PATHS, ControlAction, InjectAction
 from ringmpc.messages.schemas import (
     CONTROL_ACTIONS,
     MESSAGE_TYPES,
+    NOW,
     SCHEMA_VERSION,
     TYPE_TAGS,
     Command,
     CoopRound,
+    Injection,
+    InjectReply,
     NeighborPlan,
     NodeStats,
     PluginRound,
@@ -79,7 +83,37 @@ def sensings(draw) -> Sensing:
         neighbor_ids=ids,
         neighbor_states=draw(float_arrays((len(ids), 6))),
         links=draw(link_rows(len(ids))),
+        link_schedule=draw(st.none() | link_schedules()),
     )
+
+
+@st.composite
+def link_schedules(draw) -> LinkSchedule:
+    """Cuts, partitions and drop windows as the plant announces them after an injection."""
+    whole = st.integers(0, 100_000)
+    cuts = draw(st.lists(st.tuples(whole, whole, whole, whole), max_size=4))
+    parts = draw(st.lists(st.lists(whole, min_size=3, max_size=6).map(tuple), max_size=3))
+    window = st.tuples(whole.map(float), whole.map(float), finite_floats, finite_floats,
+                       finite_floats)  # fmt: skip
+    return LinkSchedule(tuple(cuts), tuple(parts), tuple(draw(st.lists(window, max_size=3))))
+
+
+@st.composite
+def injections(draw) -> Injection:
+    return Injection(
+        step=draw(st.integers(NOW, 2**40)),
+        action=draw(st.sampled_from(tuple(InjectAction))),
+        sats=tuple(draw(st.lists(st.integers(0, 10_000), unique=True, max_size=5))),
+        drop=draw(finite_floats),
+        burst_steps=draw(finite_floats),
+        burst_loss=draw(finite_floats),
+    )
+
+
+@st.composite
+def inject_replies(draw) -> InjectReply:
+    text = draw(st.text(max_size=200))
+    return InjectReply(step=draw(st.integers(0, 2**40)), accepted=draw(st.booleans()), text=text)
 
 
 def link_rows(count: int):
@@ -171,6 +205,7 @@ def run_controls(draw) -> RunControl:
         action=draw(st.sampled_from(CONTROL_ACTIONS)),
         reason=draw(st.text()),
         sats=tuple(draw(st.lists(st.integers(0, 10_000), unique=True, max_size=5))),
+        injection=draw(st.none() | injections()),
     )
 
 
@@ -198,6 +233,8 @@ ROUND_TRIP_STRATEGIES = {
     Truth: truths(),
     RunControl: run_controls(),
     NodeStats: node_stats(),
+    Injection: injections(),
+    InjectReply: inject_replies(),
 }
 
 # One valid message of each type, the starting point of every hostile mutation.
@@ -252,6 +289,8 @@ VALID = {
     ),
     RunControl: RunControl(step=12, action=ControlAction.STOP, reason="all satellites on station"),
     NodeStats: NodeStats(step=12, role="agent", node=3, counters={"sent": 10, "plans_missing": 2}),
+    Injection: Injection(step=NOW, action=InjectAction.CUT, sats=(3, 4)),
+    InjectReply: InjectReply(step=40, accepted=True, text="accepted: cut 3 -> 4 from step 40"),
 }
 TYPES = pytest.mark.parametrize("cls", KNOWN_TYPES, ids=lambda cls: cls.__name__)
 
@@ -516,7 +555,14 @@ def test_a_control_message_without_a_reason_decodes_with_an_empty_reason():
 BAD_COUNTS = ["3", b"3", True, False, 3.0, 3.5, -1, None, [3], {"n": 3}]
 BAD_FLOATS = ["1.0", b"1.0", True, False, None, [1.0], float("nan"), float("inf"), -float("inf")]
 WRONG_FIELD_VALUES = (
-    [(cls, "step", v) for cls in KNOWN_TYPES for v in BAD_COUNTS]
+    [(cls, "step", v) for cls in KNOWN_TYPES if cls is not Injection for v in BAD_COUNTS]
+    # an injection's step may be NOW (-1: the next step boundary), never below
+    + [(Injection, "step", v) for v in BAD_COUNTS if v != NOW]
+    + [(Injection, "step", -2)]
+    + [(Injection, "action", v) for v in ["cut ", "CUT", "", 1, None, b"cut"]]
+    + [(Injection, "drop", v) for v in BAD_FLOATS]
+    + [(InjectReply, "accepted", v) for v in [1, 0, None, "true"]]
+    + [(InjectReply, "text", v) for v in [None, 1, b"ok", "x" * 1001]]
     + [(Sensing, "sat", v) for v in BAD_COUNTS]
     + [(NeighborPlan, "sender", v) for v in BAD_COUNTS]
     + [(Command, "sat", v) for v in BAD_COUNTS]
@@ -850,6 +896,7 @@ KEY_CASES = [
     ("token_node", ("ringmpc/r1/alive/agent/3/i9f",), "ringmpc/r1/alive/agent/3"),
     ("token_answers_from", ("ringmpc/r1/alive/agent/3/i9f-from5",), 5),
     ("claim", ("r1",), "ringmpc/r1/claim"),
+    ("inject", ("r1",), "ringmpc/r1/inject"),
 ]
 KEY_HELPERS = {"check_run", "sat_of", "last_int", "node_role"}
 CONCRETE_BUILDERS = (
@@ -863,6 +910,7 @@ CONCRETE_BUILDERS = (
     "stats",
     "alive",
     "claim",
+    "inject",
 )
 
 
@@ -903,7 +951,7 @@ def test_key_builders_spell_the_documented_keys(name, args, expected):
 
 def test_the_concrete_builders_cover_exactly_the_documented_key_space():
     patterns = documented_key_patterns()
-    assert len(patterns) == len(CONCRETE_BUILDERS) == 10
+    assert len(patterns) == len(CONCRETE_BUILDERS) == 11
     args = {name: a for name, a, _ in KEY_CASES}
     covered = set()
     for name in CONCRETE_BUILDERS:

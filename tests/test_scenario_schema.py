@@ -82,7 +82,7 @@ def _flag_value(d):
         examples = {
             "--link-cut": ("0,1,2,3", [0, 1, 2, 3]), "--partition": ("1,2,3,4", [1, 2, 3, 4]),
             "--crash": ("0@3:5", [0, 3, 5]), "--deorbit-at": ("1@4", [1, 4]),
-            "--router-restart": ("2", 2),
+            "--router-restart": ("2", 2), "--drop-window": ("3,9,0.25", [3.0, 9.0, 0.25]),
         }  # fmt: skip
         text, value = examples[o.flag]
         return text, [value]

@@ -341,7 +341,7 @@ def test_nobody_may_query_the_claim_queryable(net):
 
 def test_credentials_never_show_and_the_dictionary_is_private(tmp_path):
     creds = RunCredentials(SATS)
-    users = {"plant", "agent-3", "agent-5", "central", "viewer", "orchestrator"}
+    users = {"plant", "agent-3", "agent-5", "central", "viewer", "orchestrator", "operator"}
     assert set(creds.users) == users
     passwords = {creds.password(u) for u in users}
     assert len(passwords) == len(users)  # one each, none shared

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from ringmpc.messages.links import NO_FAULTS
 from ringmpc.messages.schemas import Truth
 from ringmpc.orchestrator.sim.results import read_traces
 from ringmpc.orchestrator.viewer.node import ViewerNode
@@ -185,7 +186,7 @@ def test_a_shell_recording_draws_every_plane_and_each_plan_in_its_own_plane(tmp_
 
 def test_the_viewer_refuses_a_truth_whose_applied_commands_name_an_unknown_satellite():
     """A truth is checked whole: its applied ids too (a bad one would index no row)."""
-    node = ViewerNode(None, "r1", SimpleNamespace(ids=[0, 1, 2]), steps=10)
+    node = ViewerNode(None, "r1", SimpleNamespace(ids=[0, 1, 2], faults=NO_FAULTS), steps=10)
     rows = np.zeros((2, 6))
     applied = {"applied_accel_rtn_m_s2": np.zeros((1, 3)), "applied_setpoint_theta_rad": np.ones(1)}
     assert node.fits(Truth(1, 355.0, (0, 1), rows, rows, applied_ids=(1,), **applied))

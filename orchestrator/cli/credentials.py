@@ -46,7 +46,7 @@ def write_deployment(scenario, run: str, out: Path, listen: str, dictionary_path
     """Write the users, the router config and one .env per node into ``out`` (must not
     exist); returns the users."""
     brain = Role.CENTRAL if controller_spec(scenario.controller.kind).central else Role.AGENT
-    roles = (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)
+    roles = (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR, Role.OPERATOR)
     sats = scenario.survivor_ids()
     creds = RunCredentials(sats, roles)
     out.mkdir(mode=0o700, parents=True)

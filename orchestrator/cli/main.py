@@ -10,6 +10,7 @@ from ringmpc.messages.names import Exit, ViewerMode
 from ringmpc.messages.node_args import run_id
 from ringmpc.orchestrator.cli.argtypes import at_least, endpoint, seconds
 from ringmpc.orchestrator.cli.credentials import add_credentials_parser
+from ringmpc.orchestrator.cli.inject import add_inject_parser
 from ringmpc.orchestrator.cli.nodes import add_node_parsers
 from ringmpc.orchestrator.cli.parsing import OneLineParser
 from ringmpc.orchestrator.cli.sweep import add_links_parser, add_report_parser, add_sweep_parser
@@ -262,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_parser(sub)
     add_node_parsers(sub)
     add_credentials_parser(sub)
+    add_inject_parser(sub)
     schema = sub.add_parser("schema", help="print the scenario file's JSON Schema (or reference)")
     schema.add_argument(
         "--markdown", action="store_true",

@@ -18,7 +18,7 @@ from ringmpc.agents.api import ControllerSpec
 from ringmpc.agents.configs import AgentNodeConfig, CentralNodeConfig
 from ringmpc.agents.params import CoopSettings, MpcParams, PlanSettings
 from ringmpc.agents.registry import controller_spec
-from ringmpc.messages.links import LinkFaults
+from ringmpc.messages.links import LinkFaults, LinkSchedule
 from ringmpc.messages.names import Role
 from ringmpc.messages.options import pick
 from ringmpc.messages.typed import to_jsonable
@@ -95,6 +95,7 @@ def build(scenario: Scenario) -> Built:
         guidance=guidance(s),
         initial_eci=tle_states(s, survivors),
         links=dataclasses.asdict(geometry) if (geometry := link_geometry(s)) else {},
+        link_schedule=to_jsonable(LinkSchedule.of(links)) if links.active else {},
     )
     return Built(
         scenario=s, controller=c.kind, spec=spec, deorbited=deorbited, survivors=survivors,
@@ -161,8 +162,16 @@ def link_faults(s: Scenario) -> LinkFaults:
         seed=f.seed, drop=f.link_drop, delay_steps=f.link_delay_steps,
         cuts=tuple((c[0], c[1], c[2], c[3]) for c in f.link_cuts),  # four each (rules.py)
         partitions=tuple((p[0], p[1], *sorted(p[2:])) for p in f.partitions),
+        windows=tuple(drop_window(w) for w in f.drop_windows),
         loss_model=f.link_loss, burst_steps=f.link_burst_steps, burst_loss=f.link_burst_loss,
     )  # fmt: skip
+
+
+def drop_window(row) -> tuple[float, float, float, float, float]:
+    """A faults.drop_windows row as LinkFaults.windows holds it: [first, last, drop] is
+    independent drops (burst_steps 0)."""
+    first, last, drop, burst_steps, burst_loss = (*row, 0.0, 1.0)[:5]
+    return (int(first), int(last), float(drop), float(burst_steps), float(burst_loss))
 
 
 def run_events(s: Scenario) -> RunEvents:

@@ -61,3 +61,18 @@ def deorbit_spec(text: str) -> list[int]:
         return [int(sat), int(step)]
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be SAT@STEP, got {text!r}") from None
+
+
+def number_tuple(counts: tuple[int, ...], meaning: str):
+    """Comma-separated finite numbers, as many as one of ``counts``."""
+
+    def parse(text: str) -> list[float]:
+        try:
+            values = [float(p) for p in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {meaning}, got {text!r}") from None
+        if len(values) not in counts or not all(map(math.isfinite, values)):
+            raise argparse.ArgumentTypeError(f"must be {meaning}, got {text!r}")
+        return values
+
+    return parse

@@ -35,6 +35,8 @@ RULES = f"""- `ring.deorbit` (or the count of `ring.deorbit_ids`) leaves at leas
 - `faults.link_delay_steps` is below `run.steps`, and 0 for `dmpc-coop`.
 - `faults.link_loss = "gilbert-elliott"`: `faults.link_drop` is reachable with the burst
   length and loss (at most `link_burst_loss * L / (L + 1)`, L = `link_burst_steps`).
+- `faults.drop_windows` rows are `[first, last, drop]` or `[first, last, drop, burst_steps,
+  burst_loss]` with whole steps, a drop in 0..1 and (bursts) a reachable mean, as above.
 - `faults.link_cuts`, `faults.partitions`, `faults.crashes` and `faults.deorbits` name
   survivors (crashes and deorbits: once each, not both) and steps of the run; a cut's ends and
   one of a partition's ids are still in the ring at its first step; crashes need a local
@@ -199,12 +201,33 @@ def _check_faults(s) -> None:
             f"faults.link_cuts: each must be [sender, receiver, first, last] with ids in "
             f"0..{satellites - 1} and 0 <= first <= last, got {cut}",
         )
+    for row in f.drop_windows:
+        _check_drop_window(row)
     for part in f.partitions:
         ok = len(part) >= 3 and 0 <= part[0] <= part[1] and all(i in ids for i in part[2:])
         _require(
             ok,
             f"faults.partitions: each must be [first, last, id, ...] with ids in "
             f"0..{satellites - 1}, got {part}",
+        )
+
+
+def _check_drop_window(row) -> None:
+    whole = len(row) in (3, 5) and all(float(v).is_integer() for v in row[:2])
+    ok = whole and 0 <= row[0] <= row[1] and 0.0 <= row[2] <= 1.0
+    ok = ok and (len(row) == 3 or (row[3] >= 1.0 and 0.0 < row[4] <= 1.0))
+    _require(
+        ok,
+        "faults.drop_windows: each must be [first, last, drop] or [first, last, drop, "
+        f"burst_steps >= 1, burst_loss in (0, 1]] with whole steps 0 <= first <= last and "
+        f"drop in 0..1, got {row}",
+    )
+    if len(row) == 5:
+        limit = row[4] * row[3] / (row[3] + 1.0)  # gilbert_elliott_rates' reach
+        _require(
+            row[2] <= limit,
+            f"faults.drop_windows: drop must be <= {limit:.4g} with burst_steps = {row[3]:g} "
+            f"and burst_loss = {row[4]:g} (longer or lossier bursts reach more), got {row}",
         )
 
 

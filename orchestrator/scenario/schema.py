@@ -11,7 +11,12 @@ from ringmpc.agents.kinds import COOP_EDGES, MODELS, STALE_PLANS, TREND_STEPS, C
 from ringmpc.messages.links import LOSS_MODELS
 from ringmpc.messages.node_args import id_list
 from ringmpc.messages.options import option
-from ringmpc.orchestrator.scenario.flag_types import crash_spec, deorbit_spec, int_tuple
+from ringmpc.orchestrator.scenario.flag_types import (
+    crash_spec,
+    deorbit_spec,
+    int_tuple,
+    number_tuple,
+)
 from ringmpc.plant.forces import (
     BACKENDS,
     CHIEFS,
@@ -235,6 +240,15 @@ class FaultsConfig:
                                          metavar="FIRST,LAST,ID,...",
                                          parse=int_tuple("3+", "FIRST,LAST,ID[,ID...]"),
                                          repeat=True)  # fmt: skip
+    drop_windows: list[list[float]] = option([], "[first, last, drop] (independent drops) or "
+                                             "[first, last, drop, burst_steps, burst_loss] "
+                                             "(gilbert-elliott): a drop model of its own in "
+                                             "those steps, composed with link_drop's",
+                                             rule="rows", flag="--drop-window",
+                                             metavar="FIRST,LAST,P[,BURST,LOSS]",
+                                             parse=number_tuple((3, 5),
+                                                                "FIRST,LAST,P[,BURST,LOSS]"),
+                                             repeat=True)  # fmt: skip
     max_plan_age: int = option(3, "steps a late plan is still used (shifted) before the sensed "
                                "state", unit="steps", low=0, high=100_000,
                                flag="--max-plan-age", metavar="STEPS")  # fmt: skip

@@ -208,7 +208,10 @@ def _run_in_process(run: Built, progress, view, observe) -> RunOutput:
     t_start = time.perf_counter()
     spec = run.world
     plant = PlantProtocol(spec, deadline_s=math.inf, ready_s=math.inf, timer=time.perf_counter)
-    plant.links_in_truth = plant.geometry is not None and view is not None  # drawn, if any
+    # drawn, if a view is there (geometric links, or link faults)
+    plant.links_in_truth = view is not None and (
+        plant.geometry is not None or bool(spec.link_schedule)
+    )
     local = not run.spec.central  # CentMPC's station has no agents to crash
     brain = LocalSwarm(run, plant) if local else CentralStation(run, plant)
     events = run.events

@@ -2,7 +2,8 @@
 
 The truths give progress and the steps at which scheduled faults fall due (``on_step``); a
 truth is taken in lockstep (the next step, or a later one when truths were lost to a router
-restart) and anything else is counted as rejected.
+restart) and anything else is counted as rejected. The plant's notices of faults injected live
+go to ``on_injected``.
 """
 
 from __future__ import annotations
@@ -11,14 +12,17 @@ import time
 from collections.abc import Callable
 
 from ringmpc.messages import keys
-from ringmpc.messages.names import MessageKind
-from ringmpc.messages.schemas import NodeStats, Truth
+from ringmpc.messages.names import ControlAction, MessageKind
+from ringmpc.messages.schemas import Injection, NodeStats, RunControl, Truth
 from ringmpc.messages.transport import MAX_AHEAD, Bus, next_event
 
 
 class Follower:
-    def __init__(self, run_id: str, on_step: Callable[[int], None]):
-        self.run_id, self.on_step = run_id, on_step
+    def __init__(
+        self, run_id: str, on_step: Callable[[int], None],
+        on_injected: Callable[[Injection], None] | None = None,
+    ):  # fmt: skip
+        self.run_id, self.on_step, self.on_injected = run_id, on_step, on_injected
         self.last_truth_step = -1
         self.first_truth_s: float | None = None  # perf_counter when step 0 was seen
         self.stats: dict[str, NodeStats] = {}  # "<role>-<node>" -> its report
@@ -27,6 +31,8 @@ class Follower:
     def subscribe(self, bus: Bus) -> None:
         bus.subscribe(keys.truth(self.run_id), MessageKind.TRUTH)
         bus.subscribe(keys.stats_all(self.run_id), MessageKind.STATS)
+        if self.on_injected is not None:
+            bus.subscribe(keys.control(self.run_id), MessageKind.CONTROL)
 
     def pump(self, bus: Bus, timeout_s: float, progress=None) -> None:
         """Take every message that arrives within ``timeout_s`` (then all already queued)."""
@@ -37,6 +43,8 @@ class Follower:
                 self.take_truth(bus, bus.decode(data, Truth, MessageKind.TRUTH), progress)
             elif tag == MessageKind.STATS:
                 self.take_stats(bus, key, bus.decode(data, NodeStats, MessageKind.STATS))
+            elif tag == MessageKind.CONTROL:
+                self.take_control(bus.decode(data, RunControl, MessageKind.CONTROL))
             event = next_event(bus, 0.0)
 
     def take_truth(self, bus: Bus, msg: Truth | None, progress) -> None:
@@ -53,6 +61,12 @@ class Follower:
             self.last_truth_step = msg.step
         elif msg.step != self.last_truth_step:  # not a re-ask
             bus.reject(MessageKind.TRUTH)
+
+    def take_control(self, msg: RunControl | None) -> None:
+        """A fault injected live, as the plant accepted it (the rest is the nodes' business)."""
+        if msg is not None and msg.action == ControlAction.INJECTED and msg.injection is not None:
+            assert self.on_injected is not None  # subscribed only with one
+            self.on_injected(msg.injection)
 
     def take_stats(self, bus: Bus, key: str, msg: NodeStats | None) -> None:
         if msg is None:

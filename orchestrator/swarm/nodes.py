@@ -129,7 +129,8 @@ class SwarmNodes:
     def plant_config(self) -> PlantNodeConfig:
         o = self.options
         traces = str(self.out_dir / "swarm_traces.npz")
-        return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s)
+        alone = o.agents_per_process == 1  # a live crash's SIGKILL kills its agent alone
+        return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s, alone)
 
     def agent_config(self) -> AgentNodeConfig:
         """What every agent is told. Its plan wait is at most half the plant's deadline: an
@@ -289,4 +290,4 @@ class SwarmNodes:
 
     def roles(self) -> tuple[str, ...]:
         brain = Role.CENTRAL if self.run.spec.central else Role.AGENT
-        return (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR)
+        return (Role.PLANT, brain, Role.VIEWER, Role.ORCHESTRATOR, Role.OPERATOR)

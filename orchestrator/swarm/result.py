@@ -120,8 +120,9 @@ def step_phases(meta: dict, per_node: dict, traces: Traces | None) -> dict:
     return out
 
 
-def swarm_output(swarm, traces, meta: dict, wall_s: float) -> RunOutput:
-    """The run's output as ``ringmpc run`` has it, with the swarm's fault counts."""
+def swarm_output(swarm, traces, meta: dict, wall_s: float, run=None) -> RunOutput:
+    """The run's output as ``ringmpc run`` has it, with the swarm's fault counts; ``run``:
+    the scenario as flown (with faults injected live), by default the swarm's."""
     meta["fallbacks"] = int(np.sum(traces.qp_path == PATH_CODES[QpPath.FALLBACK]))
     plant = meta.get("counters", {})
     run_faults = {
@@ -130,7 +131,7 @@ def swarm_output(swarm, traces, meta: dict, wall_s: float) -> RunOutput:
         "late_commands": int(plant.get("late_commands", 0)),  # answers that came twice
         "restarts_missed": int(plant.get("restarts_missed", 0)),
     }
-    run = swarm.run
+    run = swarm.run if run is None else run
     faults = swarm_faults(swarm, meta)
     return RunOutput(
         run, list(run.deorbited), traces, wall_s, meta["rhs_evaluations"], faults, run_faults

@@ -31,6 +31,7 @@ from ringmpc.orchestrator.swarm.children import Children
 from ringmpc.orchestrator.swarm.faults import FaultInjector
 from ringmpc.orchestrator.swarm.follower import Follower
 from ringmpc.orchestrator.swarm.launcher import LOST, SERVER_LOST, warm_context
+from ringmpc.orchestrator.swarm.live import remove_card, replayed, write_card, write_replay
 from ringmpc.orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
 from ringmpc.orchestrator.swarm.result import (
     messaging_section,
@@ -62,7 +63,9 @@ class Swarm:
         self.run_id = run_id or f"r{os.getpid()}-{secrets.token_hex(4)}"
         self.nodes = SwarmNodes(self.run, out_dir, options, self.run_id)
         self.children = Children(out_dir / "logs", self.env_for)
-        self.follower = Follower(self.run_id, self.on_step)
+        self.follower = Follower(
+            self.run_id, self.on_step, lambda inj: self.faults.on_injected(inj)
+        )
         self.faults = FaultInjector(
             self.run, self.children, self.start_router, self.restarted_agent_args
         )
@@ -151,6 +154,7 @@ class Swarm:
         """Stop and reap every child, and delete the run's secrets (``sample``: read the
         routers' usage first, Children.stop_all)."""
         self.faults.closed = True  # from now on nothing is injected (a truth still queued, say)
+        remove_card(self.out_dir)  # `ringmpc inject` finds no run here any more
         self.children.stop_all(sample=sample)
         if self.secured is not None:
             self.secured.forget()
@@ -232,6 +236,8 @@ class Swarm:
             self.start_viewer()
             session = self.open_session(stop)
             _unless_stopped(stop, session)
+            operator = None if self.secured is None else self.secured.operator_env
+            write_card(self.out_dir, self.run_id, self.endpoint, operator)
         except BaseException:  # nothing is left running, and the run's secrets are deleted
             self.close(sample=False)
             self.viewer.stop()
@@ -275,12 +281,19 @@ def run_swarm(
             raise SwarmInterrupted(signal.Signals(stop.signal).name)
         raise SwarmError(f"swarm {status}: the plant wrote no traces (see {out_dir / 'logs'})")
     traces, meta = from_truths or written
-    output = swarm_output(swarm, traces, meta, wall_s)
+    injections = meta.get("injections") or {}
+    flown = swarm.run  # the scenario as flown: with the faults injected live written in
+    if injections.get("accepted"):
+        flown = as_built(replayed(swarm.scenario, injections["faults"]))
+        injections = injections | {"replay": str(write_replay(out_dir, flown.scenario))}
+    output = swarm_output(swarm, traces, meta, wall_s, flown)
     extra = {
         "messaging": messaging_section(swarm, meta, wall_s, traces),
         "complete": status == RunStatus.COMPLETE,
         "viewer": viewer_section(swarm, meta, status),
     }
+    if injections:
+        extra["injections"] = injections
     if stop.stopped:
         extra["interrupted_by"] = signal.Signals(stop.signal).name
     degraded = _degraded(extra["messaging"], traces) if status == RunStatus.COMPLETE else None

@@ -13,14 +13,17 @@ import argparse
 import numpy as np
 
 from ringmpc.messages import keys
+from ringmpc.messages.links import LinkSchedule
 from ringmpc.messages.names import MessageKind, Role
 from ringmpc.messages.node_args import node_parser
 from ringmpc.messages.run_node import client_bus, node_main
-from ringmpc.messages.schemas import NeighborPlan, NodeStats, Truth
+from ringmpc.messages.schemas import Injection, NeighborPlan, NodeStats, Truth
 from ringmpc.messages.signals import StopFlag
 from ringmpc.messages.transport import MAX_AHEAD, Bus, Lifecycle
 from ringmpc.orchestrator.viewer.observer import ViewerNodeConfig
 from ringmpc.orchestrator.viewer.ring_view import RingLogger, open_recording
+from ringmpc.plant.events import RunEvents
+from ringmpc.plant.injections import LiveFaults
 from ringmpc.plant.orbit import ReferenceOrbit
 from ringmpc.plant.shell import Shell
 
@@ -32,8 +35,21 @@ class ViewerNode:
         self.truth: Truth | None = None  # the latest step's truth, awaiting its commands
         self.plans: dict[int, dict[int, np.ndarray]] = {}  # step -> sender -> states
         self.plans_logged = -1  # plans of steps up to this one are in the recording
-        self.life = Lifecycle(bus, run, step_now=self.current_step)
+        self.life = Lifecycle(bus, run, step_now=self.current_step, on_injected=self.injected)
         self.counts = {"truths": 0, "commands": 0, "plans": 0}
+        # faults injected live: the links' schedule as the plant applies them (the lines'
+        # colors), from the run's own (plant/injections.py)
+        self.launched = view.faults
+        schedule = LinkSchedule.of(view.faults)  # only applied here: no satellite count needed
+        self.live = LiveFaults(schedule, RunEvents(), steps, satellites=0, local=True)
+
+    def injected(self, injection: Injection) -> None:
+        """A fault the plant accepted live: an event on the timeline at its step, and the
+        links' colors from then on."""
+        self.live.apply(injection)
+        self.view.faults = self.live.schedule.onto(self.launched)
+        self.view.log_injection(injection)
+        self.counts["injections"] = self.counts.get("injections", 0) + 1
 
     def declare(self, plans: bool) -> None:
         self.bus.subscribe(keys.truth(self.run), MessageKind.TRUTH)

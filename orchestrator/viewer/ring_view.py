@@ -56,12 +56,13 @@ def blueprint() -> rrb.Blueprint:
         for name, title in SAT_SERIES.items()
     ]
     stats = rrb.TimeSeriesView(origin="stats", name="per step: QP ms, fallbacks, deadline misses")
+    events = rrb.TextLogView(origin="events", name="faults injected live")
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="ring in 3-D (km, ECI)"),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="ring", name="ring: angle (deg) vs rho (km)"),
-                rrb.Tabs(*series, stats),
+                rrb.Tabs(*series, stats, events),
                 row_shares=[1, 1],
             ),
             column_shares=[1, 1],
@@ -236,6 +237,14 @@ class RingLogger:
         counts = {kind: kinds.count(kind) for kind in LINK_STYLE}
         for kind, n in counts.items():
             self.rec.log(f"stats/links_{kind.replace(' ', '_')}", rr.Scalars(n))
+
+    def log_injection(self, injection) -> None:
+        """A fault injected live (messages/schemas.py Injection): an event on the timeline at
+        the step it holds from."""
+        self._time(injection.step)
+        self.rec.log(
+            "events/injected", rr.TextLog(injection.describe(), level=rr.TextLogLevel.WARN)
+        )
 
     def log_plans(self, step: int, plans: dict[int, np.ndarray]) -> None:
         """DMPC-IS plans made at ``step``, {sat: states x(step+1..step+Np)} cylindrical SI,
