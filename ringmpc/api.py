@@ -145,14 +145,15 @@ def run(
 
 def swarm_options(
     viewer: str = "none", deadline_s: float = 30.0, agents_per_process: int = 1,
-    hosts: int = 1, connect: str | None = None, secure: bool = False,
+    hosts: int = 1, connect: str | None = None, secure: bool = False, netns: bool = False,
 ):  # fmt: skip
-    """The swarm's settings beyond the scenario (orchestrator.swarm.nodes.SwarmOptions)."""
+    """The swarm's settings beyond the scenario (orchestrator.swarm.nodes.SwarmOptions);
+    ``netns``: the ``hosts`` as network namespaces (root, Linux)."""
     from ringmpc.orchestrator.swarm.nodes import SwarmOptions
 
     return SwarmOptions(
         connect=connect, deadline_s=deadline_s, viewer=viewer, secure=secure,
-        agents_per_process=agents_per_process, hosts=hosts,
+        agents_per_process=agents_per_process, hosts=hosts, netns=netns,
     )  # fmt: skip
 
 
@@ -185,7 +186,7 @@ def swarm(
     deadline_s: float = 30.0, agents_per_process: int = 1, hosts: int = 1,
     connect: str | None = None, secure: bool = False, connect_timeout_s: float = 5.0,
     run_id: str | None = None, progress: Callable[[int], None] | None = None,
-    started_s: float | None = None, **flags,
+    started_s: float | None = None, netns: bool = False, **flags,
 ) -> Result:  # fmt: skip
     """Fly the scenario as a swarm (a process per spacecraft over Zenoh; its own router on
     loopback, or ``connect``'s), as `ringmpc swarm` does; returns the Result, whose
@@ -197,7 +198,8 @@ def swarm(
 
     flown = scenario_of(scenario, fields, flags)
     folder = _out(out)
-    options = swarm_options(viewer, deadline_s, agents_per_process, hosts, connect, secure)
+    options = swarm_options(viewer, deadline_s, agents_per_process, hosts, connect, secure,
+                            netns)  # fmt: skip
     preflight_swarm(flown, folder, options, connect_timeout_s)
     started = Swarm(flown, folder, options, run_id=run_id, commanded_s=started_s)
     run_swarm(flown, folder, options, progress=progress, swarm=started)

@@ -172,7 +172,8 @@ def cmd_swarm(args) -> int:
     scenario = scenario_from_args(args)
     out_dir = args.out or default_out(scenario, "swarm")
     settings = {
-        "viewer": args.viewer, "deadline_s": args.deadline_s, "hosts": args.hosts,
+        "viewer": args.viewer, "deadline_s": args.deadline_s,
+        "hosts": args.netns_hosts or args.hosts, "netns": bool(args.netns_hosts),
         "agents_per_process": args.agents_per_process, "connect": args.connect,
         "secure": args.secure,
     }  # fmt: skip
@@ -253,6 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
         "over them (a shell's planes in turn); default 1",
     )  # fmt: skip
     swarm.add_argument(
+        "--netns-hosts", type=at_least(1), metavar="H",
+        help="H hosts as Linux network namespaces on a bridge made for the run (root), a "
+        "router in each on its own address, every node in its host's (docs/DEPLOY.md); "
+        "instead of --hosts",
+    )  # fmt: skip
+    swarm.add_argument(
         "--secure", action="store_true",
         help="per-run Zenoh users and an access-control list: each node may send and receive "
         "only its own keys",
@@ -315,8 +322,8 @@ def refused(argv: list[str]) -> int | None:
         args = build_parser().parse_args(argv)  # a usage error exits 2 here, with its line
         scenario = scenario_from_args(args)
         options = api.swarm_options(
-            args.viewer, args.deadline_s, args.agents_per_process, args.hosts, args.connect,
-            args.secure,
+            args.viewer, args.deadline_s, args.agents_per_process,
+            args.netns_hosts or args.hosts, args.connect, args.secure, bool(args.netns_hosts),
         )  # fmt: skip
         api.preflight_swarm(scenario, args.out or default_out(scenario, "swarm"), options,
                             args.connect_timeout_s)  # fmt: skip

@@ -21,6 +21,7 @@ from ringmpc.messages.procfs import proc_stat, pss_mb
 from ringmpc.messages.signals import child_env
 from ringmpc.messages.transport import ENV_PASSWORD, ENV_USER
 from ringmpc.orchestrator.swarm.launcher import LOST, ForkedProcess, start_node
+from ringmpc.orchestrator.swarm.netns import ENV_NETNS
 
 TERM_GRACE_S = 5.0  # after SIGTERM, before SIGKILL
 ROUTER_GRACE_S = 1.0  # a router holds nothing to flush: the nodes' last words are through
@@ -114,8 +115,13 @@ class Children:
     """Every process of one swarm. ``env_for(name)`` adds a child's own credentials (they
     travel by environment: never on a command line, in a log or in a result)."""
 
-    def __init__(self, log_dir: Path, env_for: Callable[[str], dict[str, str]]):
-        self.log_dir, self.env_for = log_dir, env_for
+    def __init__(
+        self, log_dir: Path, env_for: Callable[[str], dict[str, str]],
+        place: Callable[[str, tuple[int, ...]], str | None] | None = None,
+    ):  # fmt: skip
+        """``place(name, sats)``: the network namespace (its path) a child runs in, or None
+        (``--netns-hosts``, orchestrator/swarm/netns.py)."""
+        self.log_dir, self.env_for, self.place = log_dir, env_for, place
         self.all: list[Child] = []
 
     def __iter__(self):
@@ -128,8 +134,11 @@ class Children:
         log = self.log_dir / f"{name}.log"
         env = {k: v for k, v in os.environ.items() if k not in (ENV_USER, ENV_PASSWORD)}
         env |= child_env() | self.env_for(name.removesuffix(RESTARTED))
+        sats = _sats_of(args)
+        netns = None if self.place is None else self.place(name, sats)
+        env |= {ENV_NETNS: netns} if netns else {}
         proc = start_node(args, env, log)
-        child = Child(name, proc, log, reports=reports, sats=_sats_of(args))
+        child = Child(name, proc, log, reports=reports, sats=sats)
         self.all.append(child)
         return child
 

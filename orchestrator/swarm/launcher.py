@@ -48,6 +48,7 @@ from pathlib import Path
 from setproctitle import setproctitle
 
 from ringmpc.messages.procfs import running
+from ringmpc.orchestrator.swarm.netns import ENV_NETNS, enter
 
 # The forked node programs' modules: with them numpy, scipy, Clarabel, msgpack and Zenoh.
 # Nothing here starts a thread at import (the viewer, whose Rerun does, is exec'ed instead).
@@ -192,6 +193,8 @@ def _run_module(module: str, argv: list[str], env: dict[str, str], log: str) -> 
     # First: setproctitle finds the memory to write to through the environment, cleared below.
     setproctitle(" ".join([sys.executable, "-m", module, *argv]))
     os.setsid()
+    if env.get(ENV_NETNS):  # a node of a host (--netns-hosts): its network, before any socket
+        enter(env[ENV_NETNS])
     null = os.open(os.devnull, os.O_RDONLY)
     out = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     os.dup2(null, 0)
@@ -241,10 +244,12 @@ def start_cold(args: list[str], env: dict[str, str], log: Path) -> subprocess.Po
     if profile_dir:  # as a forked node's (_run_module), under the profiler's command line
         profile = Path(profile_dir) / f"{_module_of(args)}-cold.prof"
         args = ["-m", "cProfile", "-o", str(profile), *args]
+    netns = env.get(ENV_NETNS)
     with open(log, "wb") as out:
         return subprocess.Popen(
             [sys.executable, *args], stdin=subprocess.DEVNULL, stdout=out,
             stderr=subprocess.STDOUT, env=env | SERVER_ENV, start_new_session=True,
+            preexec_fn=(lambda: enter(netns)) if netns else None,
         )  # fmt: skip
 
 

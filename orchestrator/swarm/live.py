@@ -21,9 +21,15 @@ RUN_CARD = "live.json"
 REPLAY = "replay.toml"
 
 
-def write_card(out_dir: Path, run_id: str, endpoint: str, operator_env: str | None) -> Path:
-    """The run card (atomically: `ringmpc inject` never reads half of one)."""
-    card = {"run_id": run_id, "endpoint": endpoint, "operator_env": operator_env}
+def write_card(
+    out_dir: Path, run_id: str, endpoint: str, operator_env: str | None, hosts=()
+) -> Path:
+    """The run card (atomically: `ringmpc inject` never reads half of one); ``hosts``:
+    --netns-hosts' namespaces (orchestrator/swarm/netns.py Host), each with its address."""
+    card = {
+        "run_id": run_id, "endpoint": endpoint, "operator_env": operator_env,
+        "hosts": [{"netns": h.netns, "address": h.address, "router": h.router} for h in hosts],
+    }  # fmt: skip
     path = out_dir / RUN_CARD
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(card) + "\n")

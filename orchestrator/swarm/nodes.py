@@ -37,6 +37,9 @@ class SwarmOptions:
     # Zenoh routers in a mesh on loopback, one per simulated host; the agents spread over them
     # (a shell plane by plane, a ring in blocks), the plant and the viewer on the first
     hosts: int = 1
+    # the hosts as Linux network namespaces on a bridge (orchestrator/swarm/netns.py), each
+    # router on its host's own address, every node in its host's namespace (root only)
+    netns: bool = False
 
 
 MAX_HOSTS = 64  # routers in a mesh: each peers with every other (H (H - 1) / 2 links)
@@ -89,6 +92,16 @@ def swarm_conflict(
     room = make_room_for_files(open_files_needed(survivors, options))
     if room is not None:
         return room
+    if options.netns:
+        from ringmpc.orchestrator.swarm.netns import available
+
+        why = available()
+        if why is not None:
+            return f"--netns-hosts: {why}"
+        if options.connect:
+            return "--netns-hosts: runs its own routers in the namespaces, drop --connect"
+        if options.secure:
+            return "--netns-hosts: --secure needs the one router of --hosts 1"
     if options.hosts > 1:
         if options.connect:
             return "--hosts: runs its own mesh of routers, drop --connect"

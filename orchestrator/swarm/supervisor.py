@@ -32,6 +32,7 @@ from ringmpc.orchestrator.swarm.faults import FaultInjector
 from ringmpc.orchestrator.swarm.follower import Follower
 from ringmpc.orchestrator.swarm.launcher import LOST, SERVER_LOST, warm_context
 from ringmpc.orchestrator.swarm.live import remove_card, replayed, write_card, write_replay
+from ringmpc.orchestrator.swarm.netns import Cluster, NetnsError, start_keeper
 from ringmpc.orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
 from ringmpc.orchestrator.swarm.result import (
     messaging_section,
@@ -62,7 +63,9 @@ class Swarm:
         self.scenario, self.out_dir, self.options = self.run.scenario, out_dir, options
         self.run_id = run_id or f"r{os.getpid()}-{secrets.token_hex(4)}"
         self.nodes = SwarmNodes(self.run, out_dir, options, self.run_id)
-        self.children = Children(out_dir / "logs", self.env_for)
+        self.children = Children(out_dir / "logs", self.env_for, self.place)
+        self.cluster: Cluster | None = None  # --netns-hosts: the hosts, once made
+        self.keeper = None  # the process that removes them if we die first
         self.follower = Follower(
             self.run_id, self.on_step, lambda inj: self.faults.on_injected(inj)
         )
@@ -94,6 +97,33 @@ class Swarm:
     def env_for(self, user: str) -> dict[str, str]:
         return {} if self.secured is None else self.secured.env_for(user)
 
+    def place(self, name: str, sats: tuple[int, ...]) -> str | None:
+        """The namespace a child runs in (--netns-hosts), by its name: the routers of the
+        mesh on their hosts, the plant, the station and the viewer on the first, an agent on
+        its satellite's."""
+        if self.cluster is None:
+            return None
+        host = 0
+        if name.startswith("router-host-"):
+            host = int(name.removeprefix("router-host-"))
+        elif sats:
+            host = self.nodes.host_of(sats[0])
+        elif name.startswith("agent-"):  # a restarted agent that claims its satellite
+            host = self.nodes.host_of(int(name.removeprefix("agent-").split("-")[0]))
+        return self.cluster.hosts[host].path
+
+    def make_hosts(self) -> None:
+        """--netns-hosts: the namespaces and their bridge, the keeper that removes them if we
+        die before we can, and the first host's router as the run's endpoint."""
+        self.cluster = Cluster(secrets.token_hex(3), self.options.hosts)
+        try:
+            self.cluster.up()
+        except NetnsError as exc:
+            self.cluster.down()
+            raise SwarmError(f"--netns-hosts: {exc}") from None
+        self.keeper = start_keeper(self.cluster, self.out_dir / "logs" / "netns-keeper.log")
+        self.endpoint = self.cluster.hosts[0].router
+
     def restarted_agent_args(self, sat: int, from_step: int) -> list[str]:
         bound = self.secured is not None
         return self.nodes.restarted_agent_args(self.endpoint, sat, from_step, bound)
@@ -115,7 +145,10 @@ class Swarm:
         ends = [self.endpoint]
         for i in range(1, self.options.hosts):
             _unless_stopped(stop)
-            ends.append(f"tcp/127.0.0.1:{free_loopback_port()}")
+            if self.cluster is not None:  # each host's router on its own address
+                ends.append(self.cluster.hosts[i].router)
+            else:
+                ends.append(f"tcp/127.0.0.1:{free_loopback_port()}")
             router = self.children.spawn(
                 f"router-host-{i}", self.nodes.router_args(ends[i], None, ends[:i])
             )
@@ -158,6 +191,15 @@ class Swarm:
         self.children.stop_all(sample=sample)
         if self.secured is not None:
             self.secured.forget()
+
+    def remove_hosts(self) -> None:
+        """--netns-hosts: the namespaces and the bridge removed, last of all: a session still
+        open to a router in a namespace gone would wait out its TCP timeout (10 s) to close."""
+        if self.cluster is not None:
+            self.cluster.down()
+        if self.keeper is not None and self.keeper.poll() is None:
+            self.keeper.terminate()  # nothing left for it to remove
+            self.keeper.wait()
 
     # Watching --------------------------------------------------------------------------
     def watch_viewer(self) -> None:
@@ -231,16 +273,20 @@ class Swarm:
         SERVER_LOST[0] = False
         warm_context(self.run.params, self.run.controller)
         try:
+            if self.options.netns:
+                self.make_hosts()
             self.prepare_nodes()
             _unless_stopped(stop)
             self.start_viewer()
             session = self.open_session(stop)
             _unless_stopped(stop, session)
             operator = None if self.secured is None else self.secured.operator_env
-            write_card(self.out_dir, self.run_id, self.endpoint, operator)
+            hosts = () if self.cluster is None else self.cluster.hosts
+            write_card(self.out_dir, self.run_id, self.endpoint, operator, hosts)
         except BaseException:  # nothing is left running, and the run's secrets are deleted
             self.close(sample=False)
             self.viewer.stop()
+            self.remove_hosts()
             raise
         bus = Bus(session, publishers=False)  # it puts little, and may authenticate itself
         status = RunStatus.FAILED
@@ -261,6 +307,7 @@ class Swarm:
                 keep_serving(self.viewer)
             self.viewer.stop()
             session.close()
+            self.remove_hosts()
         return status, time.perf_counter() - t_start
 
 
