@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.orchestrator.sim.results import summarize
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm import netns
 from ringmpc.orchestrator.swarm.live import RUN_CARD
@@ -136,7 +137,8 @@ def test_a_sigkilled_orchestrator_leaves_no_namespace_link_or_process(tmp_path):
         until = time.monotonic() + 20
         while time.monotonic() < until and (
             any(made_by(tag).values()) or processes_with(card["run_id"])
-        ):
+            or processes_with(f"--keep {tag}")
+        ):  # fmt: skip
             time.sleep(0.2)
         assert made_by(tag) == {"netns": [], "links": []}
         assert not processes_with(card["run_id"])
@@ -161,3 +163,84 @@ def test_netns_hosts_refuse_what_they_cannot_run_before_anything_starts(tmp_path
     assert proc.returncode == 2, proc
     expected = why if NO_NETNS is None else f"--netns-hosts: {NO_NETNS}"
     assert expected in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+
+
+# Faults at the network level ----------------------------------------------------------------
+
+
+def host_faulted(tmp_path, steps: int, deadline_s: float, **faults) -> tuple[Swarm, dict]:
+    scenario = ring(steps).replace("faults", **faults)
+    options = SwarmOptions(viewer="none", hosts=3, netns=True, deadline_s=deadline_s)
+    swarm = Swarm(scenario, tmp_path / "swarm", options)
+    result = run_beside(swarm, threading.Thread(target=lambda: None), join_s=5)
+    assert made_by(swarm.cluster.tag) == {"netns": [], "links": []}
+    assert not processes_with(swarm.run_id)
+    return swarm, result
+
+
+@pytest.mark.swarm
+@needs_netns
+def test_a_host_cut_off_for_three_steps_degrades_and_recovers_as_its_partition_predicts(tmp_path):
+    """Host 2's interface down in steps 60..62, host 1's router SIGKILLed and restarted at 120.
+    Host 2's satellites miss their commands while cut off (they get no sensing either: a
+    partition of the same steps still senses and commands them), the lockstep is back the
+    step after the link, and the ring ends where the partition run ends it."""
+    faults = {"host_outages": [[2, 60, 62]], "host_router_restarts": [[1, 120]]}
+    swarm, result = host_faulted(tmp_path, steps=300, deadline_s=1.0, **faults)
+    assert result["complete"] is True
+    cut, other = result["hosts"]["2"], result["hosts"]["1"]
+    assert [(e["fault"], e["step"]) for e in cut["faults"]] == [("link_down", 60), ("link_up", 63)]
+    assert [(e["fault"], e["step"]) for e in other["faults"]] == [("router_restart", 120)]
+    sats = len(cut["satellites"])  # the first step's may have come before the link went
+    assert 2 * sats <= cut["commands_missed"] <= 5 * sats and cut["steps_with_a_miss"] <= 5, cut
+    (back,) = cut["recoveries"]
+    assert back["up_at_step"] == 63 and back["steps"] <= 2, back  # within the lease (10 s)
+    assert other["commands_missed"] <= len(other["satellites"]), other
+    assert result["hosts"]["0"]["commands_missed"] == 0
+
+    partition = ring(300).replace("faults", partitions=[[60, 62, *cut["satellites"]]])
+    predicted = summarize(run_in_process(partition))
+    # both re-space to metres; the cut-off satellites flew uncontrolled for 3 steps and their
+    # neighbors without their plans, so a little more delta-v is spent catching up
+    flown, expected = result["position_error_km"]["mean"], predicted["position_error_km"]["mean"]
+    assert flown <= 2 * expected + 0.005, (flown, expected)
+    change = result["delta_v_m_s"] / predicted["delta_v_m_s"] - 1
+    assert abs(change) < 0.05, (result["delta_v_m_s"], predicted["delta_v_m_s"])
+
+
+@pytest.mark.swarm
+@needs_netns
+def test_a_host_unplugged_for_good_ends_its_agents_and_the_run_goes_on(tmp_path):
+    swarm, result = host_faulted(tmp_path, steps=40, deadline_s=0.5, host_unplugs=[[2, 10]])
+    assert result["complete"] is True
+    cut = result["hosts"]["2"]
+    assert [(e["fault"], e["step"]) for e in cut["faults"]] == [("unplug", 10)]
+    sats = len(cut["satellites"])  # step 10's commands may have come before the cut
+    assert 29 * sats <= cut["commands_missed"] <= 30 * sats, cut
+    # the rest of the mesh stalls for a moment: the routers' sends to the vanished host block
+    # until its link is closed (after --dead-link-s, 1 s), a few steps of 0.5 s
+    for host in ("0", "1"):
+        assert result["hosts"][host]["steps_with_a_miss"] <= 4, result["hosts"][host]
+    assert "deaths" not in result  # cut off by the schedule: not a failure
+
+
+def test_network_faults_need_namespaced_hosts_and_never_cut_the_plants(tmp_path):
+    def refused(*flags) -> str:
+        proc = ringmpc_in_process("swarm", *flags, "--dry-run", "--out", str(tmp_path / "o"))
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc
+        return proc.stderr
+
+    assert "need --netns-hosts" in refused("--host-down", "1,5,9")
+    assert "(host 0 holds the plant)" in refused("--netns-hosts", "2", "--host-down", "0,5,9")
+    assert "host 3 does not exist" in refused("--netns-hosts", "2", "--host-unplug", "3@5")
+
+
+@pytest.mark.swarm
+@needs_netns
+def test_a_delay_is_refused_in_one_line_where_netem_is_missing(tmp_path):
+    proc = ringmpc_in_process("swarm", "--netns-hosts", "2", "--host-delay", "1,5,9,20",
+                              "--dry-run", "--out", str(tmp_path / "o"))  # fmt: skip
+    if netns.netem_available():
+        assert proc.returncode == 0, proc.stderr
+    else:
+        assert proc.returncode == 2 and "tc netem is not available" in proc.stderr, proc.stderr

@@ -76,3 +76,16 @@ def number_tuple(counts: tuple[int, ...], meaning: str):
         return values
 
     return parse
+
+
+def at_step(what: str):
+    """WHAT@STEP -> [what, step] (a host's fault: HOST@STEP)."""
+
+    def parse(text: str) -> list[int]:
+        head, _, step = text.partition("@")
+        try:
+            return [int(head), int(step)]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}@STEP, got {text!r}") from None
+
+    return parse

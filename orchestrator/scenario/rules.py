@@ -231,6 +231,29 @@ def _check_drop_window(row) -> None:
         )
 
 
+def _check_host_faults(f, steps: int) -> None:
+    """The network faults between hosts: hosts from 1 (host 0 is the plant's and the
+    orchestrator's: cut, it would stop the clock), steps of the run."""
+    spans = [("host_outages", r, 3) for r in f.host_outages]
+    spans += [("host_delays", r, 4) for r in f.host_delays]
+    for name, row, width in spans:
+        whole = len(row) == width and all(float(v).is_integer() for v in row[:3])
+        ok = whole and row[0] >= 1 and 0 < row[1] <= row[2] < steps
+        ok = ok and (width == 3 or row[3] > 0)
+        _require(
+            ok,
+            f"faults.{name}: each must be [host >= 1, first, last{', delay_ms > 0' * (width == 4)}]"
+            f" with 0 < first <= last < run.steps ({steps}) (host 0 holds the plant), got {row}",
+        )
+    for name in ("host_unplugs", "host_router_restarts"):
+        for row in getattr(f, name):
+            _require(
+                len(row) == 2 and row[0] >= 1 and 0 < row[1] < steps,
+                f"faults.{name}: each must be [host >= 1, step] with 0 < step < run.steps "
+                f"({steps}) (host 0 holds the plant), got {row}",
+            )
+
+
 def _check_events(s) -> None:
     f, survivors, steps = s.faults, set(survivor_ids(s)), s.run.steps
     _require(
@@ -272,6 +295,7 @@ def _check_events(s) -> None:
         _require(
             0 < k < steps, f"faults.router_restarts: steps must lie in 1..{steps - 1}, got {k}"
         )
+    _check_host_faults(f, steps)
     gone_at_start = sorted(set(range(s.ring.satellites)) - survivors)
     leaves = {d[0]: d[1] for d in f.deorbits}  # sat -> the step it leaves the ring
     for cut in f.link_cuts:  # a link of a satellite gone before the run is no link

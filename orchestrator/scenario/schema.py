@@ -12,6 +12,7 @@ from ringmpc.messages.links import LOSS_MODELS
 from ringmpc.messages.node_args import id_list
 from ringmpc.messages.options import option
 from ringmpc.orchestrator.scenario.flag_types import (
+    at_step,
     crash_spec,
     deorbit_spec,
     int_tuple,
@@ -264,6 +265,32 @@ class FaultsConfig:
                                         "one started (swarm only)", unit="steps", low=1,
                                         high=99_999, flag="--router-restart", metavar="STEP",
                                         repeat=True, commands=("swarm",))  # fmt: skip
+    # Faults of the network between hosts (--netns-hosts, orchestrator/swarm/netns.py); host 0,
+    # the plant's and the orchestrator's, is never cut (the clock would stop with it)
+    host_outages: list[list[int]] = option([], "[host, first, last]: the host's interface down "
+                                           "in those steps, up again after (--netns-hosts)",
+                                           rule="rows", flag="--host-down",
+                                           metavar="HOST,FIRST,LAST",
+                                           parse=int_tuple("3", "HOST,FIRST,LAST"), repeat=True,
+                                           commands=("swarm",))  # fmt: skip
+    host_unplugs: list[list[int]] = option([], "[host, step]: the host's link to the bridge "
+                                           "removed for good at step (--netns-hosts)",
+                                           rule="rows", flag="--host-unplug",
+                                           metavar="HOST@STEP", parse=at_step("HOST"),
+                                           repeat=True, commands=("swarm",))  # fmt: skip
+    host_router_restarts: list[list[int]] = option([], "[host, step]: the host's router "
+                                                   "SIGKILLed and a new one started at step "
+                                                   "(--netns-hosts)", rule="rows",
+                                                   flag="--host-router-restart",
+                                                   metavar="HOST@STEP", parse=at_step("HOST"),
+                                                   repeat=True, commands=("swarm",))  # fmt: skip
+    host_delays: list[list[float]] = option([], "[host, first, last, delay_ms]: tc netem delays "
+                                            "the host's interface in those steps "
+                                            "(--netns-hosts; refused where netem is missing)",
+                                            rule="rows", flag="--host-delay",
+                                            metavar="HOST,FIRST,LAST,MS",
+                                            parse=number_tuple((4,), "HOST,FIRST,LAST,MS"),
+                                            repeat=True, commands=("swarm",))  # fmt: skip
 
 
 @dataclass(frozen=True)

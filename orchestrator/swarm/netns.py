@@ -54,6 +54,13 @@ def ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     return proc
 
 
+def tc(netns: str, *args: str) -> None:
+    """``tc ARGS`` in a namespace; NetnsError when it fails."""
+    proc = ip("netns", "exec", netns, "tc", *args, check=False)
+    if proc.returncode != 0:
+        raise NetnsError(f"tc {' '.join(args)}: {proc.stderr.strip() or proc.returncode}")
+
+
 def available() -> str | None:
     """Why namespaces cannot be made here (one line), or None."""
     if sys.platform != "linux":
@@ -162,6 +169,14 @@ class Cluster:
 
     def link_up(self, i: int) -> None:
         ip("-n", self.netns_name(i), "link", "set", "eth0", "up")
+
+    def delay(self, i: int, delay_ms: float) -> None:
+        """tc netem: every packet host i sends waits ``delay_ms`` (netem_available() first)."""
+        tc(self.netns_name(i), "qdisc", "add", "dev", "eth0", "root", "netem", "delay",
+           f"{delay_ms:g}ms")  # fmt: skip
+
+    def undelay(self, i: int) -> None:
+        tc(self.netns_name(i), "qdisc", "del", "dev", "eth0", "root")
 
     def unplug(self, i: int) -> None:
         """Host i's link to the bridge removed for good (its veth pair deleted)."""

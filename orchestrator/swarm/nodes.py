@@ -42,6 +42,7 @@ class SwarmOptions:
     netns: bool = False
 
 
+DEAD_LINK_S = 1.0  # a mesh's routers close a link whose sends stay blocked this long
 MAX_HOSTS = 64  # routers in a mesh: each peers with every other (H (H - 1) / 2 links)
 FILES_PER_PROCESS = 3  # the orchestrator's open files per child (its log, pipes): under
 # `ulimit -n`, the paper's 38 processes ran with 100 and not with 80
@@ -68,6 +69,31 @@ def make_room_for_files(needed: int) -> str | None:
                 f"{FILES_PER_PROCESS} a process), the limit is {hard} (ulimit -Hn): raise it or "
                 "use --agents-per-process")  # fmt: skip
     resource.setrlimit(resource.RLIMIT_NOFILE, (needed, hard))
+    return None
+
+
+HOST_FAULTS = ("host_outages", "host_unplugs", "host_router_restarts", "host_delays")
+
+
+def host_fault_conflict(scenario: Scenario, options: SwarmOptions) -> str | None:
+    """Why the network faults between hosts cannot run with these options, or None."""
+    f = scenario.faults
+    named = [name for name in HOST_FAULTS if getattr(f, name)]
+    if not named:
+        return None
+    if not options.netns:
+        return f"faults.{named[0]}: faults of the network between hosts need --netns-hosts"
+    for name in named:
+        for row in getattr(f, name):
+            if row[0] >= options.hosts:
+                return (f"faults.{name}: host {int(row[0])} does not exist (--netns-hosts "
+                        f"{options.hosts}: hosts 0..{options.hosts - 1}), got {row}")  # fmt: skip
+    if f.host_delays:
+        from ringmpc.orchestrator.swarm.netns import netem_available
+
+        if not netem_available():
+            return ("faults.host_delays: tc netem is not available on this machine (no "
+                    "sch_netem in the kernel): a delay cannot be injected here")  # fmt: skip
     return None
 
 
@@ -102,6 +128,9 @@ def swarm_conflict(
             return "--netns-hosts: runs its own routers in the namespaces, drop --connect"
         if options.secure:
             return "--netns-hosts: --secure needs the one router of --hosts 1"
+    host_faults = host_fault_conflict(scenario, options)
+    if host_faults is not None:
+        return host_faults
     if options.hosts > 1:
         if options.connect:
             return "--hosts: runs its own mesh of routers, drop --connect"
@@ -291,6 +320,8 @@ class SwarmNodes:
         ]
         for peer in peers:
             args += ["--peer", peer]
+        if self.options.hosts > 1 and secure_dir is None:  # a mesh: a dead host not for long
+            args += ["--dead-link-s", f"{DEAD_LINK_S:g}"]
         if secure_dir is not None:
             sats = ",".join(map(str, self.run.survivors))
             args += ["--secure-dir", secure_dir, "--sats", sats, "--roles", ",".join(self.roles())]

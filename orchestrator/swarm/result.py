@@ -180,3 +180,55 @@ def unknown_commands(result: dict) -> dict:
     result["total_input"] = result["delta_v_m_s"] = None
     result["commands_known"] = False
     return result
+
+
+def hosts_section(swarm, meta: dict, traces: Traces) -> dict | None:
+    """--netns-hosts: per host its namespace, address and satellites, the network faults done
+    to it, and what they cost: its satellites' commands that missed the deadline, the
+    neighbor plans its agents did without, the agents that fell back to sensed states; per
+    outage the steps and the plant's wall time from the link's return to the first step with
+    every one of its commands in time again (its reconnection)."""
+    cluster = swarm.cluster
+    if cluster is None:
+        return None
+    steps = meta["steps_completed"]
+    missing = traces.qp_path[:steps] == PATH_CODES[QpPath.MISSING]
+    col = {sat: c for c, sat in enumerate(traces.ids)}
+    walls = meta["step_wall_s"]
+    outages = swarm.scenario.faults.host_outages
+    out = {}
+    for host in cluster.hosts:
+        sats = list(swarm.nodes.carried_by(host.index))
+        agents = [swarm.stats[f"agent-{s}"].counters for s in sats if f"agent-{s}" in swarm.stats]
+        rows = [col[s] for s in sats]
+        events = [{k: v for k, v in e.items() if k != "at_s"}
+                  for e in swarm.faults.host_events if e["host"] == host.index]  # fmt: skip
+        row = {
+            "netns": host.netns,
+            "address": host.address,
+            "router": host.router,
+            "satellites": sats,
+            "faults": events,
+            "commands_missed": int(missing[:, rows].sum()) if rows else 0,
+            "steps_with_a_miss": int(missing[:, rows].any(axis=1).sum()) if rows else 0,
+            "plans_missing": sum(int(c.get("plans_missing", 0)) for c in agents),
+            "agents_fell_back": sum(int(c.get("plan_sensed", 0)) > 0 for c in agents),
+            "agents_reported": len(agents),
+        }
+        recoveries = []
+        for h, _first, last in outages:
+            if h != host.index or not rows:
+                continue
+            back = last + 1
+            late = [k for k in range(back, steps) if missing[k, rows].any()]
+            ok = next((k for k in range(back, steps) if not missing[k, rows].any()), None)
+            recoveries.append({
+                "up_at_step": back, "in_time_from_step": ok,
+                "steps": None if ok is None else ok - back,
+                "reconnect_s": None if ok is None else float(sum(walls[back:ok])),
+                "late_steps_after": len(late),
+            })  # fmt: skip
+        if recoveries:
+            row["recoveries"] = recoveries
+        out[str(host.index)] = row
+    return out

@@ -33,6 +33,11 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--peer", type=endpoint, action="append", default=[], metavar="tcp/HOST:PORT",
         help="another router to connect to (a mesh of routers, one per host); repeatable",
     )  # fmt: skip
+    ap.add_argument(
+        "--dead-link-s", type=float, metavar="S",
+        help="a mesh: a link to a router that stopped answering is closed after S seconds "
+        "(its lease; and a blocked send waits at most that long), not Zenoh's 10 s",
+    )  # fmt: skip
     ap.add_argument("--secure-dir", help="directory holding the run's user dictionary")
     ap.add_argument("--run", help="run id (secure: the key space the ACL covers)")
     ap.add_argument("--sats", type=id_list, default=[], help="secure: the agents' satellites")
@@ -42,12 +47,24 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def config_from(args) -> zenoh.Config:
     if args.secure_dir is None:
-        mesh = {"connect/endpoints": args.peer} if args.peer else None
-        return router_config(args.listen, mesh)
+        mesh = {"connect/endpoints": args.peer} if args.peer else {}
+        if args.dead_link_s:
+            mesh |= dead_link(args.dead_link_s)
+        return router_config(args.listen, mesh or None)
     run = keys.check_run(args.run)
     roles = tuple(r for r in args.roles.split(",") if r)
     extra = router_auth(args.secure_dir) | {"access_control": acl_config(run, args.sats, roles)}
     return router_config(args.listen, extra)
+
+
+def dead_link(seconds: float) -> dict:
+    """Close a link to a peer that stopped answering after ``seconds``: its lease, and the
+    longest a blocked send (the lockstep's congestion control) waits on its full queue.
+    Zenoh's defaults (10 s, 5 s) let one host cut off stall the whole mesh for about 11 s
+    (docs/DEPLOY.md, "Hosts as network namespaces")."""
+    return {
+        "transport/link/tx/queue/congestion_control/block/wait_before_close": int(seconds * 1e6),
+    }
 
 
 PARENT_GONE_GRACE_S = 2.0  # the orchestrator died: the nodes' last words still get through

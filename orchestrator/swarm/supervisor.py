@@ -35,6 +35,7 @@ from ringmpc.orchestrator.swarm.live import remove_card, replayed, write_card, w
 from ringmpc.orchestrator.swarm.netns import Cluster, NetnsError, start_keeper
 from ringmpc.orchestrator.swarm.nodes import SwarmNodes, SwarmOptions, swarm_conflict
 from ringmpc.orchestrator.swarm.result import (
+    hosts_section,
     messaging_section,
     swarm_output,
     traces_from_truths,
@@ -98,19 +99,21 @@ class Swarm:
         return {} if self.secured is None else self.secured.env_for(user)
 
     def place(self, name: str, sats: tuple[int, ...]) -> str | None:
-        """The namespace a child runs in (--netns-hosts), by its name: the routers of the
-        mesh on their hosts, the plant, the station and the viewer on the first, an agent on
-        its satellite's."""
-        if self.cluster is None:
-            return None
-        host = 0
-        if name.startswith("router-host-"):
-            host = int(name.removeprefix("router-host-"))
-        elif sats:
-            host = self.nodes.host_of(sats[0])
-        elif name.startswith("agent-"):  # a restarted agent that claims its satellite
-            host = self.nodes.host_of(int(name.removeprefix("agent-").split("-")[0]))
-        return self.cluster.hosts[host].path
+        """The namespace a child runs in (--netns-hosts)."""
+        return (
+            None if self.cluster is None else self.cluster.hosts[self.host_index(name, sats)].path
+        )
+
+    def host_index(self, name: str, sats: tuple[int, ...]) -> int:
+        """The host of a child, by its name: the routers of the mesh on theirs, the plant, the
+        station and the viewer on the first, an agent on its satellite's."""
+        if name.startswith("router-host-"):  # router-host-<i>, restarted: router-host-<i>-r<n>
+            return int(name.removeprefix("router-host-").split("-")[0])
+        if sats:
+            return self.nodes.host_of(sats[0])
+        if name.startswith("agent-"):  # a restarted agent that claims its satellite
+            return self.nodes.host_of(int(name.removeprefix("agent-").split("-")[0]))
+        return 0
 
     def make_hosts(self) -> None:
         """--netns-hosts: the namespaces and their bridge, the keeper that removes them if we
@@ -123,6 +126,8 @@ class Swarm:
             raise SwarmError(f"--netns-hosts: {exc}") from None
         self.keeper = start_keeper(self.cluster, self.out_dir / "logs" / "netns-keeper.log")
         self.endpoint = self.cluster.hosts[0].router
+        self.faults.cluster = self.cluster  # the network faults between hosts act on it
+        self.faults.host_of_child = lambda child: self.host_index(child.name, child.sats)
 
     def restarted_agent_args(self, sat: int, from_step: int) -> list[str]:
         bound = self.secured is not None
@@ -339,6 +344,9 @@ def run_swarm(
         "complete": status == RunStatus.COMPLETE,
         "viewer": viewer_section(swarm, meta, status),
     }
+    hosts = hosts_section(swarm, meta, traces)
+    if hosts is not None:
+        extra["hosts"] = hosts
     if injections:
         extra["injections"] = injections
     if stop.stopped:
