@@ -288,6 +288,9 @@ def test_a_swarm_takes_faults_live_records_them_and_its_replay_flies_it_bit_for_
     swarm = Swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="save"))
 
     def plan(op: Operator) -> None:
+        until = time.monotonic() + 60
+        while op.swarm.last_truth_step < 2 and time.monotonic() < until:
+            time.sleep(0.02)  # stepping: step 0 is past (a refusal below needs one)
         proc = ringmpc_process("inject", str(op.swarm.out_dir), "cut", "3", "4", timeout=60)
         op.replies.append(("cut 3 4", proc.returncode, proc.stdout.strip()))
         assert proc.returncode == 0 and proc.stdout.startswith("ringmpc inject: accepted: cut 3"), (

@@ -83,6 +83,9 @@ def _flag_value(d):
             "--link-cut": ("0,1,2,3", [0, 1, 2, 3]), "--partition": ("1,2,3,4", [1, 2, 3, 4]),
             "--crash": ("0@3:5", [0, 3, 5]), "--deorbit-at": ("1@4", [1, 4]),
             "--router-restart": ("2", 2), "--drop-window": ("3,9,0.25", [3.0, 9.0, 0.25]),
+            "--host-down": ("1,5,9", [1, 5, 9]), "--host-unplug": ("1@4", [1, 4]),
+            "--host-router-restart": ("2@6", [2, 6]),
+            "--host-delay": ("1,5,9,20", [1.0, 5.0, 9.0, 20.0]),
         }  # fmt: skip
         text, value = examples[o.flag]
         return text, [value]
