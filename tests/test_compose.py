@@ -193,3 +193,56 @@ def test_dockerfile_minimal():
     for pattern in (".git", ".venv", "runs", "**/*.rrd"):
         assert pattern in ignored, pattern
     assert "scenarios" not in ignored
+
+
+def test_the_compose_mesh_is_the_namespaced_layout(compose, tmp_path):
+    """`docker compose --profile mesh up` and `ringmpc swarm --netns-hosts 2` are the same
+    layout of the same nodes: a router per host, the second joined to the first; the plant and
+    the viewer on the first host; the survivors' agents split between the hosts as the swarm
+    splits them, each a client of its own host's router; and every service runs the program
+    the swarm runs for that node (the node commands build their configuration from the
+    scenario with the swarm's own SwarmNodes, orchestrator/cli/nodes.py)."""
+    from ringmpc.orchestrator.scenario import build, load_scenario
+    from ringmpc.orchestrator.swarm.nodes import SwarmNodes, SwarmOptions
+
+    (path,) = option(command_of(compose, "plant"), "--scenario")
+    run = build(load_scenario(REPO / path.removeprefix(APP + "/")))
+    nodes = SwarmNodes(run, tmp_path, SwarmOptions(hosts=2, netns=True), "demo")
+    nodes.endpoints = ["tcp/198.18.0.10:7447", "tcp/198.18.0.11:7447"]  # netns.Cluster's
+    # what the swarm puts on each host: agents by host, their routers, the routers' peers
+    swarm_agents = {h: len(nodes.carried_by(h)) for h in range(2)}
+    endpoint_of = {sat: nodes.endpoint_of(sat, "") for sat in run.survivors}
+    assert all(endpoint_of[s] == nodes.endpoints[nodes.host_of(s)] for s in run.survivors)
+    second = nodes.router_args(nodes.endpoints[1], None, nodes.endpoints[:1])
+    assert option(second, "--peer") == nodes.endpoints[:1], "host 1's router joins host 0's"
+
+    # compose: host A is "router" and its clients, host B "router-b" and its clients
+    host_of_router = {"tcp/router:7447": 0, "tcp/router-b:7447": 1}
+    (up,) = [line for line in COMPOSE.read_text().splitlines() if "--profile mesh up" in line]
+    scale = {name: int(n) for name, n in re.findall(r"--scale ([\w-]+)=(\d+)", up)}
+    compose_agents = {0: 0, 1: 0}
+    for name in ("agent", "agent-host"):
+        command = command_of(compose, name)
+        per_process = int((option(command, "--agents") or ["1"])[0])
+        (connect,) = option(command, "--connect")
+        compose_agents[host_of_router[connect]] += scale[name] * per_process
+    assert compose_agents == swarm_agents
+    (joins,) = option(compose["services"]["router-b"]["command"], "--connect")
+    assert host_of_router[joins] == 0, "router-b joins the first host's router"
+    for name in ("plant", "viewer"):
+        assert host_of_router[option(command_of(compose, name), "--connect")[0]] == 0
+
+    # the same programs: each service's node command runs the module the swarm forks
+    modules = {
+        "plant": nodes.plant_args("e")[1],
+        "agent": next(iter(nodes.controller_args("e").values()))[1],
+        "viewer": "ringmpc.orchestrator.viewer.node",
+    }
+    from ringmpc.orchestrator.cli import nodes as node_commands
+
+    source = Path(node_commands.__file__).read_text()
+    runs = {"plant": "ringmpc.plant.node", "agent": "ringmpc.agents.node",
+            "viewer": "ringmpc.orchestrator.viewer.node"}  # fmt: skip
+    for role, module in modules.items():
+        assert runs[role].startswith(module), (role, module)
+        assert f"from {runs[role]} import" in source, f"`ringmpc {role}` runs {runs[role]}"
