@@ -155,8 +155,43 @@ def _fast_lane(item, phase: str):
     return result
 
 
+@pytest.fixture
+def netns_hosts():
+    """``make(count)``: a cluster of that many namespaced hosts (orchestrator/swarm/netns.py),
+    each removed by the test, whatever happens (skipped where namespaces cannot be made)."""
+    from ringmpc.orchestrator.swarm import netns
+
+    why = netns.available()
+    if why is not None:
+        pytest.skip(why)
+    made = []
+
+    def make(count: int):
+        made.append(netns.Cluster("tst" + os.urandom(2).hex()[:3], count).up())
+        return made[-1]
+
+    yield make
+    for cluster in made:
+        cluster.down()
+
+
+_NETWORK_BEFORE: dict[str, dict] = {}  # a swarm test's namespaces and links at its setup
+
+
+def _network_now() -> dict | None:
+    """The namespaces and interfaces orchestrator/swarm/netns.py could have made, or None
+    where there are none to look at (not root, no iproute2)."""
+    from ringmpc.orchestrator.swarm import netns
+
+    if netns.available() is not None:
+        return None
+    return {kind: set(names) for kind, names in netns.leftovers().items()}
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_setup(item):
+    if item.get_closest_marker("swarm") is not None:
+        _NETWORK_BEFORE[item.nodeid] = _network_now()
     return (yield from _fast_lane(item, "setup"))
 
 
@@ -167,4 +202,10 @@ def pytest_runtest_call(item):
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_teardown(item):
-    return (yield from _fast_lane(item, "teardown"))
+    result = yield from _fast_lane(item, "teardown")
+    before = _NETWORK_BEFORE.pop(item.nodeid, None)
+    if before is not None:  # a swarm test leaves no namespace, veth or bridge of its own
+        after = _network_now() or {}
+        left = {kind: sorted(after[kind] - before[kind]) for kind in after}
+        assert not any(left.values()), f"{item.nodeid} left network namespaces or links: {left}"
+    return result

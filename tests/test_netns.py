@@ -51,8 +51,10 @@ def net_of(pid: int) -> int:
 
 @pytest.mark.swarm
 @needs_netns
-def test_a_cluster_gives_each_host_its_own_address_and_its_link_can_go_down_and_come_back():
-    cluster = netns.Cluster("tst" + os.urandom(1).hex(), 2).up()
+def test_a_cluster_gives_each_host_its_own_address_and_its_link_can_go_down_and_come_back(
+    netns_hosts,
+):
+    cluster = netns_hosts(2)
     try:
         a, b = cluster.hosts
 

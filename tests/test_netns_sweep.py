@@ -54,8 +54,10 @@ def results(out) -> dict[str, dict]:
 
 @pytest.mark.swarm
 @needs_netns
-def test_a_sweep_over_namespaced_hosts_redoes_a_cut_off_workers_runs_elsewhere(tmp_path):
-    cluster = netns.Cluster("swp" + os.urandom(1).hex(), 3).up()
+def test_a_sweep_over_namespaced_hosts_redoes_a_cut_off_workers_runs_elsewhere(
+    tmp_path, netns_hosts
+):
+    cluster = netns_hosts(3)
     procs: list[subprocess.Popen] = []
     log = open(tmp_path / "dask.log", "wb")
     try:
