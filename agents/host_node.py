@@ -98,6 +98,10 @@ class AgentHost:
             if agent is not None:
                 agent.handle(name, key, data)
                 self.dirty.add(agent.cfg.sat)
+                if name == MessageKind.SENSE:  # the plant is there (whatever its token says)
+                    now = time.monotonic()
+                    self.life.heard(now)
+                    agent.life.heard(now)
         elif tag == "peer":
             node = self.presence.update(key, data)
             peer, alive = keys.last_int(node), node in self.presence.nodes
@@ -158,6 +162,7 @@ class AgentHost:
                 self.handle(*event)
                 event = next_event(self.bus, 0.0)
             self.decide()
+            self.life.check(time.monotonic())
         usage = process_usage()
         for sat in list(self.agents):
             self.leave(sat, usage)

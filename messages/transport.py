@@ -15,6 +15,7 @@ lockstep traffic uses congestion control BLOCK so nothing is dropped silently.
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import secrets
@@ -64,6 +65,7 @@ def router_config(listen: str, extra: dict | None = None) -> zenoh.Config:
 ROUTER_MAX_SESSIONS = 20_000
 
 
+ENV_LIVENESS_GRACE_S = "RINGMPC_LIVENESS_GRACE_S"  # a node's Liveness grace (a mesh's longer)
 ENV_USER = "RINGMPC_ZENOH_USER"  # --secure: this node's Zenoh user (messages/security.py)
 ENV_PASSWORD = "RINGMPC_ZENOH_PASSWORD"
 
@@ -120,7 +122,10 @@ class Bus:
         self.rejected: dict[str, int] = {}
         self._keep: list = []  # declared entities, undeclared on close
         self._publishers: dict[str, zenoh.Publisher] = {}  # by key, oldest first
-        self.liveness = Liveness()  # token reports filtered through router restarts
+        # token reports filtered through router restarts; in a mesh of routers a restarted
+        # router brings the other hosts' tokens back only once it has rejoined the mesh
+        grace = os.environ.get(ENV_LIVENESS_GRACE_S, "")
+        self.liveness = Liveness(float(grace)) if grace else Liveness()
         self._token_tags: set[str] = set()
         self._ready: list = []  # confirmed token losses waiting to be handed out
         self.link_events = 0  # router link losses and returns seen
@@ -320,8 +325,15 @@ POLL_S = 0.1  # how often a waiting node looks at its stop flag
 # many steps ahead of a node's newest is refused as impossible (or hostile).
 
 
+PLANT_QUIET_S = 2.0  # the plant's token gone: its run is over once nothing of it came this long
+
+
 class Lifecycle:
-    """When a node's run is over: the plant said "stop", or its token vanished after being seen."""
+    """When a node's run is over: the plant said "stop", or its token vanished after being seen
+    and nothing of the plant has come since for PLANT_QUIET_S. The second condition is for a
+    mesh of routers: a restarted router may bring the data back before the plant's token
+    (measured: a restarted host's agents otherwise took the plant for gone, and ended, while
+    its sensing still came; docs/DEPLOY.md)."""
 
     def __init__(self, bus: Bus, run: str, sat: int | None = None, step_now=None, on_injected=None):
         self.bus, self.run, self.sat = bus, run, sat
@@ -330,6 +342,8 @@ class Lifecycle:
         self.plant_seen = False
         self.stopping = False
         self.deorbited_at: int | None = None  # the step the plant said this satellite left
+        self.plant_lost_s: float | None = None  # when the plant's token vanished (monotonic s)
+        self.heard_s = -math.inf  # the last message of the plant (its sensing, its truth)
 
     def declare(self) -> None:
         self.bus.subscribe(keys.control(self.run), MessageKind.CONTROL)
@@ -339,7 +353,14 @@ class Lifecycle:
         """Consume a lifecycle event; False for anything else."""
         if tag == Role.PLANT:
             self.plant_seen |= data
-            self.stopping |= self.plant_seen and not data  # the plant is gone: so is the run
+            if data:
+                self.plant_lost_s = None
+            elif self.plant_seen and self.plant_lost_s is None:
+                self.plant_lost_s = time.monotonic()
+            self.check(time.monotonic())
+        elif tag in (MessageKind.SENSE, MessageKind.TRUTH):
+            self.heard(time.monotonic())
+            return False  # the node's to handle
         elif tag == MessageKind.CONTROL:
             msg = self.bus.decode(data, RunControl, MessageKind.CONTROL)
             if msg is not None and self.step_now is not None:
@@ -356,6 +377,18 @@ class Lifecycle:
             return False
         return True
 
+    def heard(self, now_s: float) -> None:
+        """A message of the plant came (a host's agents: any of their sensings)."""
+        self.heard_s = now_s
+
+    def check(self, now_s: float) -> None:
+        """The plant's token gone and nothing of it since for PLANT_QUIET_S: the run is over
+        (the plant's message just before its token went does not count against it)."""
+        if self.plant_lost_s is not None:
+            since = max(self.plant_lost_s, self.heard_s)
+            quiet_before = self.heard_s < self.plant_lost_s - PLANT_QUIET_S  # silent already
+            self.stopping |= quiet_before or now_s - since > PLANT_QUIET_S
+
     def serve(self, stop, handle, after=None) -> None:
         """Until stopped: hand every event to ``handle(tag, key, data)``, then call ``after()``."""
         while not (stop.stopped or self.stopping):
@@ -364,6 +397,7 @@ class Lifecycle:
                 if not self.handle(event[0], event[2]):
                     handle(*event)
                 event = next_event(self.bus, 0.0)
+            self.check(time.monotonic())
             if after is not None:
                 after()
 

@@ -47,7 +47,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def config_from(args) -> zenoh.Config:
     if args.secure_dir is None:
-        mesh = {"connect/endpoints": args.peer} if args.peer else {}
+        mesh = {"connect/endpoints": args.peer, "connect/retry": MESH_RETRY} if args.peer else {}
         if args.dead_link_s:
             mesh |= dead_link(args.dead_link_s)
         return router_config(args.listen, mesh or None)
@@ -55,6 +55,13 @@ def config_from(args) -> zenoh.Config:
     roles = tuple(r for r in args.roles.split(",") if r)
     extra = router_auth(args.secure_dir) | {"access_control": acl_config(run, args.sats, roles)}
     return router_config(args.listen, extra)
+
+
+# A restarted router rejoins the mesh as fast as a client rejoins its router (Zenoh's router
+# default is 1 s, then up to 4 s): its clients' agents, back within 0.2 s, see the plant's
+# token again before their 0.5 s grace ends (messages/liveness.py), not after it; with the
+# default, under load, a restarted host's agents took the plant for gone and ended.
+MESH_RETRY = {"period_init_ms": 50, "period_max_ms": 200, "period_increase_factor": 2}
 
 
 def dead_link(seconds: float) -> dict:

@@ -24,7 +24,12 @@ import zenoh
 
 from ringmpc.messages.names import Role, RunStatus, ViewerMode
 from ringmpc.messages.signals import StopFlag
-from ringmpc.messages.transport import Bus, client_config, free_loopback_port
+from ringmpc.messages.transport import (
+    ENV_LIVENESS_GRACE_S,
+    Bus,
+    client_config,
+    free_loopback_port,
+)
 from ringmpc.orchestrator.scenario import Built, Scenario, as_built
 from ringmpc.orchestrator.sim.results import write_run
 from ringmpc.orchestrator.swarm.children import Children
@@ -46,6 +51,10 @@ from ringmpc.orchestrator.swarm.secured import SecuredRun
 from ringmpc.orchestrator.viewer.observer import keep_serving, prepare, warn
 from ringmpc.plant.trace_file import load_traces
 
+# in a mesh, a restarted router must rejoin the others before their tokens reach its clients
+# again: with the one router's 0.5 s, a restarted host's agents took the plant for gone in 2
+# of 4 runs (12 satellites, 3 hosts); with 2 s in none of 4 (docs/DEPLOY.md)
+MESH_GRACE_S = 2.0
 STOP_GRACE_S = 10.0  # after the plant is done, how long children get to exit by themselves
 LAST_WORDS_S = 0.2  # once they are stopped, how long the stats still missing may take to come
 
@@ -96,7 +105,12 @@ class Swarm:
         return None if self.secured is None else self.secured.credentials
 
     def env_for(self, user: str) -> dict[str, str]:
-        return {} if self.secured is None else self.secured.env_for(user)
+        """A child's own environment: its credentials (--secure), and in a mesh of routers
+        the longer grace its liveness filter gives a token across a router restart."""
+        env = {} if self.secured is None else self.secured.env_for(user)
+        if self.options.hosts > 1:
+            env[ENV_LIVENESS_GRACE_S] = f"{MESH_GRACE_S:g}"
+        return env
 
     def place(self, name: str, sats: tuple[int, ...]) -> str | None:
         """The namespace a child runs in (--netns-hosts)."""
