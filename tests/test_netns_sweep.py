@@ -6,7 +6,6 @@ to the local pool's."""
 from __future__ import annotations
 
 import csv
-import json
 import os
 import subprocess
 import sys
@@ -17,15 +16,10 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from ringmpc.orchestrator.experiments.sweep import (  # noqa: E402
-    SweepParams,
-    expand_grid,
-    run_dir,
-    run_sweep,
-)
+from ringmpc.orchestrator.experiments.sweep import SweepParams, expand_grid, run_sweep  # noqa: E402
 from ringmpc.orchestrator.swarm import netns  # noqa: E402
 from tests.test_netns import made_by, needs_netns  # noqa: E402
-from tests.test_sweep_dask import SAME  # noqa: E402
+from tests.test_sweep_dask import results  # noqa: E402
 
 PARAMS = SweepParams(
     scenarios=3, neighbors=(2,), controllers=("fd-mpc", "dmpc-is"), satellites=8, deorbit=2,
@@ -42,14 +36,6 @@ def in_host(host: netns.Host, *args: str, log) -> subprocess.Popen:
     return subprocess.Popen(["ip", "netns", "exec", host.netns, sys.executable, *args],
                             stdout=log, stderr=subprocess.STDOUT, env=os.environ | DASK_ENV,
                             start_new_session=True)  # fmt: skip
-
-
-def results(out) -> dict[str, dict]:
-    found = {}
-    for spec in expand_grid(PARAMS):
-        result = json.loads((run_dir(out, spec) / "result.json").read_text())
-        found[spec.name] = {k: result.get(k) for k in SAME}
-    return found
 
 
 @pytest.mark.swarm
@@ -99,7 +85,7 @@ def test_a_sweep_over_namespaced_hosts_redoes_a_cut_off_workers_runs_elsewhere(
 
         local = tmp_path / "local"
         run_sweep(PARAMS, local, jobs=2)
-        assert results(out) == results(local)
+        assert results(out, PARAMS) == results(local, PARAMS)
     finally:
         for proc in procs:
             if proc.poll() is None:

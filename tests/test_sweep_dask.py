@@ -61,9 +61,10 @@ def _alive(pid: int, wait_s: float = 10.0) -> bool:
     return True
 
 
-def results(out) -> dict[str, dict]:
+def results(out, params: SweepParams = PARAMS) -> dict[str, dict]:
+    """Each run's result fields that two runs of its spec must share, by run name."""
     found = {}
-    for spec in expand_grid(PARAMS):
+    for spec in expand_grid(params):
         result = json.loads((run_dir(out, spec) / "result.json").read_text())
         found[spec.name] = {k: result.get(k) for k in SAME}
     return found

@@ -54,15 +54,6 @@ def int_tuple(count: str, meaning: str):
     return parse
 
 
-def deorbit_spec(text: str) -> list[int]:
-    """SAT@STEP -> [sat, step]."""
-    sat, _, step = text.partition("@")
-    try:
-        return [int(sat), int(step)]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be SAT@STEP, got {text!r}") from None
-
-
 def number_tuple(counts: tuple[int, ...], meaning: str):
     """Comma-separated finite numbers, as many as one of ``counts``."""
 
@@ -89,3 +80,6 @@ def at_step(what: str):
             raise argparse.ArgumentTypeError(f"must be {what}@STEP, got {text!r}") from None
 
     return parse
+
+
+deorbit_spec = at_step("SAT")  # SAT@STEP -> [sat, step]
