@@ -23,6 +23,7 @@ import ipaddress
 import os
 import select
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -193,7 +194,7 @@ class Cluster:
             pids = ip("netns", "pids", name, check=False).stdout.split()
             for pid in pids:
                 try:
-                    os.kill(int(pid), 9)
+                    os.kill(int(pid), signal.SIGKILL)
                 except (ProcessLookupError, ValueError):
                     pass
             ip("netns", "del", name, check=False)
