@@ -236,13 +236,6 @@ def enter(path: str) -> None:
         os.close(fd)
 
 
-def enter_from_env() -> None:
-    """A node started for a host: into its namespace (RINGMPC_NETNS), if it names one."""
-    path = os.environ.get(ENV_NETNS)
-    if path:
-        enter(path)
-
-
 # The keeper: removes a cluster once its orchestrator is gone --------------------------------
 
 
