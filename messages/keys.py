@@ -18,6 +18,8 @@ ringmpc/<run>/alive/<role>/<node>/<i>   liveliness tokens (agent, plant, central
 ringmpc/<run>/claim                     the plant's queryable: a satellite for an agent
 ringmpc/<run>/inject                    the plant's queryable: a fault injected live
                                         (`ringmpc inject`, plant/injections.py)
+ringmpc/<run>/hold                      the orchestrator's queryable: a step's network faults
+                                        between hosts, carried out while the plant waits
 """
 
 from __future__ import annotations
@@ -180,3 +182,7 @@ def node_role(node: str) -> str:
 
 def inject(run: str) -> str:
     return f"{PREFIX}/{run}/inject"
+
+
+def hold(run: str) -> str:
+    return f"{PREFIX}/{run}/hold"

@@ -103,6 +103,7 @@ class PlantPhase(StrEnum):
 
     READY = "ready"  # every controller's token, before step 0
     OBSERVERS = "observers"  # the viewer's token, for a grace period after the controllers'
+    HOLD = "network-faults"  # the orchestrator, to carry out the network faults due now
     RESTART = "restart"  # a restarted agent's token, before the step it answers from
     COLLECT = "collect"  # the step's commands, until the deadline
     DONE = "done"  # the run is over: see its RunStatus

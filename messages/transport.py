@@ -211,6 +211,17 @@ class Bus:
         handler = zenoh.handlers.Callback(on_query, indirect=False)
         self._keep.append(self.session.declare_queryable(key, handler))
 
+    def declare_query_events(self, key: str, tag: str) -> None:
+        """Queries on ``key`` arrive as (tag, key, query) events, to be answered by the
+        node's own loop (``query.reply``, then ``query.drop()``)."""
+        events = self.events
+
+        def on_query(query: zenoh.Query) -> None:
+            events.put((tag, str(query.key_expr), query))
+
+        handler = zenoh.handlers.Callback(on_query, indirect=False)
+        self._keep.append(self.session.declare_queryable(key, handler))
+
     def declare_query_channel(self, key: str) -> zenoh.Queryable:
         """A queryable whose queries wait in a channel (``try_recv``) for the node's own
         loop to answer: for protocols that are not thread-safe."""
@@ -224,6 +235,10 @@ class Bus:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
         return None
+
+    def ask_later(self, key: str, payload: bytes, timeout_s: float):
+        """One query, not waited for: its replies as they come (:func:`answered`)."""
+        return self.session.get(key, payload=payload, timeout=timeout_s)
 
     def declare_token(self, key: str, answers_from: int = 0) -> None:
         """``key`` (keys.alive) plus this process's incarnation: a restarted node's token is
@@ -287,6 +302,18 @@ class Bus:
 LINK = "__link__"
 
 
+def answered(replies) -> tuple[bool, bytes | None]:
+    """(finished, the first successful reply's bytes) of a query from :meth:`Bus.ask_later`,
+    without waiting: (False, None) while it may still be answered."""
+    try:
+        reply = replies.try_recv()
+    except zenoh.ZError:  # closed: every reply came, or the query timed out
+        return True, None
+    if reply is None or reply.ok is None:
+        return False, None
+    return True, reply.ok.payload.to_bytes()
+
+
 def next_event(bus: Bus, timeout_s: float):
     """The next (tag, key, data) or None after timeout_s. Token reports come filtered
     through ``bus.liveness``: an appearance once, a loss once it is certain."""
@@ -326,6 +353,7 @@ POLL_S = 0.1  # how often a waiting node looks at its stop flag
 
 
 PLANT_QUIET_S = 2.0  # the plant's token gone: its run is over once nothing of it came this long
+ROUTER_GONE_S = 30.0  # a node's own router away this long: the run is over for it
 
 
 class Lifecycle:
@@ -383,8 +411,17 @@ class Lifecycle:
 
     def check(self, now_s: float) -> None:
         """The plant's token gone and nothing of it since for PLANT_QUIET_S: the run is over
-        (the plant's message just before its token went does not count against it)."""
-        if self.plant_lost_s is not None:
+        (the plant's message just before its token went does not count against it). While
+        this node's own router is away it can hear nothing, so nothing counts but the time it
+        has been away (ROUTER_GONE_S); after it came back the quiet counts from then, not from
+        the plant's last message (measured: under load a host's agents otherwise ended while
+        their restarted router was rejoining the mesh)."""
+        link = self.bus.liveness
+        if not link.link_up:
+            self.stopping |= now_s - link.link_changed_s > ROUTER_GONE_S
+        elif self.plant_lost_s is not None and link.link_changed_s > self.heard_s:
+            self.stopping |= now_s - max(self.plant_lost_s, link.link_changed_s) > PLANT_QUIET_S
+        elif self.plant_lost_s is not None:
             since = max(self.plant_lost_s, self.heard_s)
             quiet_before = self.heard_s < self.plant_lost_s - PLANT_QUIET_S  # silent already
             self.stopping |= quiet_before or now_s - since > PLANT_QUIET_S

@@ -22,8 +22,8 @@ from ringmpc.messages.node_args import node_parser
 from ringmpc.messages.run_node import client_bus, node_main
 from ringmpc.messages.schemas import Command, Injection, InjectReply, NodeStats, RunControl
 from ringmpc.messages.signals import StopFlag
-from ringmpc.messages.transport import Bus, next_event
-from ringmpc.plant.protocol import PlantProtocol, Put, PutSense, PutTruth
+from ringmpc.messages.transport import Bus, answered, next_event
+from ringmpc.plant.protocol import ASK_AGAIN_S, PlantProtocol, Put, PutHold, PutSense, PutTruth
 from ringmpc.plant.spec import PlantNodeConfig, WorldSpec
 from ringmpc.plant.trace_file import save_traces
 
@@ -36,10 +36,11 @@ class PlantNode:
 
     def __init__(
         self, bus: Bus, run: str, spec: WorldSpec, deadline_s: float, ready_s: float,
-        live_crashes: bool = True,
+        live_crashes: bool = True, holds: tuple[int, ...] = (),
     ):  # fmt: skip
         self.bus, self.run, self.spec = bus, run, spec
-        self.protocol = PlantProtocol(spec, deadline_s, ready_s, time.perf_counter, live_crashes)
+        self.protocol = PlantProtocol(spec, deadline_s, ready_s, time.perf_counter, live_crashes,
+                                      holds)  # fmt: skip
         self.presence = Presence()
         self.alive = self.presence.nodes  # node prefixes (keys.alive) with a live token
         self.claims: dict[int, float] = {}  # satellite -> when it was handed out (monotonic s)
@@ -47,6 +48,7 @@ class PlantNode:
         self.claim_count = 0
         self.publish_s: dict[int, float] = {}  # step -> seconds spent putting its messages
         self.injects: zenoh.Queryable | None = None  # the queryable of faults injected live
+        self.hold_replies = None  # the orchestrator's answer to the last hold asked
 
     def declare(self) -> None:
         self.bus.subscribe(keys.command_all(self.run), MessageKind.CMD)
@@ -99,6 +101,9 @@ class PlantNode:
             self.bus.put(keys.truth(self.run), put.message)
         elif isinstance(put, PutSense):
             self.bus.put(keys.sense(self.run, put.to), put.message)
+        elif isinstance(put, PutHold):
+            ask = str(put.step).encode()
+            self.hold_replies = self.bus.ask_later(keys.hold(self.run), ask, ASK_AGAIN_S)
         else:
             self.bus.put(keys.control(self.run), put.message, once=True)
 
@@ -108,6 +113,17 @@ class PlantNode:
             self.handle(*event)
             event = next_event(self.bus, 0.0)
         self.take_injections()
+        self.take_release()
+
+    def take_release(self) -> None:
+        """The orchestrator's answer to a hold: the step whose network faults it carried out."""
+        if self.hold_replies is None:
+            return
+        done, reply = answered(self.hold_replies)
+        if done:
+            self.hold_replies = None
+        if reply is not None and reply.isdigit():
+            self.protocol.on_released(int(reply))
 
     def take_injections(self) -> None:
         """Answer the injections queued, on this thread (the protocol is not thread-safe);
@@ -179,7 +195,7 @@ def start(config: PlantNodeConfig, args: argparse.Namespace) -> int:
 def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
     with client_bus(connect) as (bus, stop):
         node = PlantNode(bus, run, config.world, config.deadline_s, config.ready_s,
-                         config.live_crashes)  # fmt: skip
+                         config.live_crashes, config.holds)  # fmt: skip
         node.declare()
         status: str = RunStatus.FAILED  # or the free-text status serve returns
         try:

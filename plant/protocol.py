@@ -3,10 +3,11 @@
 Start-up: wait until every expected controller is alive (up to ``ready_s``), then at most
 ``observer_grace_s`` more for the observers (the viewer). Per step k: apply the step's
 scheduled events (deorbits are announced; a restarting agent is waited for, up to
-``ready_s``), send the truth and each controlled satellite's sensing, collect the step-k
-commands of the satellites whose controller is alive up to ``deadline_s`` (a missing one is
-zero thrust, counted; with nothing new for ``ask_again_s`` the step is sent again), integrate
-Ts. After the last step, the final truth.
+``ready_s``; at a step with network faults the orchestrator carries out, it is asked to and
+waited for, likewise), send the truth and each controlled satellite's sensing, collect the
+step-k commands of the satellites whose controller is alive up to ``deadline_s`` (a missing
+one is zero thrust, counted; with nothing new for ``ask_again_s`` the step is sent again),
+integrate Ts. After the last step, the final truth.
 
 The caller passes liveness reports, decoded commands and the time (monotonic seconds) in, and
 puts what :meth:`PlantProtocol.poll` returns. ``timer`` only measures (step and phase wall
@@ -111,15 +112,27 @@ class PutControl:
     message: RunControl
 
 
-Put = PutTruth | PutSense | PutControl
+@dataclass(frozen=True)
+class PutHold:
+    """Ask the orchestrator to carry out the network faults due at ``step`` (keys.hold); the
+    step goes on once it answers (:meth:`PlantProtocol.on_released`)."""
+
+    step: int
+
+
+Put = PutTruth | PutSense | PutControl | PutHold
 
 
 class PlantProtocol:
     def __init__(
         self, spec: WorldSpec, deadline_s: float, ready_s: float, timer: Callable[[], float],
-        live_crashes: bool = True,
+        live_crashes: bool = True, holds: tuple[int, ...] = (),
     ):  # fmt: skip
-        """``live_crashes``: an agent may be crashed live (each has a process of its own)."""
+        """``live_crashes``: an agent may be crashed live (each has a process of its own).
+        ``holds``: the steps whose network faults the orchestrator carries out (between
+        hosts, faults.host_*): each waits for it, so a fault holds from exactly its step,
+        however late the orchestrator follows."""
+        self.holds, self.released = frozenset(holds), -1  # the last step released
         self.spec, self.deadline_s, self.ready_s, self.timer = spec, deadline_s, ready_s, timer
         self.plant = build_plant(spec)
         self.ids = list(self.plant.ids)
@@ -186,6 +199,10 @@ class PlantProtocol:
             self.commands[msg.sat] = msg
             self.outstanding.discard(msg.sat)
 
+    def on_released(self, step: int) -> None:
+        """The orchestrator carried out the network faults of ``step``."""
+        self.released = max(self.released, step)
+
     def on_inject(self, wanted: Injection) -> tuple[InjectReply, list[Put]]:
         """A fault injected live (plant/injections.py): the reply, and the notice to every
         node of one accepted. It holds from the next step boundary on (or a later step)."""
@@ -251,6 +268,8 @@ class PlantProtocol:
             return self._wait_ready(now_s)
         if self.phase == PlantPhase.OBSERVERS:
             return self._wait_observers(now_s)
+        if self.phase == PlantPhase.HOLD:
+            return self._wait_hold(now_s)
         if self.phase == PlantPhase.RESTART:
             return self._wait_restarts(now_s)
         if self.phase == PlantPhase.COLLECT:
@@ -284,6 +303,23 @@ class PlantProtocol:
         self.step_puts = []  # sent again with the step's sensing when it is re-asked
         if gone:
             self.step_puts.append(PutControl(RunControl(k, ControlAction.DEORBIT, "", tuple(gone))))
+        if k in self.holds and self.released < k:
+            self.phase, self.until, self.asked = PlantPhase.HOLD, now_s + self.ready_s, now_s
+            return [PutHold(k)]
+        self.phase, self.until = PlantPhase.RESTART, now_s + self.ready_s
+        return []
+
+    def _wait_hold(self, now_s: float) -> list[Put]:
+        """Until the orchestrator says the step's network faults are done (asked again each
+        ASK_AGAIN_S), at most ``ready_s``: then the step goes on without (counted)."""
+        assert self.until is not None  # set by _start_step
+        if self.released < self.step and now_s < self.until:
+            if now_s - self.asked <= ASK_AGAIN_S:
+                return []
+            self.asked = now_s
+            return [PutHold(self.step)]
+        if self.released < self.step:
+            self.counts["holds_unanswered"] = self.counts.get("holds_unanswered", 0) + 1
         self.phase, self.until = PlantPhase.RESTART, now_s + self.ready_s
         return []
 

@@ -57,3 +57,6 @@ class PlantNodeConfig:
     ready_s: float = 120.0  # wait for every controller at the start (and a restarting agent)
     # an agent crashed live is SIGKILLed: only where each agent has a process of its own
     live_crashes: bool = True
+    # steps whose network faults the orchestrator carries out (between hosts): the plant
+    # waits for it at each (plant/protocol.py PlantProtocol)
+    holds: tuple[int, ...] = ()

@@ -1,9 +1,13 @@
-"""Token reports through a restarting router (messages.liveness), with synthetic times."""
+"""Token reports through a restarting router (messages.liveness), and when a node takes the
+plant for gone (messages.transport.Lifecycle), with synthetic times."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 from ringmpc.messages import keys
 from ringmpc.messages.liveness import Liveness
+from ringmpc.messages.transport import PLANT_QUIET_S, ROUTER_GONE_S, Lifecycle
 
 
 def joined(live: Liveness, *keys: str, now: float = 0.0) -> None:
@@ -85,3 +89,64 @@ def test_a_token_says_from_which_step_a_restarted_agent_answers():
     assert keys.token_answers_from(f"{key}/i0a1b2c{keys.FROM_STEP}5") == 5
     assert keys.token_answers_from(f"{key}/i0a1b2c{keys.FROM_STEP}x") == 0, "not a step"
     assert keys.token_node(f"{key}/i0a1b2c{keys.FROM_STEP}5") == key, "still the node's token"
+
+
+# When a node takes the plant for gone (messages.transport.Lifecycle) ------------------------
+
+
+def lifecycle(grace_s: float = 2.0) -> Lifecycle:
+    """A node's lifecycle over a real Liveness filter (the bus is only what holds it)."""
+    return Lifecycle(SimpleNamespace(liveness=Liveness(grace_s)), "r")
+
+
+def test_the_plant_gone_with_the_router_steady_ends_the_run_as_soon_as_its_loss_is_certain():
+    life = lifecycle()
+    life.heard(0.0)
+    life.plant_lost_s = 2.05  # reported after the grace: it was silent for as long already
+    life.check(2.05)
+    assert life.stopping
+
+
+def test_a_plant_that_still_speaks_after_its_token_went_keeps_the_run_going():
+    life = lifecycle()
+    life.plant_lost_s = 1.0
+    for t in (1.5, 2.5, 3.5):  # its sensing still comes (a mesh brings the data back first)
+        life.heard(t)
+        life.check(t + 0.1)
+    assert not life.stopping
+    life.check(3.5 + PLANT_QUIET_S + 0.1)
+    assert life.stopping
+
+
+def test_nothing_counts_while_the_nodes_own_router_is_away_and_the_quiet_starts_when_back():
+    life = lifecycle()
+    life.heard(0.0)
+    life.bus.liveness.link(False, 0.01)  # its router SIGKILLed; a new one is slow to start
+    life.check(20.0)
+    assert not life.stopping, "the node can hear nothing: silence says nothing"
+    life.bus.liveness.link(True, 20.0)
+    life.plant_lost_s = 22.1  # the plant's token did not come back within the grace
+    life.check(22.1)
+    assert not life.stopping, "the restarted router may still be rejoining the mesh"
+    life.check(22.1 + PLANT_QUIET_S + 0.1)
+    assert life.stopping, "back, and nothing of the plant for PLANT_QUIET_S"
+
+
+def test_a_router_back_and_the_plant_heard_again_keeps_the_run_going():
+    life = lifecycle()
+    life.heard(0.0)
+    life.bus.liveness.link(False, 0.01)
+    life.bus.liveness.link(True, 5.0)
+    life.plant_lost_s = 7.1
+    life.heard(7.5)
+    life.check(7.6)
+    assert not life.stopping
+
+
+def test_a_router_gone_for_good_ends_the_run():
+    life = lifecycle()
+    life.bus.liveness.link(False, 1.0)
+    life.check(1.0 + ROUTER_GONE_S - 0.1)
+    assert not life.stopping
+    life.check(1.0 + ROUTER_GONE_S + 0.1)
+    assert life.stopping

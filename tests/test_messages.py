@@ -897,6 +897,7 @@ KEY_CASES = [
     ("token_answers_from", ("ringmpc/r1/alive/agent/3/i9f-from5",), 5),
     ("claim", ("r1",), "ringmpc/r1/claim"),
     ("inject", ("r1",), "ringmpc/r1/inject"),
+    ("hold", ("r1",), "ringmpc/r1/hold"),
 ]
 KEY_HELPERS = {"check_run", "sat_of", "last_int", "node_role"}
 CONCRETE_BUILDERS = (
@@ -911,6 +912,7 @@ CONCRETE_BUILDERS = (
     "alive",
     "claim",
     "inject",
+    "hold",
 )
 
 
@@ -951,7 +953,7 @@ def test_key_builders_spell_the_documented_keys(name, args, expected):
 
 def test_the_concrete_builders_cover_exactly_the_documented_key_space():
     patterns = documented_key_patterns()
-    assert len(patterns) == len(CONCRETE_BUILDERS) == 11
+    assert len(patterns) == len(CONCRETE_BUILDERS) == 12
     args = {name: a for name, a, _ in KEY_CASES}
     covered = set()
     for name in CONCRETE_BUILDERS:

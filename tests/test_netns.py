@@ -16,12 +16,15 @@ import time
 import numpy as np
 import pytest
 
-from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.messages.names import Role
+from ringmpc.orchestrator.scenario import Scenario, as_built
 from ringmpc.orchestrator.sim.results import summarize
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm import netns
+from ringmpc.orchestrator.swarm.faults import held_steps
 from ringmpc.orchestrator.swarm.live import RUN_CARD
 from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions
+from ringmpc.plant.protocol import PlantProtocol, PutHold, PutSense
 from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process
 from tests.swarm_watch import run_beside
@@ -168,6 +171,28 @@ def test_netns_hosts_refuse_what_they_cannot_run_before_anything_starts(tmp_path
 
 
 # Faults at the network level ----------------------------------------------------------------
+
+
+def test_a_held_step_goes_on_only_once_the_orchestrator_carried_out_its_faults():
+    """The plant asks at step 3 (held) and sends nothing of it until released; an unanswered
+    hold is asked again, and after ``ready_s`` the step goes on without (counted)."""
+    scenario = ring(6).replace("faults", host_outages=[[1, 3, 3]])
+    assert held_steps(scenario.faults) == (3, 4)
+    plant = PlantProtocol(as_built(scenario).world, 0.0, 10.0, time.perf_counter, holds=(3, 4))
+    for sat in plant.ids:
+        plant.on_presence(Role.AGENT, sat, appeared=True, alive=True)
+    sent = plant.poll(0.0)  # steps 0..2 at once: their deadline is zero
+    assert {p.message.step for p in sent if isinstance(p, PutSense)} == {0, 1, 2}
+    assert sent[-1] == PutHold(3), "step 3 is asked for, not sent"
+    assert plant.poll(0.9) == [] and plant.poll(1.1) == [PutHold(3)], "asked again each second"
+    plant.on_released(3)
+    puts = plant.poll(1.2)
+    assert {p.message.step for p in puts if isinstance(p, PutSense)} == {3}
+    assert puts[-1] == PutHold(4)  # step 3's deadline is zero: at once at step 4's hold
+    assert plant.poll(11.1) == [PutHold(4)]  # asked again while it waits
+    puts = plant.poll(11.3)  # ready_s (10 s) after it was first asked: it goes on without
+    assert {p.message.step for p in puts if isinstance(p, PutSense)} == {4, 5}  # 5: not held
+    assert plant.counts["holds_unanswered"] == 1
 
 
 def host_faulted(tmp_path, steps: int, deadline_s: float, **faults) -> tuple[Swarm, dict]:

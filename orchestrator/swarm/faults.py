@@ -6,6 +6,8 @@ router and starts a new one on the same port (Zenoh rebinds; every client reconn
 and the plant asks again for what was lost). A crash or restart injected live (`ringmpc
 inject`) joins the schedule when the plant announces it (plant/injections.py): the crash is
 carried out at its step, the restart's agent started at once (the plant waits for its token).
+A network fault between hosts (--netns-hosts) is carried out while the plant holds its step
+(`held_steps`), so it holds from exactly that step however late the orchestrator follows.
 """
 
 from __future__ import annotations
@@ -20,6 +22,15 @@ from ringmpc.orchestrator.scenario import Built
 from ringmpc.orchestrator.swarm.children import RESTARTED, Children
 from ringmpc.orchestrator.swarm.netns import NetnsError
 from ringmpc.plant.injections import LiveFaults
+
+
+def held_steps(faults) -> tuple[int, ...]:
+    """The steps at which a network fault between hosts falls due (faults.host_*)."""
+    steps = {int(first) for _, first, _ in faults.host_outages}
+    steps |= {int(last) + 1 for _, _, last in faults.host_outages}
+    steps |= {int(d[1]) for d in faults.host_delays} | {int(d[2]) + 1 for d in faults.host_delays}
+    steps |= {int(step) for _, step in [*faults.host_unplugs, *faults.host_router_restarts]}
+    return tuple(sorted(steps))
 
 
 class FaultInjector:
@@ -48,8 +59,6 @@ class FaultInjector:
             return
         if k in self.scenario.faults.router_restarts:
             self.restart_router()
-        if self.cluster is not None:
-            self.host_faults_at(k)
         for sat in self.events.crashes_at(k):
             self.children.kill_running(f"agent-{sat}")
             self.crashed[sat] = k
@@ -59,9 +68,10 @@ class FaultInjector:
                 self.children.spawn(f"agent-{sat}{RESTARTED}", args)
 
     def host_faults_at(self, k: int) -> None:
-        """The network faults between hosts due at step k (faults.host_*)."""
+        """The network faults between hosts due at step k (faults.host_*), the plant holding k."""
         f, net = self.scenario.faults, self.cluster
-        assert net is not None
+        if net is None or self.closed:
+            return
         for host, first, last in f.host_outages:
             if k == first:
                 self._on_host("link_down", host, k, lambda h=host: net.link_down(h))

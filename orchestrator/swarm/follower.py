@@ -3,7 +3,8 @@
 The truths give progress and the steps at which scheduled faults fall due (``on_step``); a
 truth is taken in lockstep (the next step, or a later one when truths were lost to a router
 restart) and anything else is counted as rejected. The plant's notices of faults injected live
-go to ``on_injected``.
+go to ``on_injected``. A plant that holds a step for its network faults asks ``on_hold`` to carry
+them out and is answered once they are (keys.hold).
 """
 
 from __future__ import annotations
@@ -16,13 +17,19 @@ from ringmpc.messages.names import ControlAction, MessageKind
 from ringmpc.messages.schemas import Injection, NodeStats, RunControl, Truth
 from ringmpc.messages.transport import MAX_AHEAD, Bus, next_event
 
+HOLD = "__hold__"  # the plant's hold queries, as bus events
+
 
 class Follower:
     def __init__(
         self, run_id: str, on_step: Callable[[int], None],
         on_injected: Callable[[Injection], None] | None = None,
+        on_hold: Callable[[int], None] | None = None,
     ):  # fmt: skip
+        """``on_hold(k)``: carry out the network faults due at step k, the plant waiting."""
         self.run_id, self.on_step, self.on_injected = run_id, on_step, on_injected
+        self.on_hold = on_hold
+        self.released: set[int] = set()  # the steps whose holds were carried out
         self.last_truth_step = -1
         self.first_truth_s: float | None = None  # perf_counter when step 0 was seen
         self.stats: dict[str, NodeStats] = {}  # "<role>-<node>" -> its report
@@ -33,6 +40,8 @@ class Follower:
         bus.subscribe(keys.stats_all(self.run_id), MessageKind.STATS)
         if self.on_injected is not None:
             bus.subscribe(keys.control(self.run_id), MessageKind.CONTROL)
+        if self.on_hold is not None:
+            bus.declare_query_events(keys.hold(self.run_id), HOLD)
 
     def pump(self, bus: Bus, timeout_s: float, progress=None) -> None:
         """Take every message that arrives within ``timeout_s`` (then all already queued)."""
@@ -45,7 +54,21 @@ class Follower:
                 self.take_stats(bus, key, bus.decode(data, NodeStats, MessageKind.STATS))
             elif tag == MessageKind.CONTROL:
                 self.take_control(bus.decode(data, RunControl, MessageKind.CONTROL))
+            elif tag == HOLD:
+                self.take_hold(data)
             event = next_event(bus, 0.0)
+
+    def take_hold(self, query) -> None:
+        """Carry out step k's network faults once (a hold asked again is only answered)."""
+        asked = query.payload.to_bytes() if query.payload is not None else b""
+        if asked.isdigit():
+            k = int(asked)
+            if k not in self.released:
+                assert self.on_hold is not None  # declared only with one
+                self.on_hold(k)
+                self.released.add(k)
+            query.reply(query.key_expr, asked)
+        query.drop()
 
     def take_truth(self, bus: Bus, msg: Truth | None, progress) -> None:
         if msg is None:

@@ -16,6 +16,7 @@ from ringmpc.agents.registry import controller_spec
 from ringmpc.messages.config_file import write_config
 from ringmpc.messages.names import Exchange, Role, ViewerMode
 from ringmpc.orchestrator.scenario import Built, Scenario
+from ringmpc.orchestrator.swarm.faults import held_steps
 from ringmpc.orchestrator.viewer.observer import ViewerNodeConfig, ViewerTarget
 from ringmpc.plant.spec import PlantNodeConfig, WorldSpec
 
@@ -172,7 +173,8 @@ class SwarmNodes:
         o = self.options
         traces = str(self.out_dir / "swarm_traces.npz")
         alone = o.agents_per_process == 1  # a live crash's SIGKILL kills its agent alone
-        return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s, alone)
+        holds = held_steps(self.run.scenario.faults) if o.netns else ()
+        return PlantNodeConfig(self.world(), traces, o.deadline_s, o.ready_s, alone, holds)
 
     def agent_config(self) -> AgentNodeConfig:
         """What every agent is told. Its plan wait is at most half the plant's deadline: an

@@ -79,6 +79,7 @@ PARENT_GONE_GRACE_S = 2.0  # the orchestrator died: the nodes' last words still 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    zenoh.init_log_from_env_or("error")  # its errors in its log; RUST_LOG=zenoh=debug for more
     with node_session(lambda: config_from(args)) as (_, stop):
         print(f"router: listening on {args.listen}", file=sys.stderr, flush=True)
         while not stop.stopped:

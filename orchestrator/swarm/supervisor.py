@@ -33,7 +33,7 @@ from ringmpc.messages.transport import (
 from ringmpc.orchestrator.scenario import Built, Scenario, as_built
 from ringmpc.orchestrator.sim.results import write_run
 from ringmpc.orchestrator.swarm.children import Children
-from ringmpc.orchestrator.swarm.faults import FaultInjector
+from ringmpc.orchestrator.swarm.faults import FaultInjector, held_steps
 from ringmpc.orchestrator.swarm.follower import Follower
 from ringmpc.orchestrator.swarm.launcher import LOST, SERVER_LOST, warm_context
 from ringmpc.orchestrator.swarm.live import remove_card, replayed, write_card, write_replay
@@ -76,9 +76,11 @@ class Swarm:
         self.children = Children(out_dir / "logs", self.env_for, self.place)
         self.cluster: Cluster | None = None  # --netns-hosts: the hosts, once made
         self.keeper = None  # the process that removes them if we die first
+        held = options.netns and held_steps(self.scenario.faults)
         self.follower = Follower(
-            self.run_id, self.on_step, lambda inj: self.faults.on_injected(inj)
-        )
+            self.run_id, self.on_step, lambda inj: self.faults.on_injected(inj),
+            (lambda k: self.faults.host_faults_at(k)) if held else None,
+        )  # fmt: skip
         self.faults = FaultInjector(
             self.run, self.children, self.start_router, self.restarted_agent_args
         )
@@ -160,7 +162,9 @@ class Swarm:
         router.sats = self.nodes.carried_by(0)  # whose messages die with it
 
     def start_mesh(self, stop: StopFlag | None = None) -> None:
-        """--hosts H: H - 1 more routers, each joining those before it (a full mesh)."""
+        """--hosts H: H - 1 more routers, each joined to the first (the plant's): a star.
+        Not a full mesh: there a restarted router missed the first's declarations in 3 of
+        17 runs under load (Zenoh 1.10.2), its host's agents cut off for good (docs/DEPLOY.md)."""
         ends = [self.endpoint]
         for i in range(1, self.options.hosts):
             _unless_stopped(stop)
@@ -169,7 +173,7 @@ class Swarm:
             else:
                 ends.append(f"tcp/127.0.0.1:{free_loopback_port()}")
             router = self.children.spawn(
-                f"router-host-{i}", self.nodes.router_args(ends[i], None, ends[:i])
+                f"router-host-{i}", self.nodes.router_args(ends[i], None, ends[:1])
             )
             router.sats = self.nodes.carried_by(i)
         self.nodes.endpoints = ends if len(ends) > 1 else []
