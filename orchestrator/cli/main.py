@@ -141,6 +141,25 @@ def cmd_schema(args) -> int:
     return Exit.OK
 
 
+def cmd_docs(args) -> int:
+    """Build the site (warnings are errors), or print the CLI reference."""
+    if args.cli_reference:
+        from ringmpc.orchestrator.cli.reference import cli_reference
+
+        print(cli_reference(build_parser()), end="")
+        return Exit.OK
+    from ringmpc.orchestrator.cli.docs import DocsError, build_site, find_config
+
+    try:
+        built = build_site(find_config(), args.out)
+    except DocsError as exc:
+        print(f"ringmpc docs: error: {exc}", file=sys.stderr)
+        return Exit.FAILED
+    print(f"ringmpc docs: {built['pages']} pages, {built['bytes'] / 1e6:.1f} MB in "
+          f"{built['site']}; open {built['site'] / 'index.html'}")  # fmt: skip
+    return Exit.OK
+
+
 def cmd_view(args) -> int:
     """Open a saved recording: the native viewer, or with --web the web viewer on loopback."""
     import os
@@ -216,13 +235,21 @@ def cmd_swarm(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="ringmpc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    run = sub.add_parser("run", help="simulate a scenario in this process")
+    # run's and swarm's usage is given: argparse's own, a hundred flags long, fails to format
+    # on Python 3.11 with the flags' mutually exclusive groups (their --help crashed)
+    run = sub.add_parser(
+        "run", help="simulate a scenario in this process", usage="ringmpc run [options]"
+    )
     add_scenario_options(run, "run")
     run.add_argument(
         "--viewer", choices=list(ViewerMode), default=ViewerMode.NONE, help="default: none"
     )
     run.set_defaults(func=cmd_run)
-    swarm = sub.add_parser("swarm", help="every spacecraft its own process, over Zenoh")
+    swarm = sub.add_parser(
+        "swarm",
+        help="every spacecraft its own process, over Zenoh",
+        usage="ringmpc swarm [options]",
+    )
     add_scenario_options(swarm, "swarm")
     swarm.add_argument(
         "--connect", type=endpoint, metavar="tcp/HOST:PORT",
@@ -250,8 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     swarm.add_argument(
         "--hosts", type=at_least(1), default=1, metavar="H",
-        help="H Zenoh routers in a mesh on loopback, one per simulated host, the agents spread "
-        "over them (a shell's planes in turn); default 1",
+        help="H Zenoh routers on loopback, one per simulated host, each joined to the first, the "
+        "agents spread over them (a shell's planes in turn); default 1",
     )  # fmt: skip
     swarm.add_argument(
         "--netns-hosts", type=at_least(1), metavar="H",
@@ -305,6 +332,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="what to write: oem, czml or both (default oem,czml)",
     )  # fmt: skip
     export.set_defaults(func=cmd_export)
+    docs = sub.add_parser("docs", help="build the documentation site (docs/) into site/")
+    docs.add_argument("--out", type=Path, metavar="DIR", help="default: site/ beside mkdocs.yml")
+    docs.add_argument(
+        "--cli-reference", action="store_true",
+        help="print the command line's reference page (docs/CLI.md) instead",
+    )  # fmt: skip
+    docs.set_defaults(func=cmd_docs)
     view = sub.add_parser("view", help="open a run's Rerun recording")
     view.add_argument("dir", type=Path, metavar="DIR", help="a run folder (or a .rrd file)")
     view.add_argument("--web", action="store_true", help="serve the web viewer on loopback")
