@@ -163,8 +163,8 @@ class Swarm:
 
     def start_mesh(self, stop: StopFlag | None = None) -> None:
         """--hosts H: H - 1 more routers, each joined to the first (the plant's): a star.
-        Not a full mesh: there a restarted router missed the first's declarations in 3 of
-        17 runs under load (Zenoh 1.10.2), its host's agents cut off for good (docs/DEPLOY.md)."""
+        Not a full mesh: there a restarted router missed the first's declarations in 6 of
+        20 runs under load (Zenoh 1.10.2), its host's agents cut off for good (docs/DEPLOY.md)."""
         ends = [self.endpoint]
         for i in range(1, self.options.hosts):
             _unless_stopped(stop)
