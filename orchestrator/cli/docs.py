@@ -46,6 +46,6 @@ def build_site(config: Path, out: Path | None = None) -> dict:
         raise DocsError(f"{config}: {exc}") from None
     finally:
         log.removeHandler(shown)
-    pages = sorted(site.rglob("*.html"))
+    pages = sum(1 for _ in site.rglob("*.html"))
     size = sum(f.stat().st_size for f in site.rglob("*") if f.is_file())
-    return {"site": site, "pages": len(pages), "bytes": size}
+    return {"site": site, "pages": pages, "bytes": size}
