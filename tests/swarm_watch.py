@@ -7,6 +7,8 @@ import threading
 import time
 from collections.abc import Callable
 
+from tests.result_check import valid_result
+
 
 class AtStep(threading.Thread):
     """Once ``swarm`` has seen ``step`` and its child ``name`` is up, ``action(child)`` runs
@@ -30,14 +32,18 @@ class AtStep(threading.Thread):
 
 
 def run_beside(swarm, thread: threading.Thread, join_s: float = 5.0, stop=None) -> dict:
-    """``run_swarm`` with ``thread`` started beside it; afterwards ``stop()`` (if given), the
+    """``run_swarm`` with ``thread`` started beside it (the result.json it wrote checked
+    against the schema, tests/result_check.py); afterwards ``stop()`` (if given), the
     thread joined, and every process of the run killed, whatever happened."""
     from ringmpc.orchestrator.swarm.supervisor import run_swarm
     from tests.test_swarm import kill_all, processes_with
 
     thread.start()
     try:
-        return run_swarm(swarm.scenario, swarm.out_dir, swarm.options, swarm=swarm)
+        result = run_swarm(swarm.scenario, swarm.out_dir, swarm.options, swarm=swarm)
+        # whatever the thread did to the run, its result.json is whole and as the schema says
+        assert valid_result(swarm.out_dir) == result
+        return result
     finally:
         if stop is not None:
             stop()

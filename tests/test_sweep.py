@@ -24,6 +24,7 @@ from ringmpc.orchestrator.experiments.sweep import (
     run_dir,
 )
 from ringmpc.orchestrator.scenario import Scenario
+from ringmpc.orchestrator.sim.result_schema import RESULT_VERSION
 
 SMALL = SweepParams(
     scenarios=3, neighbors=(2, 4), controllers=("fd-mpc", "dmpc-is"), satellites=12,
@@ -116,7 +117,7 @@ def test_a_run_is_complete_only_with_a_matching_result_json(tmp_path):
     assert read_result(folder, spec) is None  # traces but no result.json: half-written
     (folder / "result.json").write_text('{"controller": "fd-mpc", "neigh')
     assert read_result(folder, spec) is None  # truncated JSON
-    good = {"controller": "fd-mpc", "neighbors": 2, "seed": 7}
+    good = {"result_version": RESULT_VERSION, "controller": "fd-mpc", "neighbors": 2, "seed": 7}
     for key, wrong in (("controller", "dmpc-is"), ("neighbors", 4), ("seed", 8)):
         (folder / "result.json").write_text(json.dumps({**good, key: wrong}))
         assert read_result(folder, spec) is None

@@ -130,7 +130,12 @@ def cmd_check_controller(args) -> int:
 def cmd_schema(args) -> int:
     """The scenario's JSON Schema (editors check scenario files with it) or reference page."""
     installed = not args.builtin
-    if args.markdown:
+    if args.result:  # result.json's, not the scenario's
+        from ringmpc.orchestrator.sim import result_schema
+
+        out = result_schema.reference_markdown() if args.markdown else result_schema.schema_text()
+        print(out, end="")
+    elif args.markdown:
         from ringmpc.orchestrator.scenario.reference import reference_markdown
 
         print(reference_markdown(installed), end="")
@@ -220,7 +225,7 @@ def cmd_swarm(args) -> int:
     print(
         f"  swarm            {msg['processes']} processes, {msg['messages_per_step']:.0f} messages"
         f"/step, step wall median {msg['step_wall_ms']['median']:.1f} ms, "
-        f"{msg['deadline_misses']} deadline misses, status {msg['status']}"
+        f"{_or_unknown(msg['deadline_misses'])} deadline misses, status {msg['status']}"
     )
     recorded = ", recording.rrd" if args.viewer != ViewerMode.NONE else ""
     print(f"  wrote            {out_dir}/result.json, traces.csv{recorded}, logs/")
@@ -230,6 +235,11 @@ def cmd_swarm(args) -> int:
             Exit.FAILED if by is None else Exit.TERMINATED if by == "SIGTERM" else Exit.INTERRUPTED
         )
     return 0
+
+
+def _or_unknown(value) -> str:
+    """A count a partial run does not have (null in result.json) reads "unknown"."""
+    return "unknown" if value is None else str(value)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -301,7 +311,12 @@ def build_parser() -> argparse.ArgumentParser:
     schema = sub.add_parser("schema", help="print the scenario file's JSON Schema (or reference)")
     schema.add_argument(
         "--markdown", action="store_true",
-        help="print the reference page (docs/SCENARIO.md) instead of the JSON Schema",
+        help="print the reference page (docs/SCENARIO.md, docs/RESULTS.md with --result) "
+        "instead of the JSON Schema",
+    )  # fmt: skip
+    schema.add_argument(
+        "--result", action="store_true",
+        help="result.json's schema (docs/result.schema.json) instead of the scenario file's",
     )  # fmt: skip
     schema.add_argument(
         "--builtin", action="store_true",

@@ -24,6 +24,7 @@ from ringmpc.agents.registry import controllers
 from ringmpc.orchestrator.experiments.executors import RUNS_DIR, executor_for, run_dir
 from ringmpc.orchestrator.scenario import Scenario, ScenarioError, scenario_from_dict
 from ringmpc.orchestrator.scenario.rules import neighbors_ok
+from ringmpc.orchestrator.sim.result_schema import RESULT_VERSION
 
 SWEEP_FILE = "sweep.json"
 RUNS_CSV = "runs.csv"
@@ -200,6 +201,9 @@ def checked_result(folder: Path, spec) -> tuple[dict | None, str | None]:
         return None, "result.json is not JSON (cut off?)"
     if not isinstance(result, dict):
         return None, "result.json is not a table"
+    version = result.get("result_version")
+    if version != RESULT_VERSION:
+        return None, f"result.json is layout {version!r:.12}, this ringmpc writes {RESULT_VERSION}"
     if not spec.matches(result):
         return None, "result.json is another run's (its controller, p or seed differ)"
     for keys in RESULT_FIELDS:

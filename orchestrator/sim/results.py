@@ -18,6 +18,7 @@ from ringmpc.orchestrator.sim.metrics import (
     timing_stats,
 )  # fmt: skip
 from ringmpc.orchestrator.sim.output import RunOutput
+from ringmpc.orchestrator.sim.result_schema import RESULT_VERSION
 from ringmpc.plant.shell import rows_by_plane
 
 TRACE_COLUMNS = (
@@ -46,6 +47,7 @@ def summarize(out: RunOutput) -> dict:
     radius_m = run.reference.radius_m
     final, per_plane = spacing_error(tr, -1, radius_m, planes)
     result = {
+        "result_version": RESULT_VERSION,  # its layout (orchestrator/sim/result_schema.py)
         "controller": kind,
         "neighbors": s.controller.neighbors,
         "seed": s.ring.seed,
