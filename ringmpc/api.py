@@ -65,13 +65,22 @@ class Result:
 
 
 def scenario_of(scenario: Scenario | str | Path | None, fields: dict | None, flags: dict):
-    """The scenario a call flies: its base, then the flags given as keywords, then the dotted
-    fields. ScenarioError names what is wrong; an unknown keyword is a TypeError."""
+    """The scenario a call flies: its base (with ``preset=NAME`` among the flags: a named
+    preset under the file's fields, as ``--preset``), then the flags given as keywords, then
+    the dotted fields. ScenarioError names what is wrong; an unknown keyword is a TypeError."""
+    from ringmpc.orchestrator.scenario import scenario_from_dict
     from ringmpc.orchestrator.scenario.flags import dest, flagged
 
-    base = scenario if isinstance(scenario, Scenario) else (
-        load_scenario(scenario) if scenario is not None else Scenario()
-    )  # fmt: skip
+    flags = dict(flags)
+    preset = flags.pop("preset", None)  # as --preset: under the file's and the flags' own
+    if isinstance(scenario, Scenario):
+        if preset is not None:
+            raise ScenarioError("preset: give it with a scenario file or none, not a Scenario")
+        base = scenario
+    elif scenario is not None:
+        base = load_scenario(scenario, preset)
+    else:
+        base = scenario_from_dict({"preset": preset}) if preset is not None else Scenario()
     by_dest = {dest(d): d for d in flagged("swarm")}
     unknown = sorted(set(flags) - set(by_dest))
     if unknown:

@@ -70,3 +70,20 @@ def test_ringmpc_presets_lists_each_with_its_study():
         assert f"{name}: " in proc.stdout and preset.study in proc.stdout
         for dotted in preset.fields:
             assert dotted in proc.stdout
+
+
+def test_the_python_api_takes_a_preset_as_the_flag_does(tmp_path):
+    from ringmpc.api import scenario_of
+
+    flags = {"sats": 12, "steps": 12, "deorbit_ids": [3, 7]}
+    by_keyword = scenario_of(None, None, {"preset": "robust-links", **flags})
+    assert by_keyword.to_dict() == scenario_from_dict({"preset": "robust-links", **SHORT}).to_dict()
+    assert by_keyword.preset == "robust-links"
+    path = tmp_path / "s.toml"
+    path.write_text('preset = "coop-p2"\n[faults]\nmax_plan_age = 5\n')
+    replaced = scenario_of(path, None, {"preset": "robust-links"})  # replaces the file's
+    assert replaced.preset == "robust-links" and replaced.faults.max_plan_age == 5
+    with pytest.raises(ScenarioError, match="^preset: must be one of robust-links"):
+        scenario_of(None, None, {"preset": "fastest"})
+    with pytest.raises(ScenarioError, match="^preset: give it with a scenario file or none"):
+        scenario_of(Scenario(), None, {"preset": "robust-links"})
