@@ -15,6 +15,7 @@ from typing import TypeVar
 import zenoh
 
 from ringmpc.messages.config_file import read_config
+from ringmpc.messages.log_file import lossy_logs
 from ringmpc.messages.signals import StopFlag
 from ringmpc.messages.transport import Bus, client_config
 
@@ -43,6 +44,7 @@ def node_main(
 def node_session(config: Callable[[], zenoh.Config]) -> Iterator[tuple[zenoh.Session, StopFlag]]:
     """The stop flag, installed (for good: a signal after the session's end is still a
     stop, not a kill), then a Zenoh session with ``config()``, made once the flag is up."""
+    lossy_logs()  # a full disk costs the log its lines, never the node its run
     stop = StopFlag().install()
     with zenoh.open(config()) as session:
         yield session, stop

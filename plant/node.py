@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import sys
 import threading
 import time
 
@@ -166,17 +167,25 @@ class PlantNode:
         claims = {"claims": self.claim_count} if self.claim_count else {}
         return self.protocol.counts | claims | self.bus.counters()
 
-    def finish(self, traces_path: str) -> None:
+    def finish(self, traces_path: str) -> bool:
+        """The traces written (False: the file system refused them, said in one line), then
+        the run's stop and the plant's stats, sent whatever became of the traces."""
         protocol = self.protocol
         publish = [self.publish_s.get(k, 0.0) for k in range(protocol.steps_done)]
         meta: dict = protocol.meta() | {"counters": self.counters(), "publish_s": publish}
-        save_traces(protocol.final_traces(), traces_path, meta)
+        try:
+            save_traces(protocol.final_traces(), traces_path, meta)
+            written = True
+        except OSError as exc:  # a full disk: the orchestrator keeps the truths it saw
+            print(f"plant: cannot write {traces_path}: {exc.strerror or exc}", file=sys.stderr)
+            written = False
         done, status = protocol.steps_done, protocol.status
         stop = RunControl(done, ControlAction.STOP, status)
         self.bus.put(keys.control(self.run), stop, once=True)
         counters = meta["counters"] | {"deadline_misses": int(protocol.missed.sum())}
         stats = NodeStats(done, Role.PLANT, 0, counters)
         self.bus.put(keys.stats(self.run, Role.PLANT, 0), stats, once=True)
+        return written
 
 
 @functools.cache  # built once, by the fork server (orchestrator/swarm/warm.py)
@@ -203,5 +212,7 @@ def run_plant(config: PlantNodeConfig, run: str, connect: str) -> int:
         finally:
             if not node.protocol.status:  # an exception: say so in the traces
                 node.protocol.status = status
-            node.finish(config.traces)
+            written = node.finish(config.traces)
+    if not written:
+        return Exit.FAILED
     return Exit.OK if status == RunStatus.COMPLETE else Exit.INCOMPLETE

@@ -54,14 +54,16 @@ class Death:
     def describe(self) -> str:
         return f"{self.name} {self.how} (see {self.log})"
 
-    def record(self, step: int) -> dict:
-        """result.json's ``deaths`` entry."""
+    def record(self, step: int, host: int = 0) -> dict:
+        """result.json's ``deaths`` entry (``host``: the host it ran on, 0 with one)."""
         if self.name.startswith("router"):
             role = "router"
+        elif self.name in (Role.CENTRAL, Role.PLANT):
+            role = self.name
         else:
-            role = Role.CENTRAL if self.name == Role.CENTRAL else Role.AGENT
+            role = Role.AGENT
         return {
-            "process": self.name, "role": role, "satellites": list(self.sats),
+            "process": self.name, "role": role, "satellites": list(self.sats), "host": host,
             "exit": self.how, "step": step, "log": str(self.log),
         }  # fmt: skip
 

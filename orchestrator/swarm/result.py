@@ -175,10 +175,20 @@ def traces_from_truths(swarm, status: str) -> tuple[Traces, dict] | None:
     return traces, meta
 
 
+PLANT_COUNTED = ("deadline_misses", "restarts")  # per satellite, known to the plant alone
+
+
 def unknown_commands(result: dict) -> dict:
-    """What a result built from truths alone cannot know, said so instead of made up."""
+    """What a result built from truths alone cannot know (the commands, and what only the
+    plant counted), said so with nulls instead of made-up zeros."""
     result["total_input"] = result["delta_v_m_s"] = None
     result["commands_known"] = False
+    faults = result["faults"]
+    for row in (faults["total"], *faults["per_sat"].values()):
+        row.update(dict.fromkeys(PLANT_COUNTED))
+    faults.update(dict.fromkeys(("plant_asked_again", "late_commands", "restarts_missed")))
+    if "messaging" in result:
+        result["messaging"] |= {"deadline_misses": None, "deadline_misses_per_sat": None}
     return result
 
 

@@ -32,7 +32,7 @@ from ringmpc.messages.transport import (
 )
 from ringmpc.orchestrator.scenario import Built, Scenario, as_built
 from ringmpc.orchestrator.sim.results import write_run
-from ringmpc.orchestrator.swarm.children import Children
+from ringmpc.orchestrator.swarm.children import Children, Death
 from ringmpc.orchestrator.swarm.faults import FaultInjector, held_steps
 from ringmpc.orchestrator.swarm.follower import Follower
 from ringmpc.orchestrator.swarm.launcher import LOST, SERVER_LOST, warm_context
@@ -252,15 +252,17 @@ class Swarm:
             return RunStatus.INTERRUPTED
         if dead is not None:
             print(f"ringmpc swarm: {dead.describe()}; stopping the run", file=sys.stderr)
-            self.death = dead.record(max(self.follower.last_truth_step, 0))
-            return f"failed: {dead.name} {dead.how} at step {self.death['step']}"
+            step = max(self.follower.last_truth_step, 0)
+            self.death = dead.record(step, self.host_index(dead.name, dead.sats))
+            return f"failed: {dead.name} {dead.how} at step {step}"
         code = plant.proc.returncode
         lost = getattr(plant.proc, "server_lost", False) and code == LOST
         if code == 0 or (lost and self.follower.last_truth_step >= last):
             return RunStatus.COMPLETE
-        how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exited with {code}"
-        print(f"ringmpc swarm: the plant {how}; stopping the run", file=sys.stderr)
-        return f"plant {how}"
+        gone = Death(plant.name, (), code, plant.log)  # named in result.json's deaths too
+        self.death = gone.record(max(self.follower.last_truth_step, 0))
+        print(f"ringmpc swarm: the plant {gone.how}; stopping the run", file=sys.stderr)
+        return f"plant {gone.how}"
 
     def collect_reports(self, bus: Bus) -> None:
         """After the plant: every node's stats, and the nodes' own exits, within the grace."""
