@@ -12,6 +12,30 @@ theme:
     - navigation.top
     - search.highlight
     - content.code.copy
+# docs/API_REFERENCE.md: the Python API from its docstrings (mkdocstrings, griffe reads the
+# source: `paths` is the repository root, where ringmpc/ links the top-level folders in)
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: null  # plain prose: no Args:/Returns: sections to parse
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
+            show_labels: false
+            show_signature_annotations: true
+            separate_signature: true
+            signature_crossrefs: true
+            merge_init_into_class: true  # a dataclass's fields show as its signature
+            show_if_no_docstring: true
+            filters: ["!^_"]
+            members_order: source
+            heading_level: 3
 markdown_extensions:
   - admonition
   - attr_list
@@ -34,16 +58,21 @@ nav:
   - Tutorial: TUTORIAL.md
   - How-to guides:
       - Fly a ring (run and swarm): USAGE.md
+      - Watch a run in the Rerun viewer: VIEWER.md
       - Write a scenario file: SCENARIO_FILES.md
       - Choose a controller by p: CHOOSING.md
       - Fly under lossy links: LOSSY_LINKS.md
       - Inject faults: FAULTS.md
       - Hosts, containers, secure runs: DEPLOY.md
+      - Fly a Walker shell across hosts: SHELL_HOSTS.md
+      - Run a sweep on a Dask cluster: DASK_SWEEP.md
       - Add your own controller: CONTROLLERS.md
       - Use it from Python: PYTHON_API.md
   - Reference:
       - Command line: CLI.md
+      - Python API: API_REFERENCE.md
       - Scenario file: SCENARIO.md
+      - Run results (result.json, traces.csv): RESULTS.md
       - Wire protocol: PROTOCOL.md
       - Dependencies: DEPENDENCIES.md
       - Benchmarks: BENCHMARKS.md

@@ -30,6 +30,7 @@ def subparsers(parser, prefix="ringmpc"):
                 yield from subparsers(sub, f"{prefix} {name}")
 
 
+@pytest.mark.swarm  # mkdocstrings' griffe asks git for each package's top level: a process
 def test_the_site_builds_with_warnings_as_errors_and_has_every_page(tmp_path):
     built = build_site(find_config(), tmp_path / "site")
     pages = {p.relative_to(built["site"]).as_posix() for p in built["site"].rglob("*.html")}
@@ -37,6 +38,13 @@ def test_the_site_builds_with_warnings_as_errors_and_has_every_page(tmp_path):
     assert "index.html" in pages and built["bytes"] > 100_000, built
     home = (built["site"] / "index.html").read_text()
     assert 'href="TUTORIAL.html"' in home and "viewer.png" in home
+    # the Python API page is generated from the docstrings themselves
+    import ringmpc.api
+
+    api = (built["site"] / "API_REFERENCE.html").read_text()
+    first_line = ringmpc.api.run.__doc__.split("\n")[0].split("(")[0].strip()
+    assert first_line and first_line in api, first_line
+    assert (built["site"] / "result.schema.json").exists()  # RESULTS.md links it
 
 
 def test_a_broken_link_fails_the_build_naming_it(tmp_path):
