@@ -8,6 +8,7 @@ and closes them whatever happens. The node's own work and its exit status are it
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import TypeVar
@@ -16,6 +17,7 @@ import zenoh
 
 from ringmpc.messages.config_file import read_config
 from ringmpc.messages.log_file import lossy_logs
+from ringmpc.messages.names import Exit
 from ringmpc.messages.signals import StopFlag
 from ringmpc.messages.transport import Bus, client_config
 
@@ -37,7 +39,11 @@ def node_main(
         from ringmpc.messages.blas import keep_one_blas_thread  # numpy and scipy: not the viewer's
 
         keep_one_blas_thread()
-    return run(read_config(args.config, config_type), args)
+    try:
+        return run(read_config(args.config, config_type), args)
+    except MemoryError:  # a memory or address-space limit: one line, not a traceback
+        print(f"{parser.prog}: out of memory (a memory or address-space limit)", file=sys.stderr)
+        return Exit.FAILED
 
 
 @contextmanager

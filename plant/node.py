@@ -160,7 +160,8 @@ class PlantNode:
                 self.publish_s[step] = self.publish_s.get(step, 0.0) + time.perf_counter() - t0
             if protocol.phase == PlantPhase.DONE:
                 return protocol.status
-            wait = POLL_S if protocol.until is None else protocol.until - time.monotonic()
+            until = protocol.wake_at()
+            wait = POLL_S if until is None else until - time.monotonic()
             self.pump(min(max(wait, 0.0), POLL_S))
 
     def counters(self) -> dict:

@@ -38,6 +38,13 @@ NO_LINKS = np.zeros((0, 4))  # a sensing's link rows under ideal links
 NO_PAIRS = np.zeros((0, 5))  # the truth's under ideal links
 ASK_AGAIN_S = 1.0  # no new command for this long: send the step again (lost to a router
 # restart, say); nodes that answered resend their answers, receivers keep one per step
+# A live token that answers nothing (a forged one in an open run, a node whose receiving
+# thread died) must not cost every step the deadline: after this many misses in a row the
+# satellite is "quiet" and waited for only QUIET_WAIT_SHARE of the deadline, until anything
+# of its comes again (a late command too). Not zero: a plant that waits for nobody outruns
+# every agent, each then always late, and the ring never catches up (tried: docs/FAULTS.md).
+QUIET_AFTER_MISSES = 10
+QUIET_WAIT_SHARE = 0.1
 
 
 def build_plant(spec: WorldSpec) -> Plant:
@@ -163,7 +170,10 @@ class PlantProtocol:
         self.step_wall_s: list[float] = []
         self.phase_s: list[tuple[float, float, float]] = []  # publish, wait, integrate
         self.missed = np.zeros(len(self.ids), dtype=int)  # deadline misses per satellite
-        self.counts = {"late_commands": 0, "foreign_commands": 0, "unexpected_commands": 0}
+        self.in_a_row = np.zeros(len(self.ids), dtype=int)  # misses in a row, per satellite
+        self.quiet: set[int] = set()  # live but answering nothing: waited for briefly
+        self.counts = {"late_commands": 0, "foreign_commands": 0, "unexpected_commands": 0,
+                       "quiet_agents": 0}  # fmt: skip
         self.sent_to: set[int] = set()  # satellites sent this step's sensing (commands due)
         # of those, the ones whose controller lives and whose command has not come: kept up
         # to date per command and per liveness change, so a step costs O(N), not O(N^2)
@@ -173,6 +183,7 @@ class PlantProtocol:
         self.phase = PlantPhase.READY
         self.status = ""  # once done: complete | not ready | interrupted
         self.until: float | None = None  # the current wait's end (monotonic s)
+        self.until_quiet = 0.0  # the wait's end for quiet satellites (QUIET_AFTER_MISSES)
         self.heard, self.asked = 0, 0.0  # commands counted, and when the step was last sent
         self.marks: list[float] = []  # timer marks of the step in progress
 
@@ -184,6 +195,9 @@ class PlantProtocol:
         (self.alive.add if alive else self.alive.discard)((role, node))
         if appeared and role == Role.AGENT:
             self.token_step[node] = self.step
+            if node in self.col:  # a new process: waited for in full until it proves quiet
+                self.quiet.discard(node)
+                self.in_a_row[self.col[node]] = 0
         if was != alive and self.phase == PlantPhase.COLLECT:
             self.outstanding = (self.sent_to & self.awaited()) - set(self.commands)
 
@@ -191,7 +205,11 @@ class PlantProtocol:
         """A decoded command, as put on satellite ``key_sat``'s key."""
         if key_sat != msg.sat or msg.sat not in self.col:
             self.counts["foreign_commands"] += 1
-        elif msg.step != self.step:
+            return
+        if msg.sat in self.quiet:  # it answers again: waited for in full from now on
+            self.quiet.discard(msg.sat)
+            self.in_a_row[self.col[msg.sat]] = 0
+        if msg.step != self.step:
             self.counts["late_commands"] += 1
         elif msg.sat not in self.sent_to:  # crashed or deorbited by the schedule, or joining
             self.counts["unexpected_commands"] += 1
@@ -363,6 +381,7 @@ class PlantProtocol:
         self.step_puts.insert(truth_at, PutTruth(self.truth_message(cyl, pairs)))
         self.outstanding = (self.sent_to & due) - set(self.commands)
         self.phase, self.until = PlantPhase.COLLECT, now_s + self.deadline_s
+        self.until_quiet = now_s + QUIET_WAIT_SHARE * self.deadline_s
         self.heard, self.asked = 0, now_s
         self.marks.append(self.timer())
         return list(self.step_puts)
@@ -392,7 +411,7 @@ class PlantProtocol:
     def _collect(self, now_s: float) -> list[Put]:
         """Wait for the commands of the satellites sent sensing whose agent still lives."""
         assert self.until is not None  # set by _publish
-        if self.outstanding and now_s < self.until:
+        if self.waiting(now_s):
             if len(self.commands) > self.heard:
                 self.heard, self.asked = len(self.commands), now_s
             elif now_s - self.asked > min(ASK_AGAIN_S, self.deadline_s / 3):
@@ -411,6 +430,21 @@ class PlantProtocol:
             return self._start_step(self.steps_done, now_s)
         return self._finish_steps()
 
+    def wake_at(self) -> float | None:
+        """When the current wait ends (monotonic s), None when nothing is waited for."""
+        if self.until is None:
+            return None
+        if self.phase == PlantPhase.COLLECT and self.outstanding and self.outstanding <= self.quiet:
+            return min(self.until, self.until_quiet)
+        return self.until
+
+    def waiting(self, now_s: float) -> bool:
+        """Commands still due: a loud satellite's up to the deadline, a quiet one's (see
+        QUIET_AFTER_MISSES) up to its share of it."""
+        if not self.outstanding or self.until is None or now_s >= self.until:
+            return False
+        return now_s < self.until_quiet or not self.outstanding <= self.quiet
+
     def _apply(self) -> None:
         k, step_time = self.step, 0.0
         central = self.spec.controller == Role.CENTRAL
@@ -419,8 +453,15 @@ class PlantProtocol:
             cmd = self.commands.get(sat)
             if cmd is None:
                 # zero thrust: the row stays zero, path "missing"; a miss if it was due
-                self.missed[col] += self.plant.active[col] and self.events.controlled(sat, k)
+                due = self.plant.active[col] and self.events.controlled(sat, k)
+                self.missed[col] += due
+                if due and sat in self.sent_to:  # a live agent's: quiet after so many
+                    self.in_a_row[col] += 1
+                    if self.in_a_row[col] == QUIET_AFTER_MISSES:
+                        self.quiet.add(sat)
+                        self.counts["quiet_agents"] += 1
                 continue
+            self.in_a_row[col] = 0
             self.traces.record_command(k, col, cmd)
             applied.append(cmd)
             step_time = max(step_time, cmd.solve_s) if central else step_time + cmd.solve_s

@@ -227,3 +227,42 @@ def test_a_frozen_agent_costs_only_its_own_step():
     sim.freeze = (3, 4, 0.35)
     per_step = (sim.run().traces.qp_path == 3).sum(axis=1)
     assert per_step[4] == 1 and per_step.sum() == 1, per_step
+
+
+def test_a_live_agent_that_answers_nothing_costs_the_deadline_only_until_it_is_quiet():
+    """Agent 3 stopped for 20 s at step 4 (deadline 1 s), its token alive all along, as a
+    forged one or a node whose receiving thread died: the first QUIET_AFTER_MISSES steps wait
+    the deadline, the later ones its QUIET_WAIT_SHARE; once it answers again it is waited for
+    in full, and it misses nothing more."""
+    from ringmpc.plant.protocol import QUIET_AFTER_MISSES, QUIET_WAIT_SHARE
+    from tests.sim_network import SimulatedSwarm
+
+    s = scenario().replace("run", steps=400)
+    sim = SimulatedSwarm(s, seed=0, max_latency_s=0.01, deadline_s=1.0, plan_wait_s=0.5)
+    sim.freeze = (3, 4, 20.0)
+    plant = sim.run()
+    missing = plant.traces.qp_path[:, plant.col[3]] == 3
+    missed = np.flatnonzero(missing)
+    assert missed[0] == 4 and missing.sum() == len(missed) == missed[-1] - 3, missed
+    quiet_steps = len(missed) - QUIET_AFTER_MISSES
+    # the freeze's 20 s: 10 steps at the deadline, the rest at its share (a tick of the sim)
+    assert quiet_steps > (20.0 - QUIET_AFTER_MISSES) / (2 * QUIET_WAIT_SHARE * 1.0), missed
+    assert plant.counts["quiet_agents"] == 1 and plant.quiet == set()
+    assert missed[-1] < 400 - 50  # it came back, and the run went on without a miss
+    others = np.delete(plant.traces.qp_path, plant.col[3], axis=1)
+    assert (others[missed[-1] + 5 :] != 3).all()  # its neighbours are whole again too
+
+
+def test_without_the_quiet_rule_the_same_freeze_costs_the_deadline_every_step(monkeypatch):
+    """The rule's other side (the mutation): with quiet never reached, every frozen step
+    waits the full deadline, so the same 20 s covers about 20 steps."""
+    import ringmpc.plant.protocol as protocol
+    from tests.sim_network import SimulatedSwarm
+
+    monkeypatch.setattr(protocol, "QUIET_AFTER_MISSES", 10**9)
+    s = scenario().replace("run", steps=60)
+    sim = SimulatedSwarm(s, seed=0, max_latency_s=0.01, deadline_s=1.0, plan_wait_s=0.5)
+    sim.freeze = (3, 4, 20.0)
+    plant = sim.run()
+    missed = np.flatnonzero(plant.traces.qp_path[:, plant.col[3]] == 3)
+    assert 18 <= len(missed) <= 22 and plant.counts["quiet_agents"] == 0, missed

@@ -350,3 +350,39 @@ def test_a_killed_fork_server_leaves_its_nodes_running_and_the_run_complete(tmp_
     assert again["complete"] and "fork_server_lost_at_step" not in again
     assert all(n.get("model_built") == 0 for name, n in again["messaging"]["nodes"].items()
                if name.startswith("agent"))  # fmt: skip
+
+
+def _vm_size_bytes(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmSize:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError(f"no VmSize for {pid}")
+
+
+@pytest.mark.swarm
+def test_a_node_under_an_address_space_limit_is_named_and_stops_the_run(tmp_path):
+    """Agent 3's address space capped at what it holds at step 5 (prlimit, as a container's
+    limit would): whichever way it fails (Zenoh's receiving thread panics and leaves it deaf,
+    Python's MemoryError, Rust's abort), the run stops at once, naming it and what failed."""
+    import resource
+
+    scenario = small("dmpc-is", steps=400)
+    out = tmp_path / "swarm"
+    swarm = Swarm(scenario, out, SwarmOptions(viewer="none", deadline_s=2.0))
+
+    def cap(agent) -> None:
+        size = _vm_size_bytes(agent.proc.pid)
+        resource.prlimit(agent.proc.pid, resource.RLIMIT_AS, (size, size))
+
+    started = time.monotonic()
+    result = run_beside(swarm, AtStep(swarm, 5, "agent-3", cap))
+    took_s = time.monotonic() - started
+    (death,) = result["deaths"]
+    assert death["process"] == "agent-3" and death["satellites"] == [3], death
+    named = ("MemoryError" in death["exit"] or "out of memory" in (death["said"] or "")
+             or death["exit"] == "killed by SIGABRT")  # fmt: skip
+    assert named, death
+    assert result["status"].startswith("failed: agent-3 "), result["status"]
+    assert result["steps"] < 100 and took_s < 60, (result["steps"], took_s)
+    assert "Traceback" not in (out / "logs" / "agent-3.log").read_text()
+    assert processes_with(swarm.run_id) == []

@@ -246,6 +246,32 @@ def test_an_agent_that_never_answers_makes_the_plant_hit_its_deadline(tmp_path):
         kill_all(processes_with(run_id))
 
 
+@pytest.mark.swarm
+def test_a_live_agent_that_never_answers_costs_the_deadline_only_until_it_is_quiet(tmp_path):
+    """A live token with nothing behind it (a forged one, a node whose receiving thread
+    died): the plant waits the deadline QUIET_AFTER_MISSES times, then a tenth of it."""
+    from ringmpc.plant.protocol import QUIET_AFTER_MISSES
+    from ringmpc.plant.trace_file import load_traces
+
+    steps, silent_from = 40, 2
+    scenario = small("dmpc-is", steps=steps, sats=6, ids=(4,))
+    options = SwarmOptions(
+        deadline_s=0.5, plan_wait_s=0.3, viewer="none",
+        agent_program={3: ["-m", "tests.silent_agent", str(silent_from)]},
+    )  # fmt: skip
+    result = run_swarm(scenario, tmp_path / "run", options)
+    kill_all(processes_with(result["messaging"]["run_id"]))
+    assert result["messaging"]["deadline_misses_per_sat"]["3"] == steps - silent_from
+    assert result["faults"]["quiet_agents"] == 1
+    assert result["status"] == "complete-degraded"  # not "complete": its misses are counted
+    _, meta = load_traces(tmp_path / "run" / "swarm_traces.npz")
+    walls = np.asarray(meta["step_wall_s"])
+    loud = walls[silent_from : silent_from + QUIET_AFTER_MISSES]
+    quiet = walls[silent_from + QUIET_AFTER_MISSES + 1 :]
+    assert loud.min() >= 0.45, loud  # the deadline, each
+    assert np.median(quiet) < 0.15, quiet  # a tenth of it (and a poll)
+
+
 def test_a_bus_waits_at_its_close_only_for_a_recent_put():
     """close() gives the last put LINGER_S to leave (a session closed right after a put can
     lose it); a bus that put nothing, or nothing for that long, closes at once."""

@@ -143,6 +143,11 @@ FAULTS = {
         "restarts_missed": count(
             "scheduled restarts whose satellite never answered again", null=True
         ),
+        "quiet_agents": count(
+            "live agents that answered nothing for 10 steps in a row, then waited for only a "
+            "tenth of the deadline until they answered again (a forged token, a stuck node)",
+            null=True,
+        ),
     },
     "required": ["model", "total", "per_sat"],
     "additionalProperties": False,
@@ -316,6 +321,7 @@ DEATH = section(
         "exit": text("'exited with status N' or 'killed by SIG...'"),
         "step": count("the last step the orchestrator saw"),
         "log": text("its log file"),
+        "said": text("its log's last line: what failed, in its words", null=True),
     },
     ("process", "role", "satellites", "exit", "step"),
 )

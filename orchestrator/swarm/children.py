@@ -44,9 +44,12 @@ class Death:
     sats: tuple[int, ...]
     code: int  # its exit status; -n: killed by signal n
     log: Path
+    panic: str | None = None  # a thread of it panicked (its log's words): it was stopped
 
     @property
     def how(self) -> str:
+        if self.panic is not None:
+            return f"panicked ({self.panic})"
         if self.code < 0:
             return f"killed by {signal.Signals(-self.code).name}"
         return f"exited with status {self.code}"
@@ -65,7 +68,20 @@ class Death:
         return {
             "process": self.name, "role": role, "satellites": list(self.sats), "host": host,
             "exit": self.how, "step": step, "log": str(self.log),
+            "said": None if self.panic else last_words(self.log),  # a panic's are in "exit"
         }  # fmt: skip
+
+
+def last_words(log: Path) -> str | None:
+    """A dead node's log's last line (what failed, in its words), or None."""
+    try:
+        with open(log, "rb") as fh:
+            fh.seek(max(fh.seek(0, os.SEEK_END) - 4096, 0))
+            lines = [ln.strip() for ln in fh.read().decode(errors="replace").splitlines()]
+    except OSError:
+        return None
+    said = [ln for ln in lines if ln]
+    return said[-1][:300] if said else None
 
 
 @dataclass
@@ -77,6 +93,7 @@ class Child:
     usage: dict | None = None  # its CPU time and peak memory, read just before it was stopped
     reports: int = 1  # the stats it sends at exit: one per node it runs (an agent host: K)
     sats: tuple[int, ...] = ()  # the satellites it flies (an agent, an agent host)
+    log_read: int = 0  # how far its log was looked at for a panic (bytes)
 
     @property
     def router(self) -> bool:
@@ -105,12 +122,38 @@ class Child:
             "pss_mb": pss_mb(self.proc.pid),
         }
 
+    def panic(self) -> str | None:
+        """A panic of one of its threads since the last look, in its log's words, or None.
+        A Zenoh thread that panics (its receiving one, say, when Python cannot allocate the
+        sample: an address-space limit) ends alone and leaves a process that lives on, deaf;
+        only its log says so."""
+        try:
+            size = self.log.stat().st_size
+            if size <= self.log_read:
+                return None
+            with open(self.log, "rb") as fh:
+                fh.seek(max(self.log_read, size - PANIC_LOOK_BYTES))
+                text = fh.read(size).decode(errors="replace")
+        except OSError:
+            return None
+        self.log_read = size
+        lines = text.splitlines()
+        for k, line in enumerate(lines):
+            if PANICKED in line:
+                said = lines[k + 1].strip() if k + 1 < len(lines) else ""
+                return f"{line.strip()} {said}".strip()[:300]
+        return None
+
     def kill(self) -> None:
         """SIGKILL by the fault schedule, and reap."""
         self.sample_usage()
         self.killed = True
         self.proc.kill()
         self.proc.wait()
+
+
+PANICKED = "panicked at"  # Rust's words for a thread's panic (Zenoh's threads)
+PANIC_LOOK_BYTES = 65536  # of a log's newest bytes
 
 
 class Children:
@@ -175,6 +218,19 @@ class Children:
             if unknown_ok and code == LOST and getattr(child.proc, "server_lost", False):
                 continue
             return Death(child.name, child.sats, code, child.log)
+        return None
+
+    def panicked(self) -> Death | None:
+        """A running controller or router one of whose threads panicked, stopped now (a deaf
+        node would otherwise cost every step its wait until the run's end), or None."""
+        for child in self.all:
+            if child.name == Role.VIEWER or child.killed or not child.running:
+                continue
+            panic = child.panic()
+            if panic is not None:
+                child.proc.kill()
+                child.proc.wait()
+                return Death(child.name, child.sats, -signal.SIGKILL, child.log, panic)
         return None
 
     def viewer_failure(self) -> str | None:

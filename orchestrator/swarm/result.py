@@ -130,6 +130,9 @@ def swarm_output(swarm, traces, meta: dict, wall_s: float, run=None) -> RunOutpu
         "plant_asked_again": int(plant.get("asked_again", 0)),  # steps published again
         "late_commands": int(plant.get("late_commands", 0)),  # answers that came twice
         "restarts_missed": int(plant.get("restarts_missed", 0)),
+        # live agents that answered nothing for so long that they were waited for briefly
+        # (plant/protocol.py QUIET_AFTER_MISSES)
+        "quiet_agents": int(plant.get("quiet_agents", 0)),
     }
     run = swarm.run if run is None else run
     faults = swarm_faults(swarm, meta)
@@ -186,7 +189,9 @@ def unknown_commands(result: dict) -> dict:
     faults = result["faults"]
     for row in (faults["total"], *faults["per_sat"].values()):
         row.update(dict.fromkeys(PLANT_COUNTED))
-    faults.update(dict.fromkeys(("plant_asked_again", "late_commands", "restarts_missed")))
+    faults.update(
+        dict.fromkeys(("plant_asked_again", "late_commands", "restarts_missed", "quiet_agents"))
+    )
     if "messaging" in result:
         result["messaging"] |= {"deadline_misses": None, "deadline_misses_per_sat": None}
     return result

@@ -237,12 +237,15 @@ class Swarm:
         """Until the plant ends, a child fails or we are stopped: the run's status."""
         dead = None
         last = self.run.scenario.run.steps
+        next_look_s = time.monotonic() + PANIC_LOOK_S
         while plant.running and not stop.stopped and dead is None:
             self.follower.pump(bus, 0.1, progress)
             self.watch_viewer()
             # with the fork server gone an end is seen but not its status: at the run's end
             # (the final truth seen) it is taken as the node's own, not as a failure
             dead = self.children.failed(unknown_ok=self.follower.last_truth_step >= last)
+            if dead is None and time.monotonic() >= next_look_s:  # deaf: alive, panicked
+                dead, next_look_s = self.children.panicked(), time.monotonic() + PANIC_LOOK_S
             if self.server_lost_at is None and self.children.server_lost():
                 self.server_lost_at = max(self.follower.last_truth_step, 0)
                 print(f"ringmpc swarm: warning: the fork server died at step "
@@ -386,6 +389,7 @@ def run_swarm(
     return write_run(out_dir, output, extra, adjust=adjust)
 
 
+PANIC_LOOK_S = 1.0  # how often the nodes' logs are looked at for a panicked thread
 DEGRADED = "complete-degraded"
 DEGRADED_MISS_SHARE = 0.01  # of the commands due: above it a complete run is degraded
 
