@@ -163,6 +163,11 @@ def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_p
     assert result["complete"] is False and result["status"] == "plant killed by SIGKILL"
     assert result["traces_from"] == "orchestrator truths" and result["commands_known"] is False
     assert result["total_input"] is None and result["delta_v_m_s"] is None
+    msg = result["messaging"]  # what only the plant knew: null, not 0
+    assert msg["step_wall_ms"]["median"] is None and msg["stepping_s"] is None
+    assert msg["deadline_misses"] is None and result["faults"]["total"]["restarts"] is None
+    (death,) = result["deaths"]
+    assert death["role"] == "plant" and death["exit"] == "killed by SIGKILL"
     assert took_s < STOP_GRACE_S, f"{took_s:.1f} s: the healthy run's grace was waited out"
     steps = result["steps"]
     assert 5 <= steps < 400

@@ -224,7 +224,7 @@ def cmd_swarm(args) -> int:
     print(human_summary(result))
     print(
         f"  swarm            {msg['processes']} processes, {msg['messages_per_step']:.0f} messages"
-        f"/step, step wall median {msg['step_wall_ms']['median']:.1f} ms, "
+        f"/step, step wall median {_ms_or_unknown(msg['step_wall_ms']['median'])}, "
         f"{_or_unknown(msg['deadline_misses'])} deadline misses, status {msg['status']}"
     )
     recorded = ", recording.rrd" if args.viewer != ViewerMode.NONE else ""
@@ -235,6 +235,10 @@ def cmd_swarm(args) -> int:
             Exit.FAILED if by is None else Exit.TERMINATED if by == "SIGTERM" else Exit.INTERRUPTED
         )
     return 0
+
+
+def _ms_or_unknown(value) -> str:
+    return "unknown" if value is None else f"{value:.1f} ms"
 
 
 def _or_unknown(value) -> str:

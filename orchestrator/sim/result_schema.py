@@ -299,7 +299,7 @@ MESSAGING = {
         "startup_s": num("from the launch to step 0", "s", null=True),
         "startup_from_command_s": num("from the command's start to step 0", "s", null=True),
         "startup_phases_s": STARTUP_PHASES,
-        "stepping_s": num("the plant's wall time over the steps", "s"),
+        "stepping_s": num("the plant's wall time over the steps", "s", null=True),
         "nodes": table("per node (agent-<id>, plant, viewer-0, ...): its counters"),
         "routers": table("per router process: cpu_s, max_rss_mb, pss_mb"),
         "orchestrator": table("the orchestrator's own counters"),

@@ -42,7 +42,7 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
         total["rejected"] += sum(counters.get("rejected", {}).values())
         total["plan_timeouts"] += counters.get("plan_timeouts", 0)
     steps = max(meta["steps_completed"], 1)
-    walls = np.asarray(meta["step_wall_s"] or [0.0]) * 1e3
+    walls = np.asarray(meta["step_wall_s"], dtype=float) * 1e3  # none: nulls (truths only)
     launched, started, first_truth = swarm.launched_s, swarm.started_s, swarm.first_truth_s
     return {
         "run_id": swarm.run_id,
@@ -77,7 +77,7 @@ def messaging_section(swarm, meta: dict, wall_s: float, traces: Traces | None = 
             "server_and_router": (started - launched) if started is not None else None,
             "nodes": (first_truth - started) if first_truth else None,
         },
-        "stepping_s": float(np.sum(meta["step_wall_s"])),
+        "stepping_s": float(np.sum(walls)) / 1e3 if walls.size else None,
         "nodes": per_node,
         "routers": {c.name: c.usage for c in swarm.children if c.router and c.usage},
         "orchestrator": swarm.own_counters,
