@@ -87,4 +87,4 @@ nav:
       - "Study: fidelity and inclined rings": FIDELITY.md
       - "Study: scaling": SCALING.md
       - "Study: performance": PERFORMANCE.md
-      - How the screenshot was taken: SCREENSHOT.md
+      - How the screenshots were taken: SCREENSHOT.md
