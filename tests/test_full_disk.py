@@ -86,3 +86,38 @@ def test_a_swarm_whose_folder_fills_up_stops_every_child_and_says_so(tiny_disk):
     result = json.loads((out / "result.json").read_text())
     assert "traces_csv" in result and _left_over(out) == []
     assert processes_with(str(out)) == []  # nothing of the run left running
+
+
+@pytest.mark.swarm  # the sweep's pool starts worker processes
+def test_a_sweep_whose_folder_fills_up_says_so_and_resumes_once_there_is_room(tiny_disk):
+    """A sweep on a 120 KB file system: one line, exit 1, no traceback, no worker left; each
+    run folder it finished is whole; with room again (the tmpfs grown) the same command
+    finishes the sweep, running again only what was not done."""
+    from tests.result_check import valid_result
+    from tests.test_swarm import processes_with
+
+    disk = tiny_disk(120 * 1024)
+    out = disk / "sweep"
+    flags = ["sweep", "--scenarios", "2", "--neighbors", "2,4", "--controllers",
+             "fd-mpc,centmpc", "--sats", "8", "--deorbit", "1", "--steps", "24",
+             "--jobs", "2", "--out", str(out)]  # fmt: skip
+    first = subprocess.run([sys.executable, "-m", "ringmpc", *flags], capture_output=True,
+                           text=True, timeout=300)  # fmt: skip
+    said = [ln for ln in first.stderr.splitlines() if ln.startswith("ringmpc sweep: error:")]
+    assert first.returncode == 1 and len(said) == 1, first.stderr
+    assert "No space left on device" in said[0] and "Traceback" not in first.stderr
+    assert processes_with(str(out)) == []
+    whole = [d for d in (out / "runs").iterdir() if (d / "result.json").exists()]
+    for run in whole:
+        valid_result(run)
+    assert _left_over(out) == []
+    rescued = said[0].rsplit("the result went to ", 1)[-1].rstrip(")")
+    if rescued.endswith("result.json"):
+        Path(rescued).unlink()
+        Path(rescued).parent.rmdir()
+    subprocess.run(["mount", "-o", "remount,size=64m", str(disk)], check=True)
+    again = subprocess.run([sys.executable, "-m", "ringmpc", *flags], capture_output=True,
+                           text=True, timeout=300)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert f"8 runs ({len(whole)} already complete" in again.stdout, again.stdout
+    assert all(valid_result(d) for d in (out / "runs").iterdir())

@@ -387,9 +387,10 @@ ALWAYS: dict = {  # in every result.json
     "plant_rhs_evaluations": count("the plant integrator's right-hand-side calls"),
     "scenario": table("the scenario as flown: a scenario file's fields (docs/SCENARIO.md)"),
     "guidance": text("what the controllers were told", enum=("osculating", "mean")),
-    "viewer": VIEWER,
 }
 SOMETIMES: dict = {  # the sections of some runs
+    "viewer": VIEWER,  # ringmpc run and swarm: not a sweep's runs
+    "sweep_scenario": count("a sweep's run: its scenario index j (ringmpc sweep, links)"),
     "preset": text("the preset that set the scenario's defaults (ringmpc presets)"),
     "station_keeping": STATION_KEEPING,
     "mean_elements": MEAN_ELEMENTS,
