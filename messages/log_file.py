@@ -49,6 +49,9 @@ def lossy_logs() -> None:
             continue
         try:
             stream.flush()
+        except (OSError, ValueError):  # a full disk already: what it held is lost, not the node
+            pass
+        try:
             fd = stream.fileno()
         except (OSError, ValueError, io.UnsupportedOperation):
             continue  # no descriptor (a test's capture): left as it is

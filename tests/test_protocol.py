@@ -243,7 +243,7 @@ def test_a_live_agent_that_answers_nothing_costs_the_deadline_only_until_it_is_q
     plant = sim.run()
     missing = plant.traces.qp_path[:, plant.col[3]] == 3
     missed = np.flatnonzero(missing)
-    assert missed[0] == 4 and missing.sum() == len(missed) == missed[-1] - 3, missed
+    assert missed[0] == 4 and len(missed) == missed[-1] - 3, missed  # one run of misses
     quiet_steps = len(missed) - QUIET_AFTER_MISSES
     # the freeze's 20 s: 10 steps at the deadline, the rest at its share (a tick of the sim)
     assert quiet_steps > (20.0 - QUIET_AFTER_MISSES) / (2 * QUIET_WAIT_SHARE * 1.0), missed

@@ -21,7 +21,7 @@ from ringmpc.messages.names import Role
 from ringmpc.messages.schemas import MAX_AHEAD
 from ringmpc.messages.security import DICTIONARY_FILE
 from ringmpc.messages.signals import ENV_PARENT_PID, StopFlag
-from ringmpc.orchestrator.sim.results import read_traces
+from ringmpc.orchestrator.sim.results import human_summary, read_traces
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions
 from ringmpc.plant.trace_file import load_traces
@@ -166,6 +166,8 @@ def test_a_killed_plant_leaves_a_partial_result_of_every_step_seen_at_once(tmp_p
     msg = result["messaging"]  # what only the plant knew: null, not 0
     assert msg["step_wall_ms"]["median"] is None and msg["stepping_s"] is None
     assert msg["deadline_misses"] is None and result["faults"]["total"]["restarts"] is None
+    assert set(result["qp"].values()) == {None} and result["optimization_time_s"] is None
+    assert "unknown" in human_summary(result)  # the summary line says so, not "0.000 ms"
     (death,) = result["deaths"]
     assert death["role"] == "plant" and death["exit"] == "killed by SIGKILL"
     assert took_s < STOP_GRACE_S, f"{took_s:.1f} s: the healthy run's grace was waited out"

@@ -111,15 +111,18 @@ HISTORY = section(
 
 QP = section(
     "the controllers' QP solves (CentMPC: one joint QP a step; the others: one per satellite "
-    "and step)",
+    "and step); every field null when the commands are unknown (commands_known false)",
     {
-        "solves": count("QPs solved"),
+        "solves": count("QPs solved", null=True),
         "median_ms": num("median solve time", "ms", null=True),
         "p95_ms": num("p95 solve time", "ms", null=True),
         "max_ms": num("longest solve", "ms", null=True),
-        "failures": count("solves that fell back (no solution in time)"),
+        "failures": count("solves that fell back (no solution in time)", null=True),
         "paths": section(
-            "solves per path taken", {p.value: count(p.value) for p in QpPath}, tuple(QpPath)
+            "solves per path taken",
+            {p.value: count(p.value) for p in QpPath},
+            tuple(QpPath),
+            null=True,
         ),
     },
     ("solves", "median_ms", "p95_ms", "max_ms", "failures", "paths"),
@@ -144,8 +147,9 @@ FAULTS = {
             "scheduled restarts whose satellite never answered again", null=True
         ),
         "quiet_agents": count(
-            "live agents that answered nothing for 10 steps in a row, then waited for only a "
-            "tenth of the deadline until they answered again (a forged token, a stuck node)",
+            "times a live satellite's controller turned quiet: no command for 10 steps in a "
+            "row, then waited for only a tenth of the deadline until a command or a new token "
+            "of it came (a forged token, a stuck node)",
             null=True,
         ),
     },
@@ -160,7 +164,7 @@ STATION_KEEPING = section(
         "delta_v_m_s_per_sat_year": num(
             "the last quarter's delta-v per satellite and year", "m/s per satellite-year", True
         ),
-        "drag_delta_v_m_s": num("what drag alone took from the ring over the run", "m/s"),
+        "drag_delta_v_m_s": num("what drag alone took from the ring over the run", "m/s", True),
         "drag_m_s_per_sat_year": num(
             "drag's delta-v in the last quarter per satellite and year",
             "m/s per satellite-year",
@@ -234,8 +238,8 @@ SHELL = section(
                     "position_error_km": mean_max(
                         "the plane's spacing error (null: fewer than 2 left)", "km", null=True
                     ),
-                    "total_input": num("the plane's total input", "m/s^2"),
-                    "delta_v_m_s": num("the plane's delta-v", "m/s"),
+                    "total_input": num("the plane's total input", "m/s^2", null=True),
+                    "delta_v_m_s": num("the plane's delta-v", "m/s", null=True),
                 },
                 ("plane", "survivors", "position_error_km", "total_input", "delta_v_m_s"),
             ),
@@ -274,8 +278,8 @@ MESSAGING = {
         "endpoint": text("the router endpoint the run used"),
         "secure": flag("per-run users and an access-control list (--secure)"),
         "status": text(
-            "how the run ended: complete, interrupted, not ready, orchestrator gone, failed "
-            "or 'failed: <process> <how> at step N'"
+            "how the run ended: complete, interrupted, not ready, orchestrator gone, failed, "
+            "'failed: <process> <how> at step N' or 'plant <how>'"
         ),
         "steps_completed": count("steps the plant completed"),
         "processes": count("OS processes started"),
@@ -288,7 +292,7 @@ MESSAGING = {
         "messages_per_step": num("messages sent per completed step"),
         "deadline_misses": count("commands that missed the step deadline", null=True),
         "deadline_misses_per_sat": table("per satellite id (a string): its misses", null=True),
-        "fallbacks": count("commands from the fallback path"),
+        "fallbacks": count("commands from the fallback path", null=True),
         "step_wall_ms": quantiles("the plant's wall time a step", "ms"),
         "step_phases_ms": table(
             "where a step's wall time goes, each a median/p95/max in ms: plant_prepare, "
@@ -311,14 +315,17 @@ MESSAGING = {
 DEATH = section(
     "a process that died unplanned",
     {
-        "process": text("its name (agent-<id>, agents-<a>-<b>, central, plant, router-<i>)"),
+        "process": text(
+            "its name: agent-<id>, agent-<id>-restarted, agents-<a>-<b>, central, plant, "
+            "router, router-host-<i>"
+        ),
         "role": text(
             "agent, central, router or plant",
             enum=(Role.AGENT, Role.CENTRAL, "router", Role.PLANT),
         ),
         "satellites": ints("the satellites it hosted or carried (none: the plant)"),
         "host": count("the host it ran on (--hosts, --netns-hosts; 0 with one)"),
-        "exit": text("'exited with status N' or 'killed by SIG...'"),
+        "exit": text("'exited with status N', 'killed by SIG...' or 'panicked (...)'"),
         "step": count("the last step the orchestrator saw"),
         "log": text("its log file"),
         "said": text("its log's last line: what failed, in its words", null=True),
@@ -379,12 +386,12 @@ ALWAYS: dict = {  # in every result.json
         null=True,
     ),
     "delta_v_m_s": num("sum of |a|_2 dt over satellites and steps", "m/s", null=True),
-    "optimization_time_s": num("the QP time summed over the steps", "s"),
+    "optimization_time_s": num("the QP time summed over the steps", "s", null=True),
     "wall_time_s": num("the run's wall time", "s"),
     "qp": QP,
-    "plans_missing": count("neighbour plans the agents did without"),
+    "plans_missing": count("neighbour plans the agents did without", null=True),
     "faults": FAULTS,
-    "plant_rhs_evaluations": count("the plant integrator's right-hand-side calls"),
+    "plant_rhs_evaluations": count("the plant integrator's right-hand-side calls", null=True),
     "scenario": table("the scenario as flown: a scenario file's fields (docs/SCENARIO.md)"),
     "guidance": text("what the controllers were told", enum=("osculating", "mean")),
 }

@@ -251,11 +251,10 @@ def error_history(tr, radius_m: float, planes=None, every: int = HISTORY_EVERY_S
     """The mean position error (km) every ``every`` steps and at the end: how fast the ring
     (or the shell, ``planes`` as in :func:`spacing_error`) converges, not only where it ends
     (docs/LINKS.md reads rates off it)."""
-    steps = sorted({*range(0, tr.steps + 1, every), tr.steps})
-    return {
-        "steps": steps,
-        "mean": [spacing_error(tr, k, radius_m, planes)[0]["mean"] for k in steps],
-    }
+    sampled = sorted({*range(0, tr.steps + 1, every), tr.steps})
+    means = {k: spacing_error(tr, k, radius_m, planes)[0]["mean"] for k in sampled}
+    known = [k for k in sampled if np.isfinite(means[k])]  # a step no truth came of: left out
+    return {"steps": known, "mean": [means[k] for k in known]}
 
 
 FAULT_KEYS = (
@@ -410,9 +409,13 @@ def human_summary(result: dict) -> str:
         )
         + shell_summary(result.get("shell"))
         + links_summary(result.get("links"))
-        + f"  optimization     {opt:.2f} s   QP median {_ms(qp['median_ms'])}"
-        f"  p95 {_ms(qp['p95_ms'])}  ({qp['solves']} solves, {qp['failures']} fallbacks)\n"
-        f"  wall time        {result['wall_time_s']:.2f} s"
+        + (
+            f"  optimization     {opt:.2f} s   QP median {_ms(qp['median_ms'])}"
+            f"  p95 {_ms(qp['p95_ms'])}  ({qp['solves']} solves, {qp['failures']} fallbacks)\n"
+            if opt is not None
+            else "  optimization     unknown (the commands died with the plant)\n"
+        )
+        + f"  wall time        {result['wall_time_s']:.2f} s"
     )
 
 

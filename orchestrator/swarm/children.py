@@ -132,12 +132,14 @@ class Child:
             if size <= self.log_read:
                 return None
             with open(self.log, "rb") as fh:
-                fh.seek(max(self.log_read, size - PANIC_LOOK_BYTES))
-                text = fh.read(size).decode(errors="replace")
+                start = max(self.log_read, size - PANIC_LOOK_BYTES)  # past it: skipped
+                fh.seek(start)
+                data = fh.read(size - start)
         except OSError:
             return None
-        self.log_read = size
-        lines = text.splitlines()
+        whole = data.rfind(b"\n") + 1  # a line still being written is read next time whole
+        self.log_read = start + whole
+        lines = data[:whole].decode(errors="replace").splitlines()
         for k, line in enumerate(lines):
             if PANICKED in line:
                 said = lines[k + 1].strip() if k + 1 < len(lines) else ""

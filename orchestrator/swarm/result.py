@@ -186,6 +186,13 @@ def unknown_commands(result: dict) -> dict:
     plant counted), said so with nulls instead of made-up zeros."""
     result["total_input"] = result["delta_v_m_s"] = None
     result["commands_known"] = False
+    result |= dict.fromkeys(("optimization_time_s", "plans_missing", "plant_rhs_evaluations"))
+    result["qp"] = dict.fromkeys(result["qp"])  # solves, times, fallbacks and paths: unknown
+    for row in result.get("shell", {}).get("per_plane_metrics", ()):
+        row["total_input"] = row["delta_v_m_s"] = None
+    if "station_keeping" in result:  # its delta-v from the commands, drag's from every state
+        keeping = result["station_keeping"]
+        keeping |= dict.fromkeys(k for k in keeping if k != "from_step")
     faults = result["faults"]
     for row in (faults["total"], *faults["per_sat"].values()):
         row.update(dict.fromkeys(PLANT_COUNTED))
@@ -193,7 +200,9 @@ def unknown_commands(result: dict) -> dict:
         dict.fromkeys(("plant_asked_again", "late_commands", "restarts_missed", "quiet_agents"))
     )
     if "messaging" in result:
-        result["messaging"] |= {"deadline_misses": None, "deadline_misses_per_sat": None}
+        result["messaging"] |= dict.fromkeys(
+            ("deadline_misses", "deadline_misses_per_sat", "fallbacks")
+        )
     return result
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from ringmpc.messages.names import Role, RunStatus, ViewerMode
+from ringmpc.messages.names import Exit, Role, RunStatus, ViewerMode
 from ringmpc.messages.signals import StopFlag
 from ringmpc.messages.transport import (
     ENV_LIVENESS_GRACE_S,
@@ -262,8 +262,9 @@ class Swarm:
         lost = getattr(plant.proc, "server_lost", False) and code == LOST
         if code == 0 or (lost and self.follower.last_truth_step >= last):
             return RunStatus.COMPLETE
-        gone = Death(plant.name, (), code, plant.log)  # named in result.json's deaths too
-        self.death = gone.record(max(self.follower.last_truth_step, 0))
+        gone = Death(plant.name, (), code, plant.log)
+        if code < 0 or code == Exit.FAILED:  # died, not ended by its own verdict (not ready)
+            self.death = gone.record(max(self.follower.last_truth_step, 0))
         print(f"ringmpc swarm: the plant {gone.how}; stopping the run", file=sys.stderr)
         return f"plant {gone.how}"
 
