@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from ringmpc.orchestrator.scenario import Scenario, ScenarioError, load_scenario
+from ringmpc.orchestrator.scenario import Scenario, ScenarioError
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,7 @@ def scenario_of(scenario: Scenario | str | Path | None, fields: dict | None, fla
     """The scenario a call flies: its base (with ``preset=NAME`` among the flags: a named
     preset under the file's fields, as ``--preset``), then the flags given as keywords, then
     the dotted fields. ScenarioError names what is wrong; an unknown keyword is a TypeError."""
-    from ringmpc.orchestrator.scenario import scenario_from_dict
-    from ringmpc.orchestrator.scenario.flags import dest, flagged
+    from ringmpc.orchestrator.scenario.flags import base_scenario, dest, flagged
 
     flags = dict(flags)
     preset = flags.pop("preset", None)  # as --preset: under the file's and the flags' own
@@ -77,10 +76,8 @@ def scenario_of(scenario: Scenario | str | Path | None, fields: dict | None, fla
         if preset is not None:
             raise ScenarioError("preset: give it with a scenario file or none, not a Scenario")
         base = scenario
-    elif scenario is not None:
-        base = load_scenario(scenario, preset)
     else:
-        base = scenario_from_dict({"preset": preset}) if preset is not None else Scenario()
+        base = base_scenario(scenario, preset)
     by_dest = {dest(d): d for d in flagged("swarm")}
     unknown = sorted(set(flags) - set(by_dest))
     if unknown:

@@ -67,14 +67,18 @@ def add_scenario_flags(p: argparse.ArgumentParser, command: str) -> None:
     )  # fmt: skip
 
 
+def base_scenario(path=None, preset: str | None = None) -> Scenario:
+    """What the flags apply to: the scenario file at ``path`` (``preset`` replacing its own),
+    or the defaults under ``preset``."""
+    if path is not None:
+        return load_scenario(path, preset)
+    return scenario_from_dict({"preset": preset}) if preset is not None else Scenario()
+
+
 def scenario_from_args(args) -> Scenario:
     """The scenario file (or the defaults) with the flags given applied; ScenarioError names
     the flag and its field."""
-    preset = getattr(args, "preset", None)
-    if args.scenario:
-        scenario = load_scenario(args.scenario, preset)
-    else:
-        scenario = scenario_from_dict({"preset": preset}) if preset else Scenario()
+    scenario = base_scenario(args.scenario, getattr(args, "preset", None))
     changes: dict[str, object] = {}
     for d in flagged(args.command):
         value = getattr(args, dest(d), None)
