@@ -120,19 +120,24 @@ def step_phases(meta: dict, per_node: dict, traces: Traces | None) -> dict:
     return out
 
 
+# result.json's run-wide fault counters that the plant alone counts: its counter of each
+PLANT_RUN_COUNTERS = {
+    "plant_asked_again": "asked_again",  # steps published again
+    "late_commands": "late_commands",  # answers that came twice
+    "restarts_missed": "restarts_missed",
+    # live agents that answered nothing for so long that they were waited for briefly
+    # (plant/protocol.py QUIET_AFTER_MISSES)
+    "quiet_agents": "quiet_agents",
+}
+
+
 def swarm_output(swarm, traces, meta: dict, wall_s: float, run=None) -> RunOutput:
     """The run's output as ``ringmpc run`` has it, with the swarm's fault counts; ``run``:
     the scenario as flown (with faults injected live), by default the swarm's."""
     meta["fallbacks"] = int(np.sum(traces.qp_path == PATH_CODES[QpPath.FALLBACK]))
     plant = meta.get("counters", {})
-    run_faults = {
-        "router_restarts": swarm.router_restarts,
-        "plant_asked_again": int(plant.get("asked_again", 0)),  # steps published again
-        "late_commands": int(plant.get("late_commands", 0)),  # answers that came twice
-        "restarts_missed": int(plant.get("restarts_missed", 0)),
-        # live agents that answered nothing for so long that they were waited for briefly
-        # (plant/protocol.py QUIET_AFTER_MISSES)
-        "quiet_agents": int(plant.get("quiet_agents", 0)),
+    run_faults = {"router_restarts": swarm.router_restarts} | {
+        name: int(plant.get(counter, 0)) for name, counter in PLANT_RUN_COUNTERS.items()
     }
     run = swarm.run if run is None else run
     faults = swarm_faults(swarm, meta)
@@ -196,9 +201,7 @@ def unknown_commands(result: dict) -> dict:
     faults = result["faults"]
     for row in (faults["total"], *faults["per_sat"].values()):
         row.update(dict.fromkeys(PLANT_COUNTED))
-    faults.update(
-        dict.fromkeys(("plant_asked_again", "late_commands", "restarts_missed", "quiet_agents"))
-    )
+    faults.update(dict.fromkeys(PLANT_RUN_COUNTERS))
     if "messaging" in result:
         result["messaging"] |= dict.fromkeys(
             ("deadline_misses", "deadline_misses_per_sat", "fallbacks")
