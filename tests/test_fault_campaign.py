@@ -35,6 +35,7 @@ from hypothesis import strategies as st
 from ringmpc.orchestrator.sim.results import WriteError
 from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from tests.result_check import valid_result
+from tests.test_full_disk import mount_tmpfs
 from tests.test_swarm import kill_all, port_open, processes_with, small
 
 STEPS = 30
@@ -114,14 +115,6 @@ def fill(folder: Path) -> None:
 
 def sigkill(child) -> None:
     child.proc.send_signal(signal.SIGKILL)
-
-
-def mount_tmpfs(point: Path, size_bytes: int) -> None:
-    point.mkdir(parents=True)
-    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs",
-                           str(point)], capture_output=True, text=True)  # fmt: skip
-    if proc.returncode:
-        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
 
 
 def tracebacks(out: Path, streams: str) -> list[str]:

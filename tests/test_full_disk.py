@@ -18,20 +18,24 @@ from tests.cli_main import ringmpc_in_process as ringmpc
 SMALL = ["--sats", "12", "--deorbit-ids", "3", "--steps", "40", "--viewer", "none"]
 
 
+def mount_tmpfs(point: Path, size_bytes: int) -> Path:
+    """A tmpfs of ``size_bytes`` mounted at the new folder ``point`` (skips without root)."""
+    point.mkdir(parents=True)
+    proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs",
+                           str(point)], capture_output=True, text=True)  # fmt: skip
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    return point
+
+
 @pytest.fixture
 def tiny_disk(tmp_path):
     """Mount a tmpfs of the size asked for (bytes) under tmp_path; unmounted at the end."""
     mounted = []
 
     def mount(size_bytes: int) -> Path:
-        point = tmp_path / f"disk{len(mounted)}"
-        point.mkdir()
-        proc = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_bytes}", "tmpfs",
-                               str(point)], capture_output=True, text=True)  # fmt: skip
-        if proc.returncode != 0:
-            pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
-        mounted.append(point)
-        return point
+        mounted.append(mount_tmpfs(tmp_path / f"disk{len(mounted)}", size_bytes))
+        return mounted[-1]
 
     yield mount
     for point in mounted:
