@@ -28,11 +28,14 @@ each z also moves on by a share of its predicted drift (``CoopAgent._predict``).
 
 A satellite stops iterating after ``iterations`` exchanges, or, with a ``tolerance`` set,
 earlier once its residuals (the disagreement of its copies with the owners' values and the
-change of its z, in rad) and those its neighbors reported are all within it. That test is
-local: a quiet neighborhood far from a disturbance can stop before the disturbance reaches it
-(a cold start after a deorbit does exactly that), so it is off by default. A neighbor that
-has stopped keeps its last values; a missing message leaves that edge as it was. The
-satellite never learns how many satellites there are.
+change of its z, in rad) and those its neighbors reported are all within it, and at least
+``min_iterations`` exchanges are made. That test is local: a quiet neighborhood far from a
+disturbance can stop before the disturbance reaches it (a cold start after a deorbit does
+exactly that), so it is off by default. Nor do the residuals show the slowest modes' lag
+(the ring's common mode and first harmonics, the objective's flat directions:
+benchmarks/bench_coop_spectrum.py), which the floor ``min_iterations`` keeps following. A
+neighbor that has stopped keeps its last values; a missing message leaves that edge as it
+was. The satellite never learns how many satellites there are.
 """
 
 from __future__ import annotations
@@ -297,7 +300,8 @@ class CoopAgent:
         tol = self.settings.tolerance
         # no message is no evidence of a small residual, unless no neighbor iterates any more
         heard = bool(values) or everyone
-        st.settled = tol > 0.0 and heard and primal <= tol and change <= tol
+        floor = st.rounds >= self.settings.min_iterations
+        st.settled = tol > 0.0 and heard and floor and primal <= tol and change <= tol
         st.finish = st.settled and everyone
 
     def decision(self) -> Decision:
@@ -321,6 +325,13 @@ def numpy_sum(values: list[float]) -> float:
     list (0.5 against 6 us for two, measured under load); more go to numpy, whose 8-way
     pairwise order Python's sum would not repeat."""
     return sum(values, 0.0) if len(values) < 8 else float(np.add.reduce(values))
+
+
+def penalty_terms(m: ScaledModel) -> tuple[float, float]:
+    """(w, gamma): the coupling's weight on a terminal angle and the inverse curvature of a
+    satellite's own cost in it (gamma = g' H0^-1 g), whose geometric mean sqrt(w / gamma) is
+    the default penalty."""
+    return m.w_theta, float(_coop_terms(m)[2])
 
 
 def _coop_terms(m: ScaledModel):

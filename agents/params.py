@@ -59,6 +59,7 @@ class CoopSettings:
 
     iterations: int = 10  # exchanges per step at most
     tolerance: float = 0.0  # rad: residuals under this end the step's iterations early (0: off)
+    min_iterations: int = 0  # exchanges a step makes before the tolerance may end it
     rho: float = 0.0  # ADMM penalty; 0: sqrt(w_theta / gamma)
     relax: float = 1.8  # over-relaxation of the edge updates, in (0, 2); 1: plain ADMM
     coop_edges: str = HOLDER  # whose edge state counts: the holder's (its owner adopts it)

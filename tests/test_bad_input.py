@@ -62,6 +62,14 @@ FOUND = [
         '[controller]\ncoop_drift = 0.5\ncoop_edges = "each-end"\n',
         "controller.coop_drift: must be 0 unless controller.coop_edges is 'holder'",
     ),
+    (
+        "[controller]\ntolerance = 1e-5\niterations = 10\nmin_iterations = 11\n",
+        "controller.min_iterations: must be at most controller.iterations (10), got 11",
+    ),
+    (
+        "[controller]\nmin_iterations = 4\n",
+        "controller.min_iterations: must be 0 unless controller.tolerance is set, got 4",
+    ),
 ]
 
 

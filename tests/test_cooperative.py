@@ -94,6 +94,21 @@ def test_a_few_iterations_are_not_the_optimum_and_more_get_closer(short):
     assert gaps[0] > gaps[1] > gaps[2] >= -1e-9 * abs(best)
 
 
+def test_the_tolerance_ends_a_step_only_after_the_floor_of_exchanges(short):
+    """With a tolerance loose enough to end a step after its first exchanges, the floor
+    ``min_iterations`` holds every agent to it, and then the tolerance still ends the step
+    before ``iterations``."""
+    x0s = ring_states(np.array([0.3, 1.2, 2.0, 3.3, 4.1, 5.3]))
+    loose = CoopSettings(iterations=40, tolerance=0.1)
+    _, agents = together(short, 2, x0s, loose)
+    quick = max(a.step.rounds for a in agents.values())
+    assert quick <= 10
+    _, agents = together(short, 2, x0s, dataclasses.replace(loose, min_iterations=16))
+    rounds = {a.step.rounds for a in agents.values()}
+    assert min(rounds) >= 16 and max(rounds) < 40, rounds
+    assert all(a.step.finish for a in agents.values())
+
+
 def box_free(kind, **controller):
     """Five satellites with thrust to spare: CentMPC's box never binds, so its answer is one
     linear solve and the comparison is not muddied by nearly free inputs on a bound."""

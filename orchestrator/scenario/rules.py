@@ -30,6 +30,8 @@ RULES = f"""- `ring.deorbit` (or the count of `ring.deorbit_ids`) leaves at leas
 - `controller.neighbors` is even and below the survivors (of the smallest plane).
 - `ring.satellites` x `run.steps` is at most {MAX_SAT_STEPS:,}.
 - `controller.coop_drift` is 0 unless `controller.coop_edges` is `holder`.
+- `controller.min_iterations` is at most `controller.iterations`, and 0 unless
+  `controller.tolerance` is set.
 - `controller.extrapolate_steps` and `controller.trend_steps` keep their defaults unless
   `controller.stale_plans` is `extrapolate`.
 - `faults.link_delay_steps` is below `run.steps`, and 0 for `dmpc-coop`.
@@ -134,6 +136,16 @@ def _check_controller(s) -> None:
         c.coop_drift == 0.0 or c.coop_edges == HOLDER,
         f"controller.coop_drift: must be 0 unless controller.coop_edges is {HOLDER!r}, got "
         f"{c.coop_drift!r} with {c.coop_edges!r}",
+    )
+    _require(
+        c.min_iterations <= c.iterations,
+        f"controller.min_iterations: must be at most controller.iterations ({c.iterations}), "
+        f"got {c.min_iterations}",
+    )
+    _require(
+        c.min_iterations == 0 or c.tolerance > 0.0,
+        f"controller.min_iterations: must be 0 unless controller.tolerance is set, got "
+        f"{c.min_iterations}",
     )
     for name, default in EXTRAPOLATE_ONLY.items():
         value = getattr(c, name)

@@ -130,6 +130,10 @@ class ControllerConfig:
     tolerance: float = option(0.0, "dmpc-coop: the residual that ends a step's exchanges "
                               "early (0: off, always iterations exchanges)", unit="rad",
                               low=0.0, high=1.0, flag="--tolerance", metavar="RAD")  # fmt: skip
+    min_iterations: int = option(0, "dmpc-coop: exchanges a step makes before the tolerance "
+                                 "may end it (the slow modes' lag shows in no residual, "
+                                 "docs/COOPERATIVE.md)", low=0, high=100_000,
+                                 flag="--min-iterations", metavar="K")  # fmt: skip
     rho: float = option(0.0, "dmpc-coop: the ADMM penalty (0: sqrt(w_theta / gamma))", low=0.0,
                         high=1e15, flag="--coop-rho", metavar="RHO")  # fmt: skip
     relax: float = option(1.8, "dmpc-coop: over-relaxation of the ADMM edge updates (1: plain "
