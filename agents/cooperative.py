@@ -331,7 +331,7 @@ def penalty_terms(m: ScaledModel) -> tuple[float, float]:
     """(w, gamma): the coupling's weight on a terminal angle and the inverse curvature of a
     satellite's own cost in it (gamma = g' H0^-1 g), whose geometric mean sqrt(w / gamma) is
     the default penalty."""
-    return m.w_theta, float(_coop_terms(m)[2])
+    return m.w_theta, m.shared("coop", lambda: _coop_terms(m))[2]
 
 
 def _coop_terms(m: ScaledModel):
