@@ -61,16 +61,17 @@ class ReferenceOrbit:
     @cached_property
     def plane_to_eci(self) -> np.ndarray:
         """Columns at t = 0: ascending-node direction, in-plane normal to it, orbit normal."""
-        return _plane_matrix(self.inclination_rad, np.asarray(self.raan_rad))
+        return plane_matrix(self.inclination_rad, np.asarray(self.raan_rad))
 
     def plane_at(self, t_s) -> np.ndarray:
         """plane_to_eci at time t_s: (3, 3), or (M, 3, 3) for an array of times."""
         if self.raan_rate_rad_s == 0.0:
             return self.plane_to_eci
-        return _plane_matrix(self.inclination_rad, self.raan_rad + self.raan_rate_rad_s * t_s)
+        return plane_matrix(self.inclination_rad, self.raan_rad + self.raan_rate_rad_s * t_s)
 
 
-def _plane_matrix(inclination_rad: float, raan_rad) -> np.ndarray:
+def plane_matrix(inclination_rad: float, raan_rad) -> np.ndarray:
+    """(3, 3), or (M, 3, 3) for an array of nodes: plane_to_eci's columns."""
     ci, si = np.cos(inclination_rad), np.sin(inclination_rad)
     co, so = np.cos(raan_rad), np.sin(raan_rad)
     zero, one = np.zeros_like(co), np.ones_like(co)
