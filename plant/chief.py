@@ -4,7 +4,7 @@ No circle is a free orbit of the zonal field off the equator, so the chief is de
 a free satellite does on average (docs/FIDELITY.md): it starts on the J2 mean orbit of
 semi-major axis a, e = 0 (brahe's Brouwer-Lyddane mean-to-osculating map), flies
 ``ORBITS`` orbits in the plant's own zonal field, and its mean argument of latitude and mean
-node (the same map back, plant/mean_elements.py) are fitted with straight lines; a is then
+node (the same map back, :func:`brouwer_mean_elements`) are fitted with straight lines; a is then
 moved so that its mean radius is the chief's R. (Lines through the osculating angles put the
 node's rate 0.2 % off the ring's regression at 53 deg: their short-periodic motion leaks into
 a fit over a few orbits, and the ring left the chief's plane by 190 m in five hours.) Every
@@ -52,6 +52,24 @@ def mean_orbit_states(
     return states
 
 
+def brouwer_mean_elements(state_eci: np.ndarray, mu_m3_s2: float) -> np.ndarray:
+    """(M, 6) osculating ECI states -> (M, 6) J2 mean Keplerian elements [a m, e, i, node,
+    argument of perigee, mean anomaly] (rad), by brahe's first-order Brouwer-Lyddane map with
+    brahe's GM, J2 and radius (velocities rescaled from ``mu_m3_s2``). Its u-dependent error
+    (metres) is no matter for the rates fitted over orbits; mean guidance tabulates the
+    field's own short-periodic motion instead (plant/mean_states.py)."""
+    import brahe
+
+    radians, method = brahe.AngleFormat.RADIANS, brahe.MeanElementMethod.BROUWER_LYDDANE
+    scaled = np.array(state_eci, dtype=float).reshape(-1, 6)
+    scaled[:, 3:] *= math.sqrt(brahe.GM_EARTH / mu_m3_s2)
+    elements = np.atleast_2d(brahe.state_eci_to_koe(scaled, radians))
+    # brahe 1.8's map is wrong for angles in (pi, 2 pi) (below): the same angles in (-pi, pi]
+    # map right
+    elements[:, 3:] = np.angle(np.exp(1j * elements[:, 3:]))
+    return np.array([brahe.state_koe_osc_to_mean(osc, method, radians) for osc in elements])
+
+
 def _fly(a_m, inclination_rad, mu, degree, k: Constants):
     """Mean node, mean argument of latitude (both unwrapped) and osculating radius samples of
     one free satellite, and times."""
@@ -63,9 +81,7 @@ def _fly(a_m, inclination_rad, mu, degree, k: Constants):
     rhs = two_body_rhs(mu, None, field.accel)
     sol = solve_ivp(rhs, (0.0, t[-1]), x0, method=TIGHT.method, t_eval=t,
                     rtol=TIGHT.rtol, atol=TIGHT.atol)  # fmt: skip
-    from ringmpc.plant.mean_elements import mean_elements
-
-    mean = mean_elements(sol.y.T, mu)
+    mean = brouwer_mean_elements(sol.y.T, mu)
     node, lat = mean[:, 3], mean[:, 4] + mean[:, 5]
     radius = np.linalg.norm(sol.y[:3], axis=0)
     return t, np.unwrap(node), np.unwrap(np.angle(np.exp(1j * lat))), radius

@@ -32,7 +32,7 @@ class Traces:
     step_solve_s: np.ndarray = field(init=False)  # (steps,) QP time of the step (CentMPC: joint)
     active: np.ndarray = field(init=False)  # (steps + 1, M) bool: in the ring (not deorbited)
     plans: list = field(default_factory=list)  # optional: per step {id: (Np, 6)}
-    # mean guidance only (plant/mean_elements.py): (steps + 1, M, 6) the mean cylindrical
+    # mean guidance only (plant/mean_states.py): (steps + 1, M, 6) the mean cylindrical
     # states the controllers were told; None when they were told the truth
     mean_cyl: np.ndarray | None = None
     # geometric links only: (steps, 3) the sensed links announced per step, by state

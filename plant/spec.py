@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 INTEGRATORS = ("DOP853", "RK45", "Radau", "LSODA")  # scipy solve_ivp methods the plant takes
-GUIDANCES = ("osculating", "mean")  # what the controllers are told (plant/mean_elements.py)
+GUIDANCES = ("osculating", "mean")  # what the controllers are told (plant/mean_states.py)
 
 
 @dataclass(frozen=True)

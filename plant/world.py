@@ -73,7 +73,7 @@ class Plant:
     integration moves every satellite. Without them, the one ring of ``ref``.
 
     ``guidance`` is what the controllers are told: "osculating", the true states, or "mean",
-    the J2 mean states of an inclined ring under zonal gravity (plant/mean_elements.py).
+    the mean states of an inclined ring under zonal gravity (plant/mean_states.py).
     """
 
     def __init__(
@@ -118,15 +118,13 @@ class Plant:
         step's true ones; None when they are told the truth (``cyl`` itself)."""
         if self.guidance != "mean":
             return None
-        from ringmpc.plant.mean_elements import mean_cylindrical
+        from ringmpc.plant.mean_states import mean_cylindrical
 
+        degree = self.perturb.model.degree  # the free motion tabulated: the zonal field's
         if self.plane_orbits is None:
-            return mean_cylindrical(self.state_eci, self.t_s, self.ref)
-        out = np.empty_like(cyl)
-        for ref, rows in zip(self.plane_orbits, self.plane_rows, strict=False):
-            if rows.size:
-                out[rows] = mean_cylindrical(self.state_eci[rows], self.t_s, ref)
-        return out
+            return mean_cylindrical(self.state_eci, self.t_s, self.ref, degree)
+        nodes = np.array([ref.raan_rad for ref in self.plane_orbits])[self.plane_index]
+        return mean_cylindrical(self.state_eci, self.t_s, self.ref, degree, nodes)
 
     @property
     def active_ids(self) -> list[int]:

@@ -1,4 +1,4 @@
-"""Mean guidance (plant/mean_elements.py): an inclined ring under J2 is told its mean states.
+"""Mean guidance (plant/mean_states.py): an inclined ring under J2 is told its mean states.
 
 Physics against analytic solutions: the short-periodic radius that the map removes is J2's
 first-order term, R_e^2 J2 sin^2 i / (4 a) cos 2u, for a circular orbit. The chief's node
@@ -18,7 +18,7 @@ from ringmpc.orchestrator.scenario import Scenario, ScenarioError, build
 from ringmpc.orchestrator.sim.results import summarize
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.plant.frames import eci_to_cylindrical
-from ringmpc.plant.mean_elements import mean_cylindrical
+from ringmpc.plant.mean_states import mean_cylindrical
 from ringmpc.plant.protocol import build_plant
 
 J2, R_E = 1.08262668e-3, 6378137.0  # brahe's, which the plant's zonal field uses
@@ -41,7 +41,7 @@ def free_ring():
         t.append(plant.t_s)
         eci.append(plant.state_eci.copy())
         osc.append(eci_to_cylindrical(plant.state_eci, plant.t_s, ref))
-        mean.append(mean_cylindrical(plant.state_eci, plant.t_s, ref))
+        mean.append(mean_cylindrical(plant.state_eci, plant.t_s, ref, 2))
         plant.advance(np.zeros((12, 3)))
     return run, np.array(t), np.array(osc), np.array(mean), np.array(eci)
 
