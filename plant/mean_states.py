@@ -31,11 +31,9 @@ from scipy.integrate import solve_ivp
 
 from ringmpc.plant.elements import keplerian_eci, osculating_elements
 from ringmpc.plant.orbit import ReferenceOrbit, plane_matrix
-from ringmpc.plant.spec import IntegratorSettings
 
 HARMONICS = 8  # of u: J2..J6's short-periodic terms in elements reach 6u
 SAMPLES = 96  # an orbit's, fitted: twelve per shortest harmonic
-TIGHT = IntegratorSettings("DOP853", 1e-12, 1e-6)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,7 +62,7 @@ class FreeChief:
     ``degree`` and its index: runs and swarms see the same)."""
 
     def __init__(self, ref: ReferenceOrbit, degree: int):
-        from ringmpc.plant.chief import mean_orbit_states
+        from ringmpc.plant.chief import TIGHT, mean_orbit_states
         from ringmpc.plant.dynamics import two_body_rhs
         from ringmpc.plant.forces import ForceModel, Perturbations, Spacecraft
 
@@ -73,6 +71,7 @@ class FreeChief:
         field = Perturbations(model, Spacecraft((1.0,), (0.0,), (0.0,), (0.0,), (0.0,)),
                               ref.mu_m3_s2)  # fmt: skip
         self._rhs = two_body_rhs(ref.mu_m3_s2, None, field.accel)
+        self._tight = TIGHT  # the chief's own fit's tolerances
         self._state = mean_orbit_states(ref.mean_sma_m, ref.inclination_rad, ref.raan_rad,
                                         0.0, ref.mu_m3_s2)[0]  # fmt: skip
         self.orbits: list[Orbit] = []
@@ -87,8 +86,9 @@ class FreeChief:
     def _fly(self) -> Orbit:
         ref, start = self.ref, len(self.orbits) * self.period_s
         t = start + np.linspace(0.0, self.period_s, SAMPLES + 1)
-        sol = solve_ivp(self._rhs, (t[0], t[-1]), self._state, method=TIGHT.method, t_eval=t,
-                        rtol=TIGHT.rtol, atol=TIGHT.atol)  # fmt: skip
+        tight = self._tight
+        sol = solve_ivp(self._rhs, (t[0], t[-1]), self._state, method=tight.method, t_eval=t,
+                        rtol=tight.rtol, atol=tight.atol)  # fmt: skip
         self._state = sol.y[:, -1]
         el, u = osculating_elements(sol.y[:, :-1].T, ref.mu_m3_s2)
         t = t[:-1]
