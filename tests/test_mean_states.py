@@ -10,6 +10,7 @@ mean cancels; rho is the distance, which a cross-track offset does not lower."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -149,7 +150,7 @@ def test_the_free_chiefs_fits_join_from_orbit_to_orbit():
         assert np.abs((after - before) * metres).max() < 0.1  # m
     # the chief's eccentricity vector does move (J3): what a table fixed once would miss
     drift = chief.orbit(0.0).rate[1:3] * a * ref.period_s
-    assert np.hypot(*drift) > 1.0  # m an orbit
+    assert np.hypot(*drift) > 20.0  # m an orbit (24)
 
 
 def test_keplerian_elements_round_trip(j2_plant):
@@ -166,3 +167,16 @@ def test_two_body_rings_are_told_the_truth():
     run = build(Scenario().with_fields(FREE | {"plant.forces": ["two-body"]}))
     plant = build_plant(run.world)
     assert plant.guidance == "osculating" and plant.told(plant.cylindrical()) is None
+
+
+def test_one_table_tells_every_plane_of_a_shell(j2_plant):
+    _, ref = j2_plant
+    turn = 2.0 * math.pi / 72 * 5  # plane 5 of 72
+    plane = dataclasses.replace(ref, raan_rad=ref.raan_rad + turn)
+    x = turned(chief_start(ref), turn)
+    t_s = 3000.0
+    own = mean_cylindrical(x, t_s, plane, 2)  # plane 5's own chief and table
+    shared = mean_cylindrical(x, t_s, ref, 2, np.array([plane.raan_rad]))  # plane 0's
+    assert np.allclose(own[:, [0, 2, 3, 5]], shared[:, [0, 2, 3, 5]], rtol=0, atol=1e-6)
+    assert abs(own[0, 1] - shared[0, 1]) * ref.radius_m < 1e-6
+    assert abs(own[0, 4] - shared[0, 4]) * ref.radius_m < 1e-9  # m/s
