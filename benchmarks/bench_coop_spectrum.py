@@ -31,10 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import emit  # noqa: E402
 
 
-def ring_exchange(zc, uc, t_free, c, w, gamma, rho, relax):
+def ring_exchange(zc, uc, t_alone, c, w, gamma, rho, relax):
     """One box-free exchange of every agent of a ring, on arrays: ``zc[i, a]``, ``uc[i, a]``
     are agent i's consensus value and scaled dual of its copy of neighbor a's terminal angle
-    (a over the offsets -h..-1, 1..h), ``t_free[i]`` the terminal angle of its box-free optimum
+    (a over the offsets -h..-1, 1..h), ``t_alone[i]`` the terminal angle of its box-free optimum
     alone (t0), ``c[i]`` its neighbors' mean offset. Returns (zc, uc, t) after the exchange.
     The holder's edge is the truth, so the owner's copy of the edge is read from the holder's
     (as ``CoopAgent.absorb`` does with ``coop_edges = "holder"``)."""
@@ -49,7 +49,7 @@ def ring_exchange(zc, uc, t_free, c, w, gamma, rho, relax):
     w_eff, target = w / shrink, c + r.mean(axis=1)
     alpha = 2.0 * w_eff + rho * p
     beta = 2.0 * w_eff * target + rho * q.sum(axis=1)
-    t = (t_free + beta * gamma) / (1.0 + alpha * gamma)
+    t = (t_alone + beta * gamma) / (1.0 + alpha * gamma)
     copies = r + (2.0 * w * (t - target) / shrink / (rho * p))[:, None]
     a, b = relax, 1.0 - relax
     copy_side, owner_side = a * copies + b * zc, a * t[owner] + b * zc
