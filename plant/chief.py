@@ -70,15 +70,21 @@ def brouwer_mean_elements(state_eci: np.ndarray, mu_m3_s2: float) -> np.ndarray:
     return np.array([brahe.state_koe_osc_to_mean(osc, method, radians) for osc in elements])
 
 
+def free_zonal_rhs(mu_m3_s2: float, degree: int, k: Constants | None = None):
+    """solve_ivp's right-hand side of one free satellite in the zonal field to ``degree``
+    (the chief's fit here, and mean guidance's table, plant/mean_states.py)."""
+    model = ForceModel(forces=("zonal",), zonal_degree=degree)
+    field = Perturbations(model, Spacecraft((1.0,), (0.0,), (0.0,), (0.0,), (0.0,)), mu_m3_s2, k)
+    return two_body_rhs(mu_m3_s2, None, field.accel)
+
+
 def _fly(a_m, inclination_rad, mu, degree, k: Constants):
     """Mean node, mean argument of latitude (both unwrapped) and osculating radius samples of
     one free satellite, and times."""
-    model = ForceModel(forces=("zonal",), zonal_degree=degree)
-    field = Perturbations(model, Spacecraft((1.0,), (0.0,), (0.0,), (0.0,), (0.0,)), mu, k)
     period = 2.0 * math.pi * math.sqrt(a_m**3 / mu)
     t = np.linspace(0.0, ORBITS * period, ORBITS * SAMPLES_PER_ORBIT + 1)
     x0 = mean_orbit_states(a_m, inclination_rad, 0.0, 0.0, mu)[0]
-    rhs = two_body_rhs(mu, None, field.accel)
+    rhs = free_zonal_rhs(mu, degree, k)
     sol = solve_ivp(rhs, (0.0, t[-1]), x0, method=TIGHT.method, t_eval=t,
                     rtol=TIGHT.rtol, atol=TIGHT.atol)  # fmt: skip
     mean = brouwer_mean_elements(sol.y.T, mu)

@@ -62,15 +62,10 @@ class FreeChief:
     ``degree`` and its index: runs and swarms see the same)."""
 
     def __init__(self, ref: ReferenceOrbit, degree: int):
-        from ringmpc.plant.chief import TIGHT, mean_orbit_states
-        from ringmpc.plant.dynamics import two_body_rhs
-        from ringmpc.plant.forces import ForceModel, Perturbations, Spacecraft
+        from ringmpc.plant.chief import TIGHT, free_zonal_rhs, mean_orbit_states
 
         self.ref, self.period_s = ref, ref.period_s
-        model = ForceModel(forces=("zonal",), zonal_degree=degree)
-        field = Perturbations(model, Spacecraft((1.0,), (0.0,), (0.0,), (0.0,), (0.0,)),
-                              ref.mu_m3_s2)  # fmt: skip
-        self._rhs = two_body_rhs(ref.mu_m3_s2, None, field.accel)
+        self._rhs = free_zonal_rhs(ref.mu_m3_s2, degree)
         self._tight = TIGHT  # the chief's own fit's tolerances
         self._state = mean_orbit_states(ref.mean_sma_m, ref.inclination_rad, ref.raan_rad,
                                         0.0, ref.mu_m3_s2)[0]  # fmt: skip
