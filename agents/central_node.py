@@ -9,7 +9,6 @@ import time
 
 from ringmpc.agents.central_protocol import CentralProtocol
 from ringmpc.agents.configs import CentralNodeConfig
-from ringmpc.agents.params import MpcParams
 from ringmpc.agents.protocol import SendCommand
 from ringmpc.messages import keys
 from ringmpc.messages.names import MessageKind, Role
@@ -23,9 +22,11 @@ from ringmpc.messages.transport import Bus, Lifecycle
 class CentralNode:
     """Zenoh adapter of one CentralProtocol: decode, feed it with the time, put."""
 
-    def __init__(self, bus: Bus, run: str, params: MpcParams, neighbors: int, planes=()):
+    def __init__(self, bus: Bus, run: str, config: CentralNodeConfig):
         self.bus, self.run = bus, run
-        self.protocol = CentralProtocol(params, neighbors, time.perf_counter, planes)
+        c = config
+        self.protocol = CentralProtocol(c.params, c.neighbors, time.perf_counter, c.planes,
+                                        c.onboard)  # fmt: skip
         self.life = Lifecycle(bus, run, step_now=lambda: self.protocol.last_step)
 
     def declare(self) -> None:
@@ -77,7 +78,7 @@ def start(config: CentralNodeConfig, args: argparse.Namespace) -> int:
 
 def run_central(config: CentralNodeConfig, run: str, connect: str) -> int:
     with client_bus(connect) as (bus, stop):
-        node = CentralNode(bus, run, config.params, config.neighbors, config.planes)
+        node = CentralNode(bus, run, config)
         node.declare()
         node.serve(stop)
         bus.put(keys.stats(run, Role.CENTRAL, 0), node.stats(), once=True)

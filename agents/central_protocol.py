@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ringmpc.agents.central import CentralController
+from ringmpc.agents.configs import NO_FORCES, OnBoardForces
+from ringmpc.agents.feedforward import feed_forward
 from ringmpc.agents.params import MpcParams
 from ringmpc.agents.protocol import RESEND_EVERY_S, SendCommand, command_for
 from ringmpc.messages.names import MessageKind
@@ -20,9 +22,14 @@ from ringmpc.messages.schemas import MAX_AHEAD, Sensing, Truth
 class CentralProtocol:
     """``timer`` measures the joint solve (seconds, any origin), as AgentProtocol's does."""
 
-    def __init__(self, params: MpcParams, neighbors: int, timer: Callable[[], float], planes=()):
-        """``planes``: a Walker shell's satellites by plane (each solved as its own ring)."""
+    def __init__(
+        self, params: MpcParams, neighbors: int, timer: Callable[[], float], planes=(),
+        onboard: OnBoardForces = NO_FORCES,
+    ):  # fmt: skip
+        """``planes``: a Walker shell's satellites by plane (each solved as its own ring);
+        ``onboard``: the forces each satellite models and cancels (agents/feedforward.py)."""
         self.controller = CentralController(params, neighbors, planes=planes)
+        self.feedforward = feed_forward(onboard, params)
         self.timer = timer
         self.expected: dict[int, tuple[int, ...]] = {}  # step -> ids in the ring (from truth)
         self.sensed: dict[int, dict[int, Sensing]] = {}  # step -> sat -> sensing
@@ -63,6 +70,10 @@ class CentralProtocol:
             t0 = self.timer()
             decisions = self.controller.decide_all({sat: got[sat].own for sat in ids})
             solve_s = self.timer() - t0
+            if self.feedforward is not None:
+                ff = self.feedforward
+                decisions = {sat: ff.cancel(sat, step, got[sat].own_eci_m, d)
+                             for sat, d in decisions.items()}  # fmt: skip
             self.last_commands = [
                 command_for(step, sat, d, solve_s) for sat, d in decisions.items()
             ]

@@ -150,7 +150,7 @@ class CoopProtocol(AgentProtocol):
         msg = self.round_message(k, rnd, values)
         out: list[Outgoing] = [SendRound(tuple(sorted(set(to))), msg)] if to else []
         if values.final:
-            decision = self.controller.decision()
+            decision = self.with_feedforward(self.controller.decision())
             out.append(command_for(k, sat, decision, self.solve_s))
             self.counts_coop["steps_settled"] += st.finish
             self.step_rounds.append(rnd)

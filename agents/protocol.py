@@ -23,6 +23,7 @@ import numpy as np
 from ringmpc.agents.api import ControllerSpec
 from ringmpc.agents.configs import AgentConfig
 from ringmpc.agents.controllers import LocalController
+from ringmpc.agents.feedforward import feed_forward
 from ringmpc.agents.model import THETA
 from ringmpc.agents.neighbors import select_neighbors, with_edges
 from ringmpc.agents.plans import PlanMemory
@@ -124,6 +125,7 @@ class AgentProtocol:
         self.resent_at = -1.0
         self.decision = None  # the latest Decision, for an in-process observer (the viewer)
         self.waits_s: list[float] = []  # per decided step: sensing in -> decision (monotonic s)
+        self.feedforward = feed_forward(cfg.onboard, cfg.params)  # None: it models no force
 
     def make_controller(self, model: ScaledModel | None):
         cfg = self.cfg
@@ -286,6 +288,7 @@ class AgentProtocol:
             decision = self.controller.decide(sense.own, known, plans)
         solve_s = self.timer() - t0
         sat, k = self.cfg.sat, sense.step
+        decision = self.with_feedforward(decision)
         out = []
         if self.cfg.exchange == Exchange.PLANS:
             count_plan_fallbacks(self.faults, k, self.cfg.faults, decision, stale)
@@ -293,6 +296,14 @@ class AgentProtocol:
         out.append(command_for(k, sat, decision, solve_s))
         self.step_done(k, decision, out)
         return out
+
+    def with_feedforward(self, decision):
+        """The decision for the pending step, its thrust less the forces modelled on board
+        (agents/feedforward.py): as it is when none are."""
+        if self.feedforward is None or self.pending is None:
+            return decision
+        sense = self.pending
+        return self.feedforward.cancel(self.cfg.sat, sense.step, sense.own_eci_m, decision)
 
     def step_done(self, k: int, decision, out: list[Outgoing]) -> None:
         """Step k is decided and ``out`` (its command among it) goes out: the bookkeeping."""

@@ -4,7 +4,9 @@ docs/FIDELITY.md, "Inclined rings").
 The ring: 12 satellites at 550 km and 53 deg, satellite 3 deorbited, DMPC-IS at p = 2. Force
 sets: two-body; J2; every force (J2..J6, Harris-Priester drag, SRP, Sun, Moon). Each perturbed
 set is flown twice, the controllers told the osculating states (``controller.guidance =
-"osculating"``, what they were told before) and the mean ones (the default there). For each
+"osculating"``, what they were told before) and the mean ones (the default there); under
+every force with mean guidance once more with nothing modelled on board (``controller.
+feedforward = []``: no drag or solar pressure cancelled, agents/feedforward.py). For each
 run it reports the final position error of the true states and, under mean guidance, of the
 mean states; the delta-v, the drag's own (what a perfect controller must spend) and the
 station keeping of the run's last quarter per satellite and year. ``--shell`` adds the
@@ -39,7 +41,10 @@ RUNS = {
     "J2, mean": {"plant.forces": ["two-body", "j2"], "controller.guidance": "mean"},
     "every force, osculating": {"plant.forces": EVERY_FORCE, "controller.guidance": "osculating"},
     "every force, mean": {"plant.forces": EVERY_FORCE, "controller.guidance": "mean"},
-}
+    "every force, mean, nothing on board": {
+        "plant.forces": EVERY_FORCE, "controller.guidance": "mean", "controller.feedforward": [],
+    },
+}  # fmt: skip
 SHELL_RUNS = {name: f for name, f in RUNS.items() if not name.startswith("J2")}
 
 

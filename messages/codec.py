@@ -151,6 +151,7 @@ def _sense(b):
         neighbor_states=_array(b, "neighbor_states", (len(ids), 6)),
         links=_links(b, len(ids)),
         link_schedule=_schedule(_present(b, "link_schedule")),
+        own_eci_m=None if _present(b, "own_eci_m") is None else _array(b, "own_eci_m", (6,)),
     )
 
 

@@ -13,11 +13,12 @@ import numpy as np
 from ringmpc.messages.links import LINK_COLUMNS, OUT, LinkSchedule
 from ringmpc.messages.names import ControlAction, InjectAction, MessageKind
 
-SCHEMA_VERSION = 7  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
+SCHEMA_VERSION = 8  # 2: neighbor_*, accel_rtn_m_s2 and eci_m (unit and frame in the names);
 # 3: the command's rounds and residual_rad (dmpc-coop reports its exchanges per step);
 # 4: the truth's applied_* (what the plant applied over the step before: the viewer's commands);
 # 5: PluginRound (a plugin controller's rounds); 6: the sensing's and the truth's links;
-# 7: faults injected live (Injection, InjectReply, the sensing's link_schedule)
+# 7: faults injected live (Injection, InjectReply, the sensing's link_schedule);
+# 8: the sensing's own_eci_m (the navigation fix a controller that models forces is given)
 MAX_AHEAD = 100  # lockstep window: a node refuses a message further ahead of it than this
 
 
@@ -41,6 +42,9 @@ class Sensing:
     links: np.ndarray = field(default_factory=lambda: np.zeros((0, LINK_COLUMNS)))
     # once faults were injected live: the link faults in force (None: the scenario's)
     link_schedule: LinkSchedule | None = None
+    # the satellite's own navigation fix, (6,) ECI position m and velocity m/s, osculating:
+    # only when its controller models forces on board (agents/feedforward.py); else None
+    own_eci_m: np.ndarray | None = None
 
     def sensed(self) -> dict[int, np.ndarray]:
         """The neighbors this satellite plans with: all it senses, or under geometric links

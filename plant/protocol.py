@@ -368,8 +368,9 @@ class PlantProtocol:
                 continue  # a crashed agent gets nothing until its restart step
             rows = [self.col[j] for j in seen]
             self.seen[sat] = ids = tuple(seen)
+            fix = plant.state_eci[self.col[sat]].copy() if self.spec.navigation_fix else None
             sensing = Sensing(k, sat, told[self.col[sat]], ids, told[rows].reshape(-1, 6),
-                              links, self.live.announced)  # fmt: skip
+                              links, self.live.announced, fix)  # fmt: skip
             if self.geometry is not None:
                 sent_states.append(links[:, 0])
             self.step_puts.append(PutSense(sensing, sat))

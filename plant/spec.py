@@ -47,6 +47,9 @@ class WorldSpec:
     # messages.links.LinkSchedule fields: the scenario's cuts, partitions and drop windows,
     # which faults injected live start from (plant/injections.py); {}: no link faults at all
     link_schedule: dict = field(default_factory=dict)
+    # each sensing carries the satellite's own ECI state, its navigation fix: its controller
+    # models forces on board (agents/feedforward.py)
+    navigation_fix: bool = False
 
 
 @dataclass(frozen=True)

@@ -84,6 +84,7 @@ def sensings(draw) -> Sensing:
         neighbor_states=draw(float_arrays((len(ids), 6))),
         links=draw(link_rows(len(ids))),
         link_schedule=draw(st.none() | link_schedules()),
+        own_eci_m=draw(st.none() | float_arrays((6,))),
     )
 
 
@@ -246,6 +247,7 @@ VALID = {
         neighbor_ids=(2, 4, 5),
         neighbor_states=np.arange(18.0).reshape(3, 6) + 0.5,
         links=np.array([[0.0, 0.0, 0.0, 1.0], [1.0, 2.0, 0.25, 1.0], [2.0, 0.0, 1.0, 0.0]]),
+        own_eci_m=np.array([6.9e6, 1.0e3, -2.0e3, -1.0, 4.5e3, 6.0e3]),
     ),
     NeighborPlan: NeighborPlan(step=12, sender=3, states=np.linspace(-1, 1, 30).reshape(5, 6)),
     CoopRound: CoopRound(
@@ -443,6 +445,7 @@ def test_decoded_arrays_have_the_shapes_the_schema_implies():
     assert sensing.own.shape == (6,)
     assert sensing.neighbor_states.shape == (3, 6)
     assert sensing.links.shape == (3, 4)
+    assert sensing.own_eci_m.shape == (6,)
     assert decode(encode(VALID[NeighborPlan])).states.shape == (5, 6)
     assert decode(encode(VALID[Command])).accel_rtn_m_s2.shape == (3,)
     truth = decode(encode(VALID[Truth]))
@@ -682,6 +685,8 @@ def test_arrays_sent_as_anything_but_their_float64_bytes_are_rejected(cls, name,
         assert decode(payload).links.shape == (0, 4)  # ideal links: no rows
     elif cls is Truth and name == "links" and value == b"":
         assert decode(payload).links.shape == (0, 5)
+    elif cls is Sensing and name == "own_eci_m" and value is None:
+        assert decode(payload).own_eci_m is None  # nil: no fix (nothing modelled on board)
     else:
         assert_rejected(payload)
 

@@ -30,7 +30,7 @@ def floats(raw):
 
 def on_truth(sample):
     m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
-    assert m["v"] == 7 and m["t"] == "truth"
+    assert m["v"] == 8 and m["t"] == "truth"
     assert len(m["links"]) == 0  # ideal links: no rows (a row is 5 float64s)
     eci = floats(m["eci_m"])
     assert len(eci) == 6 * len(m["ids"]) and len(m["cyl"]) == 8 * 6 * len(m["ids"])
@@ -44,7 +44,7 @@ def on_truth(sample):
 
 def on_sat(sample):
     m = msgpack.unpackb(bytes(sample.payload.to_bytes()), raw=False)
-    assert m["v"] == 7
+    assert m["v"] == 8
     if m["t"] == "sense":
         assert len(m["own"]) == 48 and len(m["neighbor_states"]) == 48 * len(m["neighbor_ids"])
         assert len(m["links"]) == 0 and m["link_schedule"] is None  # ideal links, none injected

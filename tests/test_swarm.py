@@ -372,8 +372,11 @@ def test_the_agents_inputs_never_contain_the_number_of_satellites(tmp_path):
         "plans",
         "coop",
         "options",
+        "onboard",
     }
     assert set(config["params"]) == set(MpcParams.__dataclass_fields__)
+    # the forces modelled on board: the nominal craft, rows only for satellites a user listed
+    assert config["onboard"]["forces"] == [] and config["onboard"]["craft_rows"] == []
     assert set(config["plans"]) == {
         "max_plan_age",
         "stale_plans",

@@ -15,14 +15,19 @@ import math
 from dataclasses import dataclass
 
 from ringmpc.agents.api import ControllerSpec
-from ringmpc.agents.configs import AgentNodeConfig, CentralNodeConfig
+from ringmpc.agents.configs import AgentNodeConfig, CentralNodeConfig, OnBoardForces
 from ringmpc.agents.params import CoopSettings, MpcParams, PlanSettings
 from ringmpc.agents.registry import controller_spec
 from ringmpc.messages.links import LinkFaults, LinkSchedule
 from ringmpc.messages.names import Role
 from ringmpc.messages.options import pick
 from ringmpc.messages.typed import to_jsonable
-from ringmpc.orchestrator.scenario.forces import force_model, guidance, uses_zonal_chief
+from ringmpc.orchestrator.scenario.forces import (
+    feedforward_forces,
+    force_model,
+    guidance,
+    uses_zonal_chief,
+)
 from ringmpc.orchestrator.scenario.link_model import link_geometry
 from ringmpc.orchestrator.scenario.ring import deorbited_ids, walker
 from ringmpc.orchestrator.scenario.scenario import Scenario
@@ -72,11 +77,13 @@ def build(scenario: Scenario) -> Built:
     craft = spacecraft(s.plant, c.mass_kg, s.ring.satellites, s.ring.seed, survivors)
     params = mpc_params(s, reference, forces)
     links, events = link_faults(s), run_events(s)
+    onboard = onboard_forces(s)
     planes = () if shell.planes == 1 else tuple(tuple(p) for p in shell.members(survivors))
     agent = AgentNodeConfig(
         kind=c.kind, neighbors=c.neighbors, params=params, exchange=spec.exchange, faults=links,
         plans=pick(PlanSettings, c, s.faults), coop=pick(CoopSettings, c),
         options=to_jsonable(s.section(c.kind)) if spec.options is not None else {},
+        onboard=onboard,
     )  # fmt: skip
     one_ring = shell.planes == 1 and shell.phasing == 0
     perturbed = {"model": dataclasses.asdict(forces), "craft": dataclasses.asdict(craft)}
@@ -96,11 +103,12 @@ def build(scenario: Scenario) -> Built:
         initial_eci=tle_states(s, survivors),
         links=dataclasses.asdict(geometry) if (geometry := link_geometry(s)) else {},
         link_schedule=to_jsonable(LinkSchedule.of(links)) if links.active else {},
+        navigation_fix=bool(onboard.forces),
     )
     return Built(
         scenario=s, controller=c.kind, spec=spec, deorbited=deorbited, survivors=survivors,
         shell=shell, reference=reference, forces=forces, craft=craft, params=params, links=links,
-        events=events, agent=agent, central=CentralNodeConfig(params, c.neighbors, planes),
+        events=events, agent=agent, central=CentralNodeConfig(params, c.neighbors, planes, onboard),
         world=world,
     )  # fmt: skip
 
@@ -179,6 +187,21 @@ def run_events(s: Scenario) -> RunEvents:
     f = s.faults
     crashes = tuple(Crash(c[0], c[1], c[2] if len(c) == 3 else None) for c in f.crashes)
     return RunEvents(crashes, tuple((d[0], d[1]) for d in f.deorbits))
+
+
+def onboard_forces(s: Scenario) -> OnBoardForces:
+    """What each satellite models on board (agents/feedforward.py): the plant's atmosphere
+    and shadow, the density scaled, its nominal properties (never the seeded spread)."""
+    p = s.plant
+    return OnBoardForces(
+        forces=feedforward_forces(s), density=p.density, exp_density_kg_m3=p.exp_density_kg_m3,
+        exp_base_altitude_m=p.exp_base_altitude_m, exp_scale_height_m=p.exp_scale_height_m,
+        density_scale=s.controller.feedforward_density_scale, shadow=p.shadow,
+        epoch_utc=p.epoch_utc,
+        craft=(s.controller.mass_kg, p.drag_area_m2, p.drag_coefficient, p.srp_area_m2,
+               p.reflectivity),
+        craft_rows=tuple(tuple(float(x) for x in row) for row in p.spacecraft),
+    )  # fmt: skip
 
 
 def spacecraft(plant: PlantConfig, mass_kg: float, satellites: int, seed: int, ids) -> Spacecraft:

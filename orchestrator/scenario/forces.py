@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from ringmpc.agents.configs import FEEDFORWARD_FORCES
 from ringmpc.messages.options import pick
 from ringmpc.orchestrator.scenario.schema import PlantConfig
 from ringmpc.plant.forces import ForceModel
@@ -35,3 +36,12 @@ def guidance(s) -> str:
     if chosen == "auto":
         return "mean" if mean_guidance_possible(s) else "osculating"
     return chosen
+
+
+def feedforward_forces(s) -> tuple[str, ...]:
+    """The forces the satellites model on board (agents/feedforward.py): controller.
+    feedforward, auto resolved (the plant's drag and srp)."""
+    chosen = list(s.controller.feedforward)
+    if chosen == ["auto"]:
+        chosen = list(s.plant.forces)
+    return tuple(f for f in FEEDFORWARD_FORCES if f in chosen)

@@ -52,6 +52,8 @@ RULES = f"""- `ring.deorbit` (or the count of `ring.deorbit_ids`) leaves at leas
   `links.max_range_m` (relayed: over p / 2 hops) takes less than `controller.dt_s` (its
   exchanges all happen within one step); the `link-budget` fields count only with
   `links.range_loss = "link-budget"`.
+- `controller.feedforward` is `["auto"]` or forces of `plant.forces` among `drag` and `srp`
+  (a satellite models only what acts on it).
 - `controller.guidance = "mean"` needs zonal terms in `plant.forces` (`j2` or `zonal`), the
   zonal chief and an inclined orbit (`orbit.inclination_deg` strictly between 0 and 180).
 """
@@ -81,6 +83,7 @@ def check_rules(s) -> None:
     _check_plant(s)
     _check_conventions(s)
     _check_guidance(s)
+    _check_feedforward(s)
     _check_links(s)
 
 
@@ -382,6 +385,22 @@ def _check_guidance(s) -> None:
         "chief (plant.chief auto or zonal) and an inclined orbit (orbit.inclination_deg in "
         f"(0, 180)); got forces {list(s.plant.forces)}, chief {s.plant.chief!r}, inclination "
         f"{s.orbit.inclination_deg:g} deg",
+    )
+
+
+def _check_feedforward(s) -> None:
+    chosen = list(s.controller.feedforward)
+    if chosen == ["auto"]:
+        return
+    _require(
+        "auto" not in chosen and len(set(chosen)) == len(chosen),
+        f'controller.feedforward: ["auto"], or each of drag, srp once, got {chosen}',
+    )
+    missing = [f for f in chosen if f not in s.plant.forces]
+    _require(
+        not missing,
+        f"controller.feedforward: {', '.join(missing)} not in plant.forces "
+        f"{list(s.plant.forces)} (a satellite models only what acts on it)",
     )
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ringmpc.agents.configs import FEEDFORWARD_FORCES
 from ringmpc.agents.kinds import COOP_EDGES, MODELS, STALE_PLANS, TREND_STEPS, Controller
 from ringmpc.messages.links import LOSS_MODELS
 from ringmpc.messages.node_args import id_list
@@ -32,6 +33,7 @@ from ringmpc.plant.spec import GUIDANCES, INTEGRATORS
 
 SHELL_FAILURES = ("shell", "per-plane")
 GUIDANCE = ("auto", *GUIDANCES)  # controller.guidance
+FEEDFORWARD = ("auto", *FEEDFORWARD_FORCES)  # controller.feedforward
 INPUT_WEIGHT_UNITS = ("fraction", "m_s2", "newton")
 BIG = 1e12  # the sane bound of a weight
 
@@ -167,6 +169,13 @@ class ControllerConfig:
                            "or the J2 mean ones (short-periodic motion removed, "
                            "docs/FIDELITY.md); auto: mean under zonal terms on an inclined "
                            "orbit", choices=GUIDANCE, flag="--guidance")  # fmt: skip
+    feedforward: list[str] = option(["auto"], "the forces each satellite models on board and "
+                                    "cancels with its thrust: drag, srp, or [] for none; auto: "
+                                    "those of plant.forces (docs/FIDELITY.md)",
+                                    choices=FEEDFORWARD)  # fmt: skip
+    feedforward_density_scale: float = option(1.0, "the on-board density against the plant's "
+                                              "(1: the same model; 0.7: 30 % low)", low=0.0,
+                                              high=100.0)  # fmt: skip
 
 
 @dataclass(frozen=True)

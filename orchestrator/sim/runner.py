@@ -166,7 +166,9 @@ class CentralStation:
 
     def __init__(self, run: Built, plant: PlantProtocol):
         cfg = run.central
-        self.protocol = CentralProtocol(cfg.params, cfg.neighbors, time.perf_counter, cfg.planes)
+        self.protocol = CentralProtocol(
+            cfg.params, cfg.neighbors, time.perf_counter, cfg.planes, cfg.onboard
+        )
         plant.on_presence(Role.CENTRAL, 0, appeared=True, alive=True)
         self.decided: dict = {}
         self.counts = None
