@@ -12,6 +12,8 @@ ratio of the step medians, and their median over the pairs, against the target (
 with K = 10). One JSON document; docs/COOPERATIVE.md quotes it.
 
     python benchmarks/bench_coop_swarm.py --pairs 3 --steps 100
+    python benchmarks/bench_coop_swarm.py --iterations 30 --tolerance 1e-5 --min-iterations 6 \
+        --coop-rho 2098.3   # the best setting found (docs/COOPERATIVE.md)
 """
 
 from __future__ import annotations
@@ -73,6 +75,13 @@ def main() -> None:
     ap.add_argument(
         "--tolerance", type=float, default=0.0, help="dmpc-coop: residual that ends a step early"
     )
+    ap.add_argument("--coop-rho", type=float, default=0.0, help="dmpc-coop: the penalty (0: auto)")
+    ap.add_argument(
+        "--min-iterations",
+        type=int,
+        default=0,
+        help="dmpc-coop: exchanges before the tolerance may end a step",
+    )
     ap.add_argument("--viewer", default="none", help="none | save")
     ap.add_argument("--agents-per-process", type=int, default=1)
     args = ap.parse_args()
@@ -84,6 +93,8 @@ def main() -> None:
             iterations=args.iterations,
             coop_drift=args.coop_drift,
             tolerance=args.tolerance,
+            rho=args.coop_rho,
+            min_iterations=args.min_iterations,
         ),
         "dmpc-is": base.replace("controller", kind="dmpc-is"),
     }
@@ -106,6 +117,8 @@ def main() -> None:
             "iterations": args.iterations,
             "coop_drift": args.coop_drift,
             "tolerance": args.tolerance,
+            "coop_rho": args.coop_rho,
+            "min_iterations": args.min_iterations,
             "steps": args.steps,
             "viewer": args.viewer,
             "agents_per_process": args.agents_per_process,

@@ -186,6 +186,19 @@ def test_a_bad_feedforward_is_refused_in_one_line(fields, words):
     assert words in str(err.value) and "\n" not in str(err.value)
 
 
+def test_the_flag_names_the_forces_or_none(tmp_path):
+    from ringmpc.orchestrator.scenario.flag_types import name_list
+    from tests.cli_main import ringmpc_in_process
+
+    assert name_list("drag,srp") == ["drag", "srp"] and name_list("none") == []
+    bad = ringmpc_in_process("run", "--feedforward", "sun", "--out", str(tmp_path / "a"))
+    assert bad.returncode == 2 and not (tmp_path / "a").exists()
+    line = "--feedforward (controller.feedforward): each must be one of auto, drag, srp"
+    assert line in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    missing = ringmpc_in_process("run", "--feedforward", "drag", "--out", str(tmp_path / "b"))
+    assert missing.returncode == 2 and "drag not in plant.forces" in missing.stderr
+
+
 @pytest.mark.swarm
 def test_the_swarm_cancels_the_modelled_drag_as_the_run_does(tmp_path):
     from ringmpc.messages.names import ViewerMode

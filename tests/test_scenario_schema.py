@@ -74,6 +74,8 @@ def _flag_value(d):
         path = Path(tempfile.mkdtemp(prefix="ringmpc-tle-")) / "ring.tle"
         path.write_text(ring_tles(n=40))
         return str(path), str(path)
+    if d.name == "feedforward":  # a list of forces the plant must have: the default has none
+        return "none", []
     if o.choices:
         return o.choices[-1], o.choices[-1]
     if d.name == "deorbit_ids":

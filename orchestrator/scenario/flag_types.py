@@ -38,6 +38,17 @@ def crash_spec(text: str) -> list[int]:
     return spec
 
 
+def name_list(text: str) -> list[str]:
+    """Comma-separated names ("drag,srp"); "none" for an empty list. Which names are allowed
+    is the schema's to say."""
+    if text.strip() == "none":
+        return []
+    names = [p.strip() for p in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"must be NAME[,NAME...] or none, got {text!r}")
+    return names
+
+
 def int_tuple(count: str, meaning: str):
     """Comma-separated integers: exactly ``count`` of them ("4") or at least ("3+")."""
 

@@ -17,6 +17,7 @@ from ringmpc.orchestrator.scenario.flag_types import (
     crash_spec,
     deorbit_spec,
     int_tuple,
+    name_list,
     number_tuple,
 )
 from ringmpc.plant.forces import (
@@ -170,9 +171,10 @@ class ControllerConfig:
                            "docs/FIDELITY.md); auto: mean under zonal terms on an inclined "
                            "orbit", choices=GUIDANCE, flag="--guidance")  # fmt: skip
     feedforward: list[str] = option(["auto"], "the forces each satellite models on board and "
-                                    "cancels with its thrust: drag, srp, or [] for none; auto: "
-                                    "those of plant.forces (docs/FIDELITY.md)",
-                                    choices=FEEDFORWARD)  # fmt: skip
+                                    "cancels with its thrust: drag, srp; none ([] in a file); "
+                                    "auto: those of plant.forces (docs/FIDELITY.md)",
+                                    choices=FEEDFORWARD, flag="--feedforward",
+                                    metavar="FORCES", parse=name_list)  # fmt: skip
     feedforward_density_scale: float = option(1.0, "the on-board density against the plant's "
                                               "(1: the same model; 0.7: 30 % low)", low=0.0,
                                               high=100.0)  # fmt: skip
