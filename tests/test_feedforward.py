@@ -201,15 +201,6 @@ def test_the_flag_names_the_forces_or_none(tmp_path):
 
 @pytest.mark.swarm
 def test_the_swarm_cancels_the_modelled_drag_as_the_run_does(tmp_path):
-    from ringmpc.messages.names import ViewerMode
-    from ringmpc.orchestrator.swarm.nodes import SwarmOptions
-    from ringmpc.orchestrator.swarm.supervisor import run_swarm
-    from ringmpc.plant.trace_file import load_traces
+    from tests.swarm_equal import swarm_matches_run
 
-    scenario = Scenario().with_fields(DRAG_RING | {"run.steps": 12})
-    expected = run_in_process(build(scenario))
-    result = run_swarm(scenario, tmp_path, SwarmOptions(viewer=ViewerMode.NONE))
-    got, _ = load_traces(tmp_path / "swarm_traces.npz")
-    assert result["complete"]
-    for name in ("eci_m", "accel_rtn_m_s2", "setpoint"):
-        assert np.array_equal(getattr(got, name), getattr(expected.traces, name)), name
+    swarm_matches_run(Scenario().with_fields(DRAG_RING | {"run.steps": 12}), tmp_path)

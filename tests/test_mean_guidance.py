@@ -138,16 +138,9 @@ def test_told_the_mean_states_the_ring_spends_what_it_spends_in_two_body(closed_
 
 @pytest.mark.swarm
 def test_the_swarm_tells_its_agents_the_mean_states_as_the_run_does(tmp_path):
-    from ringmpc.messages.names import ViewerMode
-    from ringmpc.orchestrator.swarm.nodes import SwarmOptions
-    from ringmpc.orchestrator.swarm.supervisor import run_swarm
-    from ringmpc.plant.trace_file import load_traces
+    from tests.swarm_equal import TRACES, swarm_matches_run
 
     scenario = Scenario().with_fields(INCLINED | {"run.steps": 12})
-    expected = run_in_process(build(scenario))
-    result = run_swarm(scenario, tmp_path, SwarmOptions(viewer=ViewerMode.NONE))
-    got, _ = load_traces(tmp_path / "swarm_traces.npz")
-    assert result["complete"] and result["guidance"] == "mean"
-    for name in ("eci_m", "accel_rtn_m_s2", "setpoint", "mean_cyl"):
-        assert np.array_equal(getattr(got, name), getattr(expected.traces, name)), name
+    result, expected = swarm_matches_run(scenario, tmp_path, (*TRACES, "mean_cyl"))
+    assert result["guidance"] == "mean"
     assert result["mean_elements"] == summarize(expected)["mean_elements"]
