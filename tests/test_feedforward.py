@@ -200,7 +200,12 @@ def test_the_flag_names_the_forces_or_none(tmp_path):
 
 
 @pytest.mark.swarm
-def test_the_swarm_cancels_the_modelled_drag_as_the_run_does(tmp_path):
+@pytest.mark.parametrize("kind", ["dmpc-is", "centmpc", "dmpc-coop"])
+def test_the_swarm_cancels_the_modelled_forces_as_the_run_does(tmp_path, kind):
+    """Each agent's process (or CentMPC's station) is told the fix and the model by its
+    node config, and thrusts as the in-process run does, to the bit."""
     from tests.swarm_equal import swarm_matches_run
 
-    swarm_matches_run(Scenario().with_fields(DRAG_RING | {"run.steps": 12}), tmp_path)
+    fields = DRAG_RING | {"run.steps": 8, "controller.kind": kind,
+                          "plant.forces": ["two-body", "drag", "srp"]}  # fmt: skip
+    swarm_matches_run(Scenario().with_fields(fields), tmp_path)
