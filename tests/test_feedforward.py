@@ -190,7 +190,7 @@ def test_the_flag_names_the_forces_or_none(tmp_path):
     from ringmpc.orchestrator.scenario.flag_types import name_list
     from tests.cli_main import ringmpc_in_process
 
-    assert name_list("drag,srp") == ["drag", "srp"] and name_list("none") == []
+    assert name_list("drag,srp") == ["drag", "srp"] and name_list("off") == []
     bad = ringmpc_in_process("run", "--feedforward", "sun", "--out", str(tmp_path / "a"))
     assert bad.returncode == 2 and not (tmp_path / "a").exists()
     line = "--feedforward (controller.feedforward): each must be one of auto, drag, srp"

@@ -75,7 +75,7 @@ def _flag_value(d):
         path.write_text(ring_tles(n=40))
         return str(path), str(path)
     if d.name == "feedforward":  # a list of forces the plant must have: the default has none
-        return "none", []
+        return "off", []
     if o.choices:
         return o.choices[-1], o.choices[-1]
     if d.name == "deorbit_ids":

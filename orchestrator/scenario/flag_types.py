@@ -39,13 +39,13 @@ def crash_spec(text: str) -> list[int]:
 
 
 def name_list(text: str) -> list[str]:
-    """Comma-separated names ("drag,srp"); "none" for an empty list. Which names are allowed
+    """Comma-separated names ("drag,srp"); "off" for an empty list. Which names are allowed
     is the schema's to say."""
-    if text.strip() == "none":
+    if text.strip() == "off":
         return []
     names = [p.strip() for p in text.split(",")]
     if not all(names):
-        raise argparse.ArgumentTypeError(f"must be NAME[,NAME...] or none, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be NAME[,NAME...] or off, got {text!r}")
     return names
 
 

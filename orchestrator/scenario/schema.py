@@ -171,7 +171,7 @@ class ControllerConfig:
                            "docs/FIDELITY.md); auto: mean under zonal terms on an inclined "
                            "orbit", choices=GUIDANCE, flag="--guidance")  # fmt: skip
     feedforward: list[str] = option(["auto"], "the forces each satellite models on board and "
-                                    "cancels with its thrust: drag, srp; none ([] in a file); "
+                                    "cancels with its thrust: drag, srp; off ([] in a file); "
                                     "auto: those of plant.forces (docs/FIDELITY.md)",
                                     choices=FEEDFORWARD, flag="--feedforward",
                                     metavar="FORCES", parse=name_list)  # fmt: skip
