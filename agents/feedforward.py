@@ -21,12 +21,14 @@ one its neighbours get, is what the satellite will fly. Each axis stays within u
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
 
 from ringmpc.agents.configs import OnBoardForces
 from ringmpc.agents.params import MpcParams
+from ringmpc.agents.qp import MODELS_KEPT
 
 SAMPLES = 3  # points per step the modelled acceleration is averaged over (midpoint rule)
 
@@ -105,6 +107,8 @@ class FeedForward:
         return dataclasses.replace(decision, accel_rtn_m_s2=thrust)
 
 
+@functools.lru_cache(maxsize=MODELS_KEPT)
 def feed_forward(model: OnBoardForces, params: MpcParams) -> FeedForward | None:
-    """The feed-forward of ``model``, None when it models nothing."""
+    """The feed-forward of ``model``, None when it models nothing: one per process and
+    model, shared by its agents (it keeps nothing of any satellite's between steps)."""
     return FeedForward(model, params) if model.forces else None
