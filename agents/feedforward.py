@@ -50,6 +50,7 @@ class FeedForward:
         self.cos = np.cos(angles)[:, None]
         self.sin = np.sin(angles)[:, None]
         self.drag, self.srp = "drag" in model.forces, "srp" in model.forces
+        # the plant's shadow model; "off" (None here): always in full sunlight, as the plant
         self.shadow = {"conical": brahe.eclipse_conical,
                        "cylindrical": brahe.eclipse_cylindrical}.get(model.shadow)  # fmt: skip
 
@@ -67,7 +68,7 @@ class FeedForward:
     def accel_eci(self, sat: int, x: np.ndarray, r_sun: np.ndarray) -> np.ndarray:
         """The modelled acceleration (m/s^2, ECI) at state x (6,)."""
         mass, drag_area, cd, srp_area, cr = self.rows.get(sat, self.model.craft)
-        r, out = x[:3], 0.0
+        r, out = x[:3], np.zeros(3)
         if self.drag:
             out = self.brahe.accel_drag(x, self.density(r, r_sun), mass, drag_area, cd, self.eye)
         if self.srp:
@@ -92,8 +93,11 @@ class FeedForward:
         states = np.concatenate([radius * radial, v_r * radial + v_t * along], axis=1)
         t_mid = (step + 0.5) * self.params.dt_s
         r_sun = np.asarray(self.brahe.sun_position(self.epoch + t_mid))
-        accel = np.array([self.accel_eci(sat, x, r_sun) for x in states])
-        return np.array([np.vdot(accel, radial), np.vdot(accel, along), 0.0]) / SAMPLES
+        accel = np.array([self.accel_eci(sat, x, r_sun) for x in states])  # (SAMPLES, 3)
+        # each sample's acceleration on its own axes, summed over the samples (vdot: both)
+        mean_radial = np.vdot(accel, radial) / SAMPLES
+        mean_along = np.vdot(accel, along) / SAMPLES
+        return np.array([mean_radial, mean_along, 0.0])
 
     def cancel(self, sat: int, step: int, fix_eci: np.ndarray | None, decision):
         """``decision`` with the modelled acceleration taken off its thrust (each axis held

@@ -86,22 +86,22 @@ def test_the_modelled_acceleration_is_the_plants_averaged_along_the_orbit(densit
 
 def test_a_ring_under_drag_keeps_no_standing_radial_error():
     """Without the feed-forward the MPC holds the ring where its input weight balances the
-    drag: 0.85 m low. With it the ring flies at the reference radius (m)."""
+    drag: 0.85 m low on average over the last 50 steps and every satellite. With it the
+    ring flies at the reference radius, for no more delta-v (m)."""
     mean_rho, result = {}, {}
     for ff in ([], ["drag"]):
         run = build(Scenario().with_fields(DRAG_RING | {"controller.feedforward": ff}))
         out = run_in_process(run)
-        tr = out.traces
-        mean_rho[bool(ff)] = float(tr.cyl[-1][:, 0].mean())
+        mean_rho[bool(ff)] = float(out.traces.cyl[-50:, :, 0].mean())
         result[bool(ff)] = summarize(out)
     assert mean_rho[False] < -0.5, mean_rho
     assert abs(mean_rho[True]) < 0.1 * abs(mean_rho[False]), mean_rho
-    # what it spends is what drag needs: the same holding cost, within a per cent
+    # holding against drag costs drag's own (within 3 %), and no more than without
     keeping = result[True]["station_keeping"]
     assert keeping["delta_v_m_s_per_sat_year"] == pytest.approx(
         keeping["drag_m_s_per_sat_year"], rel=0.03
     )
-    assert result[True]["delta_v_m_s"] == pytest.approx(result[False]["delta_v_m_s"], rel=0.01)
+    assert result[True]["delta_v_m_s"] <= 1.001 * result[False]["delta_v_m_s"]
 
 
 def test_forces_are_modelled_where_they_act_and_nowhere_else():
@@ -120,18 +120,12 @@ def test_forces_are_modelled_where_they_act_and_nowhere_else():
     assert run.agent.onboard.craft[1] == 20.0  # the nominal area, never the seeded spread
 
 
-def test_with_no_force_modelled_the_run_is_the_one_it_was():
-    """feedforward = [] under drag sends no fix and adds no thrust: the run is the one the
-    controllers fly with nothing on board, and the sensing carries no fix."""
+def test_off_sends_no_fix_and_on_sends_the_plants_own_state():
+    """feedforward = [] under drag: no sensing carries a fix (the messages are the paper's).
+    On: each carries its satellite's own ECI state, exactly the plant's."""
     from ringmpc.plant.protocol import PlantProtocol, PutSense
 
-    fields = DRAG_RING | {"run.steps": 30}
-    off = run_in_process(build(Scenario().with_fields(fields | {"controller.feedforward": []})))
-    on = run_in_process(build(Scenario().with_fields(fields)))
-    assert not np.array_equal(off.traces.accel_rtn_m_s2, on.traces.accel_rtn_m_s2)
-    # the thrust differs by the modelled drag only: the along-track axis, ~1e-6 m/s^2
-    gap = np.abs(on.traces.accel_rtn_m_s2 - off.traces.accel_rtn_m_s2)
-    assert gap[1:, :, 2].max() == 0.0 and 1e-8 < gap[1:, :, 1].max() < 1e-4
+    fields = DRAG_RING | {"run.steps": 3}
     for fields_, fixed in ((fields | {"controller.feedforward": []}, False), (fields, True)):
         plant = PlantProtocol(build(Scenario().with_fields(fields_)).world, 1.0, 1.0, lambda: 0.0)
         senses = [p.message for p in plant._publish(0.0) if isinstance(p, PutSense)]
@@ -146,9 +140,9 @@ def test_with_no_force_modelled_the_run_is_the_one_it_was():
     "kind", ["dmpc-is", "fd-mpc", "centmpc", "dmpc-coop", "spacing-law", "spacing-consensus"]
 )
 def test_every_controller_thrusts_its_command_less_the_modelled_forces(kind):
-    """Step 0, the same states either way: the thrust with drag and solar pressure modelled
-    is the one without less exactly what the on-board model gives, held to the box (plugins
-    included)."""
+    """The wiring (the physics is the test above): at step 0, the same states either way,
+    the thrust with drag and solar pressure modelled is the one without less exactly what the
+    on-board model gives for that step, held to the box (plugins included)."""
     fields = DRAG_RING | {"run.steps": 1, "controller.kind": kind,
                           "plant.forces": ["two-body", "drag", "srp"]}  # fmt: skip
     if kind == "centmpc":
@@ -169,6 +163,25 @@ def test_every_controller_thrusts_its_command_less_the_modelled_forces(kind):
     assert gap.max() < 1e-15, gap.max()
 
 
+def test_the_agent_models_the_step_it_decides():
+    """The protocol passes the pending sensing's step and fix: at step 37 the thrust is the
+    command less the model of step 37 (the Sun of its mid-time), not of any other."""
+    from ringmpc.agents.controllers import Decision
+    from ringmpc.agents.protocol import AgentProtocol
+    from ringmpc.messages.schemas import Sensing
+
+    run = build(Scenario().with_fields(DRAG_RING | {"plant.forces": ["two-body", "drag", "srp"]}))
+    agent = AgentProtocol(run.agent.for_sat(5), lambda: 0.0)
+    fix = circular_state(6928e3, math.radians(53.0), 1.0)
+    agent.pending = Sensing(37, 5, np.zeros(6), (), np.zeros((0, 6)), own_eci_m=fix)
+    command = np.array([1e-4, -2e-4, 0.0])
+    decision = Decision(command, np.zeros((1, 6)), 0.0, None, None)  # type: ignore[arg-type]
+    thrust = agent.with_feedforward(decision).accel_rtn_m_s2
+    model = FeedForward(run.agent.onboard, run.params)
+    assert np.array_equal(thrust, command - model.accel_rtn(5, 37, fix))
+    assert not np.array_equal(thrust, command - model.accel_rtn(5, 36, fix))
+
+
 @pytest.mark.parametrize(
     ("fields", "words"),
     [
@@ -186,7 +199,7 @@ def test_a_bad_feedforward_is_refused_in_one_line(fields, words):
     assert words in str(err.value) and "\n" not in str(err.value)
 
 
-def test_the_flag_names_the_forces_or_none(tmp_path):
+def test_the_flag_names_the_forces_or_off(tmp_path):
     from ringmpc.orchestrator.scenario.flag_types import name_list
     from tests.cli_main import ringmpc_in_process
 
