@@ -1,0 +1,189 @@
+"""How far must a satellite see to fly CentMPC's closed loop? A windowed CentMPC, in process.
+
+A study for issue 43 (docs/COOPERATIVE.md, "Windows instead of exchanges"), not a controller
+ringmpc ships. Each satellite solves CentMPC's joint QP (agents/central.py) on its own window:
+the satellites within ``--hops H`` of it in ring order, every coupling term that touches one of
+them, and, for the satellites outside the window those terms name, the terminal angles they
+chose at the last step (moved to this step's frame by their sensed change of angle, as
+dmpc-coop's warm start does). It flies its own first input of that window's optimum. That is
+what an agent could do after flooding its neighbors' states for K exchanges (H = (K - 1) p / 2
+hops: each exchange carries what it knows p / 2 hops further), with one step's lag beyond.
+
+When the window holds the whole ring it is CentMPC exactly (checked: ``--hops`` >= N / 2
+gives CentMPC's metrics to the last digit). Prints one JSON document: per scenario and window,
+the final mean error and total input against CentMPC's on the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import emit  # noqa: E402
+
+import ringmpc.agents.central_protocol as central_protocol  # noqa: E402
+from ringmpc.agents.central import CentralController  # noqa: E402
+from ringmpc.agents.model import THETA  # noqa: E402
+from ringmpc.agents.neighbors import wrap_angle  # noqa: E402
+from ringmpc.agents.qp import BOX_TOL, SparseQP  # noqa: E402
+from ringmpc.messages.names import QpPath  # noqa: E402
+from ringmpc.orchestrator.scenario import Scenario, build  # noqa: E402
+from ringmpc.orchestrator.sim.results import summarize  # noqa: E402
+from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
+
+
+class WindowedCentral(CentralController):
+    """CentMPC's problem on each satellite's window; outside it, last step's terminal angles."""
+
+    hops = 8
+    damping = 1.0  # share of the new terminal angle kept for the next step's boundary
+    boundary = "last-step"  # or "free": the terms that name a satellite outside are dropped
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.last: dict[int, tuple[float, float]] = {}  # sat -> (angle then, terminal angle)
+        self.window_qps: dict[bytes, SparseQP] = {}
+        self.saturated_windows = 0
+
+    def _solve(self, ids, chosen, x0s, d, c):
+        m, w, gamma = self.model, self.model.w_theta, self.gamma
+        count = len(ids)
+        thetas = x0s[:, THETA]
+        s0 = m.to_scaled_many(x0s)
+        v0 = s0 @ self.k0.T
+        t_free = s0 @ m.phi_theta_end
+        t0 = v0 @ m.g_theta + t_free
+        # what each satellite's terminal angle was last step, in this step's frame
+        t_last = np.array([
+            self.last[sat][1] - float(wrap_angle(thetas[k] - self.last[sat][0]))
+            if sat in self.last else t0[k]
+            for k, sat in enumerate(ids)
+        ])  # fmt: skip
+        order = np.argsort(thetas, kind="stable")
+        position = np.empty(count, dtype=int)
+        position[order] = np.arange(count)
+        v = np.empty_like(v0)
+        for k in range(count):
+            if 2 * self.hops + 1 >= count:
+                window = np.arange(count)
+            else:
+                window = order[(position[k] + np.arange(-self.hops, self.hops + 1)) % count]
+            v[k] = self._own_input(k, window, d, c, s0, v0, t0, t_last, w, gamma)
+        t_chosen = v @ m.g_theta + t_free
+        t_chosen = t_last + self.damping * (t_chosen - t_last) if self.last else t_chosen
+        self.last = {sat: (float(thetas[k]), float(t_chosen[k])) for k, sat in enumerate(ids)}
+        return v, QpPath.CLARABEL, "window", 0
+
+    def _own_input(self, k, window, d, c, s0, v0, t0, t_last, w, gamma):
+        rows = np.flatnonzero(np.any(d[:, window] != 0.0, axis=1))
+        outside = np.setdiff1d(np.flatnonzero(np.any(d[rows] != 0.0, axis=0)), window)
+        if self.boundary == "free":
+            rows = rows[~np.any(d[np.ix_(rows, outside)] != 0.0, axis=1)]
+            outside = outside[:0]
+        d_in = d[np.ix_(rows, window)]
+        target = c[rows] - d[np.ix_(rows, outside)] @ t_last[outside]
+        dtd = d_in.T @ d_in
+        lhs = np.eye(len(window)) + 2.0 * gamma * w * dtd
+        t = np.linalg.solve(lhs, t0[window] + 2.0 * gamma * w * (d_in.T @ target))
+        lam = 2.0 * w * (d_in.T @ (d_in @ t - target))
+        v_free = v0[window] - lam[:, None] * self.kappa[None, :]
+        me = int(np.flatnonzero(window == k)[0])
+        if np.max(np.abs(v_free)) <= 1.0 + BOX_TOL:
+            return v_free[me]
+        self.saturated_windows += 1
+        key = dtd.tobytes()
+        if key not in self.window_qps:
+            if len(self.window_qps) > 64:
+                self.window_qps.clear()
+            coupling = 2.0 * w * dtd
+            self.window_qps[key] = SparseQP(self.model, count=len(window), coupling=coupling)
+        qp = self.window_qps[key]
+        offsets = qp.theta_end_offset + qp.block * np.arange(len(window))
+        q_theta = -2.0 * w * (d_in.T @ target)
+        vw, _, _ = qp.solve(s0[window], dict(zip(offsets.tolist(), q_theta, strict=True)))
+        if vw is None:
+            return np.clip(v_free[me], -1.0, 1.0)
+        return vw.reshape(len(window), -1)[me]
+
+
+def boundary_gain(params, sats: int, neighbors: int, hops: int) -> float:
+    """The spectral radius of the windows' step-to-step map on an even ring with no bound
+    binding: each satellite's terminal angle is an affine function of the terminal angles
+    outside its window that it took from the last step. Above 1 the windows diverge."""
+    ctrl = WindowedCentral(params, neighbors)
+    w, gamma = ctrl.model.w_theta, ctrl.gamma
+    thetas = np.arange(sats) * 2 * np.pi / sats
+    _, d, _ = ctrl.graph(list(range(sats)), thetas)
+    gain = np.zeros((sats, sats))
+    for k in range(sats):
+        window = (k + np.arange(-hops, hops + 1)) % sats
+        rows = np.flatnonzero(np.any(d[:, window] != 0.0, axis=1))
+        outside = np.setdiff1d(np.flatnonzero(np.any(d[rows] != 0.0, axis=0)), window)
+        d_in = d[np.ix_(rows, window)]
+        lhs = np.eye(len(window)) + 2.0 * gamma * w * d_in.T @ d_in
+        response = np.linalg.solve(lhs, -2.0 * gamma * w * d_in.T @ d[np.ix_(rows, outside)])
+        gain[k, outside] = response[hops]
+    return float(np.max(np.abs(np.linalg.eigvals(gain))))
+
+
+def run(scenario: Scenario, hops: int | None, damping=1.0, boundary="last-step") -> dict:
+    t0 = time.perf_counter()
+    if hops is None:
+        s = summarize(run_in_process(scenario))
+    else:
+        settings = {"hops": hops, "damping": damping, "boundary": boundary}
+        windowed = type("Windowed", (WindowedCentral,), settings)
+        with mock.patch.object(central_protocol, "CentralController", windowed):
+            s = summarize(run_in_process(scenario))
+    return {
+        "position_error_km": s["position_error_km"]["mean"],
+        "total_input": s["total_input"],
+        "wall_s": round(time.perf_counter() - t0, 2),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sats", type=int, default=40)
+    ap.add_argument("--deorbit", type=int, default=5)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[100])
+    ap.add_argument("--neighbors", type=int, nargs="+", default=[2])
+    ap.add_argument("--exchanges", type=int, nargs="+", default=[10],
+                    help="K: the window is (K - 1) p / 2 hops")  # fmt: skip
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--boundary", choices=("last-step", "free"), default="last-step",
+                    help="outside the window: last step's terminal angles, or no term")  # fmt: skip
+    ap.add_argument("--damping", type=float, default=1.0,
+                    help="the share of a new terminal angle the boundary takes on")  # fmt: skip
+    args = ap.parse_args()
+    rows, survivors = [], args.sats - args.deorbit
+    for seed in args.seeds:
+        for p in args.neighbors:
+            base = Scenario().replace("run", steps=args.steps)
+            base = base.replace("ring", satellites=args.sats, deorbit=args.deorbit, seed=seed)
+            base = base.replace("controller", kind="centmpc", neighbors=p)
+            central = run(base, None)
+            for k in args.exchanges:
+                hops = (k - 1) * p // 2
+                row = run(base, hops, args.damping, args.boundary)
+                row |= {"seed": seed, "neighbors": p, "exchanges": k, "hops": hops,
+                        "boundary_gain": boundary_gain(build(base).params, survivors, p, hops)
+                        if 2 * hops + 1 < survivors else 0.0,
+                        "error_vs_centmpc": row["position_error_km"] / central["position_error_km"],
+                        "input_vs_centmpc": row["total_input"] / central["total_input"],
+                        "centmpc": central}  # fmt: skip
+                rows.append(row)
+                print(f"seed {seed} p={p} K={k} ({hops} hops): error "
+                      f"{row['error_vs_centmpc']:.3f}x input {row['input_vs_centmpc']:.3f}x",
+                      file=sys.stderr)  # fmt: skip
+    emit({"sats": args.sats, "deorbit": args.deorbit, "steps": args.steps, "runs": rows})
+
+
+if __name__ == "__main__":
+    main()
