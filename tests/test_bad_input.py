@@ -259,4 +259,6 @@ def test_the_property_test_saw_both_outcomes():
     if sum(TRIED.values()) == 0:
         pytest.skip("the property test did not run in this session")
     print(f"bad-input property test: {TRIED}")
-    assert TRIED["refused"] > 10 and TRIED["accepted"] > 5, TRIED
+    # accepted files are the rarer draw: 3-20 of 120 seen over many runs, so more than 5 failed
+    # once by chance; two show the branch is reached without betting on the draw
+    assert TRIED["refused"] > 10 and TRIED["accepted"] >= 2, TRIED
