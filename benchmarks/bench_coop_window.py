@@ -17,6 +17,7 @@ the final mean error and total input against CentMPC's on the same run.
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -112,24 +113,48 @@ class WindowedCentral(CentralController):
         return vw.reshape(len(window), -1)[me]
 
 
-def boundary_gain(params, sats: int, neighbors: int, hops: int) -> float:
-    """The spectral radius of the windows' step-to-step map on an even ring with no bound
-    binding: each satellite's terminal angle is an affine function of the terminal angles
-    outside its window that it took from the last step. Above 1 the windows diverge."""
+def window_maps(params, sats: int, neighbors: int, hops: int, edge_weight: float = 1.0):
+    """On an even ring with no bound binding, t = M t_last + B t0 for the windows' terminal
+    angles (c = 0): M takes in the last step's angles beyond each window, B the free terminal
+    angles inside it. ``edge_weight`` scales the terms that name an outside satellite (1:
+    as the windows fly; 0: ``--boundary free``). Also CentMPC's G, t = G t0."""
     ctrl = WindowedCentral(params, neighbors)
     w, gamma = ctrl.model.w_theta, ctrl.gamma
     thetas = np.arange(sats) * 2 * np.pi / sats
     _, d, _ = ctrl.graph(list(range(sats)), thetas)
-    gain = np.zeros((sats, sats))
+    outer, inner = np.zeros((sats, sats)), np.zeros((sats, sats))
+    whole = 2 * hops + 1 >= sats
     for k in range(sats):
-        window = (k + np.arange(-hops, hops + 1)) % sats
+        window = np.arange(sats) if whole else (k + np.arange(-hops, hops + 1)) % sats
+        me = k if whole else hops
         rows = np.flatnonzero(np.any(d[:, window] != 0.0, axis=1))
         outside = np.setdiff1d(np.flatnonzero(np.any(d[rows] != 0.0, axis=0)), window)
+        d_out = d[np.ix_(rows, outside)]
+        weight = np.where(np.any(d_out != 0.0, axis=1), edge_weight, 1.0)[:, None]
         d_in = d[np.ix_(rows, window)]
-        lhs = np.eye(len(window)) + 2.0 * gamma * w * d_in.T @ d_in
-        response = np.linalg.solve(lhs, -2.0 * gamma * w * d_in.T @ d[np.ix_(rows, outside)])
-        gain[k, outside] = response[hops]
-    return float(np.max(np.abs(np.linalg.eigvals(gain))))
+        lhs = np.eye(len(window)) + 2.0 * gamma * w * d_in.T @ (weight * d_in)
+        outer[k, outside] = np.linalg.solve(lhs, -2.0 * gamma * w * d_in.T @ (weight * d_out))[me]
+        inner[k, window] = np.linalg.inv(lhs)[me]
+    exact = np.linalg.inv(np.eye(sats) + 2.0 * gamma * w * d.T @ d)
+    return outer, inner, exact
+
+
+def boundary_gain(params, sats: int, neighbors: int, hops: int, edge_weight: float = 1.0):
+    """The spectral radius of the windows' step-to-step map M (``window_maps``): each
+    satellite's terminal angle is an affine function of the terminal angles outside its
+    window that it took from the last step. Above 1 the windows diverge."""
+    outer, _, _ = window_maps(params, sats, neighbors, hops, edge_weight)
+    return float(np.max(np.abs(np.linalg.eigvals(outer))))
+
+
+def fixed_point_error(params, sats: int, neighbors: int, hops: int, edge_weight: float):
+    """Where the map converges, how far its fixed point (I - M)^-1 B is from CentMPC's G,
+    relative, in the 2-norm; NaN where it diverges."""
+    outer, inner, exact = window_maps(params, sats, neighbors, hops, edge_weight)
+    if np.max(np.abs(np.linalg.eigvals(outer))) >= 1.0:
+        return float("nan")
+    fixed = np.linalg.solve(np.eye(sats) - outer, inner)
+    return float(np.linalg.norm(fixed - exact, 2) / np.linalg.norm(exact, 2))
 
 
 def run(scenario: Scenario, hops: int | None, damping=1.0, boundary="last-step") -> dict:
@@ -161,8 +186,21 @@ def main() -> None:
                     help="outside the window: last step's terminal angles, or no term")  # fmt: skip
     ap.add_argument("--damping", type=float, default=1.0,
                     help="the share of a new terminal angle the boundary takes on")  # fmt: skip
+    ap.add_argument("--edge-weights", type=float, nargs="+", metavar="W",
+                    help="instead of runs: the windows' map on an even ring of the survivors "
+                         "with the edge's terms weighted by each W")  # fmt: skip
     args = ap.parse_args()
     rows, survivors = [], args.sats - args.deorbit
+    if args.edge_weights:
+        params = build(Scenario()).params
+        for p, k, weight in itertools.product(args.neighbors, args.exchanges, args.edge_weights):
+            hops = (k - 1) * p // 2
+            rows.append({"neighbors": p, "exchanges": k, "hops": hops, "edge_weight": weight,
+                         "boundary_gain": boundary_gain(params, survivors, p, hops, weight),
+                         "fixed_point_error": fixed_point_error(params, survivors, p, hops,
+                                                                weight)})  # fmt: skip
+        emit({"sats": survivors, "maps": rows})
+        return
     for seed in args.seeds:
         for p in args.neighbors:
             base = Scenario().replace("run", steps=args.steps)

@@ -87,3 +87,13 @@ def test_after_a_deorbit_a_short_window_stalls_where_a_long_one_converges(params
     short = worst_terminal_error(params, x0s, hops=5, repeats=6)
     assert long[-1] < 1e-5
     assert min(short) > 1e-2  # 0.06 rad throughout: the gap's pull reaches past 5 hops
+
+
+def test_centmpcs_optimum_is_the_windows_fixed_point_only_with_the_edge_terms_whole(params):
+    """With the edge's terms as flown (weight 1) CentMPC's answer is the windows' fixed point,
+    unstable though it is; weighted down (stable) or dropped, the fixed point moves off it."""
+    outer, inner, exact = window.window_maps(params, 35, neighbors=2, hops=9, edge_weight=1.0)
+    np.testing.assert_allclose(np.linalg.solve(np.eye(35) - outer, inner), exact, atol=1e-9)
+    assert window.boundary_gain(params, 35, 2, 9, edge_weight=0.03) < 1.0
+    assert window.fixed_point_error(params, 35, 2, 9, edge_weight=0.03) > 0.05
+    assert window.fixed_point_error(params, 35, 2, 17, edge_weight=1.0) == 0.0  # the ring
