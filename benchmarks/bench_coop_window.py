@@ -39,12 +39,21 @@ from ringmpc.orchestrator.sim.results import summarize  # noqa: E402
 from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
 
 
+def edge_terms(d: np.ndarray, window: np.ndarray, edge_weight: float):
+    """The coupling terms (rows of D) that touch a window, the satellites outside it that
+    they name, and each term's weight: ``edge_weight`` for a term that names one outside."""
+    rows = np.flatnonzero(np.any(d[:, window] != 0.0, axis=1))
+    outside = np.setdiff1d(np.flatnonzero(np.any(d[rows] != 0.0, axis=0)), window)
+    names_outside = np.any(d[np.ix_(rows, outside)] != 0.0, axis=1)
+    return rows, outside, np.where(names_outside, edge_weight, 1.0)
+
+
 class WindowedCentral(CentralController):
     """CentMPC's problem on each satellite's window; outside it, last step's terminal angles."""
 
     hops = 8
     damping = 1.0  # share of the new terminal angle kept for the next step's boundary
-    boundary = "last-step"  # or "free": the terms that name a satellite outside are dropped
+    edge_weight = 1.0  # of the terms that name a satellite outside (0: ``--boundary free``)
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -82,17 +91,13 @@ class WindowedCentral(CentralController):
         return v, QpPath.CLARABEL, "window", 0
 
     def _own_input(self, k, window, d, c, s0, v0, t0, t_last, w, gamma):
-        rows = np.flatnonzero(np.any(d[:, window] != 0.0, axis=1))
-        outside = np.setdiff1d(np.flatnonzero(np.any(d[rows] != 0.0, axis=0)), window)
-        if self.boundary == "free":
-            rows = rows[~np.any(d[np.ix_(rows, outside)] != 0.0, axis=1)]
-            outside = outside[:0]
+        rows, outside, weight = edge_terms(d, window, self.edge_weight)
         d_in = d[np.ix_(rows, window)]
         target = c[rows] - d[np.ix_(rows, outside)] @ t_last[outside]
-        dtd = d_in.T @ d_in
+        dtd = d_in.T @ (weight[:, None] * d_in)
         lhs = np.eye(len(window)) + 2.0 * gamma * w * dtd
-        t = np.linalg.solve(lhs, t0[window] + 2.0 * gamma * w * (d_in.T @ target))
-        lam = 2.0 * w * (d_in.T @ (d_in @ t - target))
+        t = np.linalg.solve(lhs, t0[window] + 2.0 * gamma * w * (d_in.T @ (weight * target)))
+        lam = 2.0 * w * (d_in.T @ (weight * (d_in @ t - target)))
         v_free = v0[window] - lam[:, None] * self.kappa[None, :]
         me = int(np.flatnonzero(window == k)[0])
         if np.max(np.abs(v_free)) <= 1.0 + BOX_TOL:
@@ -106,7 +111,7 @@ class WindowedCentral(CentralController):
             self.window_qps[key] = SparseQP(self.model, count=len(window), coupling=coupling)
         qp = self.window_qps[key]
         offsets = qp.theta_end_offset + qp.block * np.arange(len(window))
-        q_theta = -2.0 * w * (d_in.T @ target)
+        q_theta = -2.0 * w * (d_in.T @ (weight * target))
         vw, _, _ = qp.solve(s0[window], dict(zip(offsets.tolist(), q_theta, strict=True)))
         if vw is None:
             return np.clip(v_free[me], -1.0, 1.0)
@@ -127,10 +132,9 @@ def window_maps(params, sats: int, neighbors: int, hops: int, edge_weight: float
     for k in range(sats):
         window = np.arange(sats) if whole else (k + np.arange(-hops, hops + 1)) % sats
         me = k if whole else hops
-        rows = np.flatnonzero(np.any(d[:, window] != 0.0, axis=1))
-        outside = np.setdiff1d(np.flatnonzero(np.any(d[rows] != 0.0, axis=0)), window)
+        rows, outside, weight = edge_terms(d, window, edge_weight)
+        weight = weight[:, None]
         d_out = d[np.ix_(rows, outside)]
-        weight = np.where(np.any(d_out != 0.0, axis=1), edge_weight, 1.0)[:, None]
         d_in = d[np.ix_(rows, window)]
         lhs = np.eye(len(window)) + 2.0 * gamma * w * d_in.T @ (weight * d_in)
         outer[k, outside] = np.linalg.solve(lhs, -2.0 * gamma * w * d_in.T @ (weight * d_out))[me]
@@ -162,7 +166,8 @@ def run(scenario: Scenario, hops: int | None, damping=1.0, boundary="last-step")
     if hops is None:
         s = summarize(run_in_process(scenario))
     else:
-        settings = {"hops": hops, "damping": damping, "boundary": boundary}
+        settings = {"hops": hops, "damping": damping,
+                    "edge_weight": 0.0 if boundary == "free" else 1.0}  # fmt: skip
         windowed = type("Windowed", (WindowedCentral,), settings)
         with mock.patch.object(central_protocol, "CentralController", windowed):
             s = summarize(run_in_process(scenario))
