@@ -2,16 +2,18 @@
 
 A study for issue 43 (docs/COOPERATIVE.md, "Windows instead of exchanges"), not a controller
 ringmpc ships. Each satellite solves CentMPC's joint QP (agents/central.py) on its own window:
-the satellites within ``--hops H`` of it in ring order, every coupling term that touches one of
+the satellites within H hops of it in ring order, every coupling term that touches one of
 them, and, for the satellites outside the window those terms name, the terminal angles they
 chose at the last step (moved to this step's frame by their sensed change of angle, as
 dmpc-coop's warm start does). It flies its own first input of that window's optimum. That is
-what an agent could do after flooding its neighbors' states for K exchanges (H = (K - 1) p / 2
-hops: each exchange carries what it knows p / 2 hops further), with one step's lag beyond.
+what an agent could do after flooding its neighbors' states for ``--exchanges K`` exchanges
+(H = (K - 1) p / 2 hops: each exchange carries what it knows p / 2 hops further), with one
+step's lag beyond. ``--boundary free`` drops the terms that name an outside satellite.
 
-When the window holds the whole ring it is CentMPC exactly (checked: ``--hops`` >= N / 2
-gives CentMPC's metrics to the last digit). Prints one JSON document: per scenario and window,
-the final mean error and total input against CentMPC's on the same run.
+A window that holds the whole ring is CentMPC exactly (tests/test_coop_window.py). Prints one
+JSON document: per scenario and window, the final mean error and total input against
+CentMPC's on the same run; with ``--edge-weights``, instead, the windows' step-to-step map on
+an even ring (its spectral radius and fixed point) for each weight of the edge's terms.
 """
 
 from __future__ import annotations
