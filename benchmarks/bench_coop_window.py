@@ -41,6 +41,16 @@ from ringmpc.orchestrator.sim.results import summarize  # noqa: E402
 from ringmpc.orchestrator.sim.runner import run_in_process  # noqa: E402
 
 
+def ring_window(k: int, order: np.ndarray, hops: int) -> np.ndarray:
+    """Satellite k's window: the indices within ``hops`` of it in ring order (``order``: the
+    indices by angle), all of them when the window would hold the ring."""
+    count = len(order)
+    if 2 * hops + 1 >= count:
+        return np.arange(count)
+    at = int(np.flatnonzero(order == k)[0])
+    return order[(at + np.arange(-hops, hops + 1)) % count]
+
+
 def edge_terms(d: np.ndarray, window: np.ndarray, edge_weight: float):
     """The coupling terms (rows of D) that touch a window, the satellites outside it that
     they name, and each term's weight: ``edge_weight`` for a term that names one outside."""
@@ -77,15 +87,9 @@ class WindowedCentral(CentralController):
             if sat in self.last else t0[k]
             for k, sat in enumerate(ids)
         ])  # fmt: skip
-        order = np.argsort(thetas, kind="stable")
-        position = np.empty(count, dtype=int)
-        position[order] = np.arange(count)
-        v = np.empty_like(v0)
+        order, v = np.argsort(thetas, kind="stable"), np.empty_like(v0)
         for k in range(count):
-            if 2 * self.hops + 1 >= count:
-                window = np.arange(count)
-            else:
-                window = order[(position[k] + np.arange(-self.hops, self.hops + 1)) % count]
+            window = ring_window(k, order, self.hops)
             v[k] = self._own_input(k, window, d, c, s0, v0, t0, t_last, w, gamma)
         t_chosen = v @ m.g_theta + t_free
         t_chosen = t_last + self.damping * (t_chosen - t_last) if self.last else t_chosen
@@ -130,17 +134,16 @@ def window_maps(params, sats: int, neighbors: int, hops: int, edge_weight: float
     thetas = np.arange(sats) * 2 * np.pi / sats
     _, d, _ = ctrl.graph(list(range(sats)), thetas)
     outer, inner = np.zeros((sats, sats)), np.zeros((sats, sats))
-    whole = 2 * hops + 1 >= sats
     for k in range(sats):
-        window = np.arange(sats) if whole else (k + np.arange(-hops, hops + 1)) % sats
-        me = k if whole else hops
+        window = ring_window(k, np.arange(sats), hops)  # an even ring, in index order
+        me = int(np.flatnonzero(window == k)[0])
         rows, outside, weight = edge_terms(d, window, edge_weight)
         weight = weight[:, None]
         d_out = d[np.ix_(rows, outside)]
         d_in = d[np.ix_(rows, window)]
         lhs = np.eye(len(window)) + 2.0 * gamma * w * d_in.T @ (weight * d_in)
-        outer[k, outside] = np.linalg.solve(lhs, -2.0 * gamma * w * d_in.T @ (weight * d_out))[me]
-        inner[k, window] = np.linalg.inv(lhs)[me]
+        inner[k, window] = np.linalg.inv(lhs)[me]  # satellite k's row of the window's inverse
+        outer[k, outside] = inner[k, window] @ (-2.0 * gamma * w * d_in.T @ (weight * d_out))
     exact = np.linalg.inv(np.eye(sats) + 2.0 * gamma * w * d.T @ d)
     return outer, inner, exact
 
