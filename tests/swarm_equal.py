@@ -2,12 +2,25 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ringmpc.orchestrator.scenario import Scenario, build
 from ringmpc.orchestrator.sim.runner import run_in_process
 
 TRACES = ("eci_m", "accel_rtn_m_s2", "setpoint")
+
+
+def assert_traces_equal(run_dir: Path, expected, traces=TRACES):
+    """Assert that the swarm traces in ``run_dir`` equal ``expected`` (the in-process run's
+    traces) bit for bit in each of ``traces``; returns the swarm's traces."""
+    from ringmpc.plant.trace_file import load_traces
+
+    got, _ = load_traces(Path(run_dir) / "swarm_traces.npz")
+    for name in traces:
+        assert np.array_equal(getattr(got, name), getattr(expected, name), equal_nan=True), name
+    return got
 
 
 def swarm_matches_run(scenario: Scenario, tmp_path, traces=TRACES):
@@ -17,12 +30,9 @@ def swarm_matches_run(scenario: Scenario, tmp_path, traces=TRACES):
     from ringmpc.messages.names import ViewerMode
     from ringmpc.orchestrator.swarm.nodes import SwarmOptions
     from ringmpc.orchestrator.swarm.supervisor import run_swarm
-    from ringmpc.plant.trace_file import load_traces
 
     expected = run_in_process(build(scenario))
     result = run_swarm(scenario, tmp_path, SwarmOptions(viewer=ViewerMode.NONE))
-    got, _ = load_traces(tmp_path / "swarm_traces.npz")
     assert result["complete"]
-    for name in traces:
-        assert np.array_equal(getattr(got, name), getattr(expected.traces, name)), name
+    assert_traces_equal(tmp_path, expected.traces, traces)
     return result, expected

@@ -3,15 +3,14 @@ same run as one agent per process and as the in-process run, bit for bit."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from ringmpc.agents.host_node import AGENTS_PER_SESSION
 from ringmpc.orchestrator.scenario import Scenario
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process
+from tests.swarm_equal import assert_traces_equal
 from tests.test_swarm import ROOT, kill_all, processes_with
 
 
@@ -36,9 +35,7 @@ def fly_hosted_as_in_process(scenario: Scenario, out, k: int) -> dict:
     expected = run_in_process(scenario).traces
     result = run_hosted(scenario, out, k)
     assert result["complete"] is True
-    got, _ = load_traces(out / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    assert_traces_equal(out, expected)
     return result
 
 
@@ -101,9 +98,7 @@ def test_agents_the_schedule_crashes_are_hosted_alone_and_the_rest_fly_on(tmp_pa
     expected = run_in_process(scenario)
     result = run_hosted(scenario, tmp_path / "swarm", 4)
     assert result["complete"] is True
-    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    assert_traces_equal(tmp_path / "swarm", expected.traces)
     msg = result["messaging"]
     # the router, the plant, hosts [0, 1, 4, 7] and [8], agents 3 and 6, 3's restart
     assert msg["processes"] == 7
@@ -163,9 +158,7 @@ def test_a_shell_over_three_hosts_in_a_router_mesh_flies_the_one_host_run(tmp_pa
     result = run_swarm(scenario, tmp_path / "swarm", options, swarm=swarm)
     try:
         assert result["complete"] is True
-        got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-        np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-        np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+        assert_traces_equal(tmp_path / "swarm", expected)
         assert result["messaging"]["router_processes"] == 3
         assert result["viewer"]["steps_logged"] == 11
         ends = swarm.nodes.endpoints

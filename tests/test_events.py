@@ -9,7 +9,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from ringmpc.orchestrator.scenario import Scenario, ScenarioError, build
@@ -20,6 +19,7 @@ from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from ringmpc.plant.record import PATH_CODES
 from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
+from tests.swarm_equal import TRACES, assert_traces_equal
 from tests.test_faults import faulty
 from tests.test_swarm import (
     ROOT,
@@ -81,10 +81,8 @@ def test_swarm_equals_the_in_process_run_with_crash_restart_and_deorbit(tmp_path
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"]
-    got, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
-    np.testing.assert_array_equal(got.active, expected.traces.active)
+    assert_traces_equal(tmp_path / "swarm", expected.traces, TRACES + ("active",))
+    _, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
     # A SIGKILLed process takes its own counters with it; everyone else's match exactly.
     want = summarize(expected)["faults"]["per_sat"]
     for sat, row in result["faults"]["per_sat"].items():
@@ -198,9 +196,7 @@ def test_a_router_restart_mid_run_loses_nothing(tmp_path):
     run_id = result["messaging"]["run_id"]
     try:
         assert result["complete"], result["messaging"]["status"]
-        got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-        np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-        np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+        assert_traces_equal(tmp_path / "swarm", expected.traces)
         faults = result["faults"]
         assert faults["router_restarts"] == 2
         assert faults["plant_asked_again"] >= 1, "the step in flight was published again"
@@ -232,9 +228,7 @@ def test_a_crash_at_a_router_restart_is_still_a_crash_and_a_restart(tmp_path, se
     assert result["complete"] and result["faults"]["restarts_missed"] == 0
     assert result["faults"]["total"]["restarts"] == 1
     assert result["messaging"]["deadline_misses"] == 0
-    got, _ = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    assert_traces_equal(tmp_path / "swarm", expected.traces)
 
 
 def test_nothing_is_injected_once_the_swarm_is_stopping(tmp_path):

@@ -15,6 +15,7 @@ from ringmpc.orchestrator.sim.metrics import equal_spacing_error_rad
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
 from ringmpc.plant.trace_file import load_traces
+from tests.swarm_equal import assert_traces_equal
 from tests.test_swarm import kill_all, processes_with
 
 
@@ -72,9 +73,7 @@ def fly_both(scenario: Scenario, tmp_path):
     expected = run_in_process(scenario)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
-    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    got = assert_traces_equal(tmp_path / "swarm", expected.traces)
     return expected, result, got
 
 
@@ -104,9 +103,7 @@ def test_dmpc_coop_rounds_under_link_faults_are_the_same_in_run_and_swarm(tmp_pa
     expected = run_in_process(scenario)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
-    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
+    assert_traces_equal(tmp_path / "swarm", expected.traces)
     assert result["faults"]["total"]["dropped"] > 0
     msg = result["messaging"]
     assert msg["deadline_misses"] == 0

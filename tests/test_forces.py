@@ -24,8 +24,8 @@ from ringmpc.plant.forces import (
 )  # fmt: skip
 from ringmpc.plant.forces_library import LibraryPerturbations
 from ringmpc.plant.spec import IntegratorSettings
-from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
+from tests.swarm_equal import assert_traces_equal
 from tests.test_bad_input import assert_refused
 from tests.test_swarm import kill_all, processes_with
 
@@ -310,9 +310,7 @@ def test_the_swarm_with_every_force_equals_the_in_process_run(tmp_path):
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"] is True
-    got, _meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+    assert_traces_equal(tmp_path / "swarm", expected.traces)
 
 
 @pytest.mark.parametrize(

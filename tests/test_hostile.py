@@ -16,8 +16,8 @@ from ringmpc.messages.schemas import Truth
 from ringmpc.messages.transport import Bus, client_config, next_event
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions
-from ringmpc.plant.trace_file import load_traces
 from tests.hostile import MUTATIONS, payload
+from tests.swarm_equal import assert_traces_equal
 from tests.swarm_watch import run_beside
 from tests.test_swarm import small
 
@@ -105,10 +105,8 @@ def test_ten_thousand_hostile_messages_are_all_rejected_and_change_nothing(tmp_p
     assert sum(flood.sent.values()) == 12_000 and min(flood.sent.values()) >= 1000
     assert 5 <= flood.started_at and flood.finished_at < steps, "the flood hit a running swarm"
     assert result["complete"]
-    got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    assert_traces_equal(tmp_path, expected)
 
     nodes = result["messaging"]["nodes"]
     for sat in scenario.survivor_ids():

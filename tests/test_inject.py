@@ -26,8 +26,8 @@ from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions
 from ringmpc.plant.events import Crash, RunEvents
 from ringmpc.plant.injections import LiveFaults, RunState
 from ringmpc.plant.protocol import PlantProtocol, PutSense
-from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process, ringmpc_process
+from tests.swarm_equal import assert_traces_equal
 from tests.swarm_watch import run_beside
 from tests.test_viewer import read_recording
 
@@ -349,9 +349,7 @@ def test_a_swarm_takes_faults_live_records_them_and_its_replay_flies_it_bit_for_
     replay = load_scenario(Path(injected["replay"]))
     assert replay.faults.crashes == [[5, steps[4], steps[6]]]
     expected = run_in_process(replay).traces
-    got, _ = load_traces(swarm.out_dir / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    assert_traces_equal(swarm.out_dir, expected)
     assert result["faults"]["total"]["dropped"] > 0
 
     events = read_recording(swarm.out_dir / "recording.rrd")["/events/injected"]

@@ -13,7 +13,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from ringmpc.messages.names import Role
@@ -25,8 +24,8 @@ from ringmpc.orchestrator.swarm.faults import held_steps
 from ringmpc.orchestrator.swarm.live import RUN_CARD
 from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions
 from ringmpc.plant.protocol import PlantProtocol, PutHold, PutSense
-from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process
+from tests.swarm_equal import assert_traces_equal
 from tests.swarm_watch import run_beside
 from tests.test_swarm import ROOT, kill_all, processes_with
 
@@ -102,9 +101,7 @@ def test_a_swarm_over_three_namespaced_hosts_flies_the_in_process_run(tmp_path):
     result = run_beside(swarm, watcher, join_s=60)
     assert result["complete"] is True
     expected = run_in_process(scenario).traces
-    got, _ = load_traces(swarm.out_dir / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    assert_traces_equal(swarm.out_dir, expected)
 
     hosts = swarm.cluster.hosts
     assert len(set(where.values())) == 3, where  # three stacks, not the machine's

@@ -16,8 +16,8 @@ from ringmpc.messages.security import client_auth
 from ringmpc.messages.transport import Bus, client_config
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
-from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
+from tests.swarm_equal import assert_traces_equal
 from tests.swarm_watch import run_beside
 from tests.test_swarm import kill_all, port_open, processes_with, small
 
@@ -68,10 +68,8 @@ def test_a_put_on_another_satellites_command_key_is_denied(tmp_path, secure):
     assert result["messaging"]["secure"] is True
     assert reached == 0, "secured: agent-3 may not put on satellite 4 command key"
     # ... and the secured run is the in-process run, bit for bit
-    got, _ = load_traces(swarm.out_dir / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
-    np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.accel_rtn_m_s2)
+    assert_traces_equal(swarm.out_dir, expected)
     # the credentials are nowhere in the run folder and their directory is gone
     passwords = [swarm.credentials.password(u).encode() for u in swarm.credentials.users]
     for path in swarm.out_dir.rglob("*"):
@@ -90,9 +88,8 @@ def test_the_secured_swarm_equals_the_in_process_run(tmp_path, kind):
     result = run_swarm(scenario, tmp_path, SwarmOptions(viewer="save", secure=True))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"] and result["messaging"]["rejected"] == 0
-    got, _ = load_traces(tmp_path / "swarm_traces.npz")
     expected = run_in_process(scenario).traces
-    np.testing.assert_array_equal(got.eci_m, expected.eci_m)
+    assert_traces_equal(tmp_path, expected)
     assert result["messaging"]["nodes"]["viewer-0"]["truths"] == 13, "the viewer may watch"
 
 

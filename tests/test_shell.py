@@ -13,6 +13,7 @@ from ringmpc.orchestrator.sim.results import summarize
 from ringmpc.orchestrator.sim.runner import make_plant, run_in_process
 from ringmpc.plant.frames import eci_to_cylindrical
 from ringmpc.plant.shell import Shell
+from tests.swarm_equal import assert_traces_equal
 
 INCLINATION_DEG = 53.0
 
@@ -192,7 +193,6 @@ def test_shell_plane_orbits_turn_only_the_node():
 def test_a_shell_swarm_equals_the_in_process_run(tmp_path):
     """Real processes over a real router: one agent per satellite of every plane."""
     from ringmpc.orchestrator.swarm.supervisor import SwarmOptions, run_swarm
-    from ringmpc.plant.trace_file import load_traces
     from tests.test_swarm import kill_all, processes_with
 
     s = shell(planes=3, per_plane=4, phasing=1, gone=(1, 6), steps=12)
@@ -200,9 +200,7 @@ def test_a_shell_swarm_equals_the_in_process_run(tmp_path):
     result = run_swarm(s, tmp_path / "swarm", SwarmOptions(viewer="none"))
     try:
         assert result["complete"] is True
-        got, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
-        np.testing.assert_array_equal(got.eci_m, expected.traces.eci_m)
-        np.testing.assert_array_equal(got.accel_rtn_m_s2, expected.traces.accel_rtn_m_s2)
+        assert_traces_equal(tmp_path / "swarm", expected.traces)
         rows = result["shell"]["per_plane_metrics"]
         assert [r["survivors"] for r in rows] == [3, 3, 4]
         assert result["position_error_km"] == summarize(expected)["position_error_km"]

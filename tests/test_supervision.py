@@ -25,6 +25,7 @@ from ringmpc.orchestrator.sim.results import human_summary, read_traces
 from ringmpc.orchestrator.sim.runner import run_in_process
 from ringmpc.orchestrator.swarm.supervisor import STOP_GRACE_S, Swarm, SwarmOptions
 from ringmpc.plant.trace_file import load_traces
+from tests.swarm_equal import assert_traces_equal
 from tests.swarm_watch import AtStep, run_beside
 from tests.test_swarm import (
     ROOT,
@@ -348,8 +349,7 @@ def test_a_killed_fork_server_leaves_its_nodes_running_and_the_run_complete(tmp_
     result = run_beside(swarm, AtStep(swarm, 5, Role.PLANT, kill_server))
     assert result["complete"] is True and "deaths" not in result, result.get("status")
     assert result["fork_server_lost_at_step"] >= 5 and result["steps"] == 80
-    got, _ = load_traces(out / "swarm_traces.npz")
-    np.testing.assert_array_equal(got.eci_m, run_in_process(scenario).traces.eci_m)
+    assert_traces_equal(out, run_in_process(scenario).traces)
     assert not processes_with(swarm.run_id)
     # the next run gets a server of its own again, and forks from it
     again = run_beside(Swarm(scenario, tmp_path / "again", SwarmOptions(viewer="none")),
@@ -368,8 +368,9 @@ def _vm_size_bytes(pid: int) -> int:
 
 @pytest.mark.swarm
 def test_a_node_under_an_address_space_limit_is_named_and_stops_the_run(tmp_path):
-    """Agent 3's address space capped at what it holds at step 5 (prlimit, as a container's
-    limit would): whichever way it fails (Zenoh's receiving thread panics and leaves it deaf,
+    """Agent 3's address space capped below what it maps at step 5 (prlimit, as a container's
+    limit would; at exactly that size a process that frees before it grows ran all 400 steps
+    once): whichever way it fails (Zenoh's receiving thread panics and leaves it deaf,
     Python's MemoryError, Rust's abort), the run stops at once, naming it and what failed."""
     import resource
 
@@ -378,7 +379,7 @@ def test_a_node_under_an_address_space_limit_is_named_and_stops_the_run(tmp_path
     swarm = Swarm(scenario, out, SwarmOptions(viewer="none", deadline_s=2.0))
 
     def cap(agent) -> None:
-        size = _vm_size_bytes(agent.proc.pid)
+        size = _vm_size_bytes(agent.proc.pid) - 64 * 2**20
         resource.prlimit(agent.proc.pid, resource.RLIMIT_AS, (size, size))
 
     started = time.monotonic()
