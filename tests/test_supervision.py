@@ -368,10 +368,11 @@ def _vm_size_bytes(pid: int) -> int:
 
 @pytest.mark.swarm
 def test_a_node_under_an_address_space_limit_is_named_and_stops_the_run(tmp_path):
-    """Agent 3's address space capped below what it maps at step 5 (prlimit, as a container's
-    limit would; capped at exactly that size, a process that frees before it grows may never
-    fail: one run ended with no death): whichever way it fails (Zenoh's receiving thread panics and leaves it deaf,
-    Python's MemoryError, Rust's abort), the run stops at once, naming it and what failed."""
+    """Agent 3's address space capped 64 MiB below what it maps at step 5 (prlimit, as a
+    container's limit would; capped at exactly that size, a process that frees before it grows
+    may never fail: one run ended with no death). Whichever way it fails (Zenoh's receiving
+    thread panics and leaves it deaf, Python's MemoryError, Rust's abort), the run stops at
+    once, naming it and what failed."""
     import resource
 
     scenario = small("dmpc-is", steps=400)
