@@ -148,22 +148,28 @@ def window_maps(params, sats: int, neighbors: int, hops: int, edge_weight: float
     return outer, inner, exact
 
 
-def boundary_gain(params, sats: int, neighbors: int, hops: int, edge_weight: float = 1.0):
-    """The spectral radius of the windows' step-to-step map M (``window_maps``): each
+def map_properties(params, sats: int, neighbors: int, hops: int, edge_weight: float = 1.0):
+    """From one ``window_maps``: the spectral radius of the windows' step-to-step map M (each
     satellite's terminal angle is an affine function of the terminal angles outside its
-    window that it took from the last step. Above 1 the windows diverge."""
-    outer, _, _ = window_maps(params, sats, neighbors, hops, edge_weight)
-    return float(np.max(np.abs(np.linalg.eigvals(outer))))
+    window that it took from the last step; above 1 the windows diverge) and, where it
+    converges, how far its fixed point (I - M)^-1 B is from CentMPC's G, relative, in the
+    2-norm (NaN where it diverges)."""
+    outer, inner, exact = window_maps(params, sats, neighbors, hops, edge_weight)
+    gain = float(np.max(np.abs(np.linalg.eigvals(outer))))
+    if gain >= 1.0:
+        return gain, float("nan")
+    fixed = np.linalg.solve(np.eye(sats) - outer, inner)
+    return gain, float(np.linalg.norm(fixed - exact, 2) / np.linalg.norm(exact, 2))
+
+
+def boundary_gain(params, sats: int, neighbors: int, hops: int, edge_weight: float = 1.0):
+    """The spectral radius of the windows' step-to-step map (``map_properties``)."""
+    return map_properties(params, sats, neighbors, hops, edge_weight)[0]
 
 
 def fixed_point_error(params, sats: int, neighbors: int, hops: int, edge_weight: float):
-    """Where the map converges, how far its fixed point (I - M)^-1 B is from CentMPC's G,
-    relative, in the 2-norm; NaN where it diverges."""
-    outer, inner, exact = window_maps(params, sats, neighbors, hops, edge_weight)
-    if np.max(np.abs(np.linalg.eigvals(outer))) >= 1.0:
-        return float("nan")
-    fixed = np.linalg.solve(np.eye(sats) - outer, inner)
-    return float(np.linalg.norm(fixed - exact, 2) / np.linalg.norm(exact, 2))
+    """The windows' fixed point against CentMPC's answer (``map_properties``)."""
+    return map_properties(params, sats, neighbors, hops, edge_weight)[1]
 
 
 def run(scenario: Scenario, hops: int | None, damping=1.0, boundary="last-step") -> dict:
@@ -205,10 +211,9 @@ def main() -> None:
         params = build(Scenario()).params
         for p, k, weight in itertools.product(args.neighbors, args.exchanges, args.edge_weights):
             hops = (k - 1) * p // 2
+            gain, off = map_properties(params, survivors, p, hops, weight)
             rows.append({"neighbors": p, "exchanges": k, "hops": hops, "edge_weight": weight,
-                         "boundary_gain": boundary_gain(params, survivors, p, hops, weight),
-                         "fixed_point_error": fixed_point_error(params, survivors, p, hops,
-                                                                weight)})  # fmt: skip
+                         "boundary_gain": gain, "fixed_point_error": off})  # fmt: skip
         emit({"sats": survivors, "maps": rows})
         return
     for seed in args.seeds:
@@ -216,12 +221,12 @@ def main() -> None:
             base = Scenario().replace("run", steps=args.steps)
             base = base.replace("ring", satellites=args.sats, deorbit=args.deorbit, seed=seed)
             base = base.replace("controller", kind="centmpc", neighbors=p)
-            central = run(base, None)
+            central, params = run(base, None), build(base).params
             for k in args.exchanges:
                 hops = (k - 1) * p // 2
                 row = run(base, hops, args.damping, args.boundary)
                 row |= {"seed": seed, "neighbors": p, "exchanges": k, "hops": hops,
-                        "boundary_gain": boundary_gain(build(base).params, survivors, p, hops)
+                        "boundary_gain": boundary_gain(params, survivors, p, hops)
                         if 2 * hops + 1 < survivors else 0.0,
                         "error_vs_centmpc": row["position_error_km"] / central["position_error_km"],
                         "input_vs_centmpc": row["total_input"] / central["total_input"],
