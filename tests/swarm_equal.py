@@ -14,13 +14,14 @@ TRACES = ("eci_m", "accel_rtn_m_s2", "setpoint")
 
 def assert_traces_equal(run_dir: Path, expected, traces=TRACES):
     """Assert that the swarm traces in ``run_dir`` equal ``expected`` (the in-process run's
-    traces) bit for bit in each of ``traces``; returns the swarm's traces."""
+    traces) bit for bit in each of ``traces``; returns the swarm's (traces, meta), as
+    ``load_traces`` does."""
     from ringmpc.plant.trace_file import load_traces
 
-    got, _ = load_traces(Path(run_dir) / "swarm_traces.npz")
+    got, meta = load_traces(Path(run_dir) / "swarm_traces.npz")
     for name in traces:
         assert np.array_equal(getattr(got, name), getattr(expected, name), equal_nan=True), name
-    return got
+    return got, meta
 
 
 def swarm_matches_run(scenario: Scenario, tmp_path, traces=TRACES):

@@ -17,7 +17,6 @@ from ringmpc.orchestrator.sim.results import summarize
 from ringmpc.orchestrator.sim.runner import make_plant, run_in_process
 from ringmpc.orchestrator.swarm.supervisor import Swarm, SwarmOptions, run_swarm
 from ringmpc.plant.record import PATH_CODES
-from ringmpc.plant.trace_file import load_traces
 from tests.cli_main import ringmpc_in_process as ringmpc
 from tests.swarm_equal import TRACES, assert_traces_equal
 from tests.test_faults import faulty
@@ -81,8 +80,7 @@ def test_swarm_equals_the_in_process_run_with_crash_restart_and_deorbit(tmp_path
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
     assert result["complete"]
-    assert_traces_equal(tmp_path / "swarm", expected.traces, TRACES + ("active",))
-    _, meta = load_traces(tmp_path / "swarm" / "swarm_traces.npz")
+    _, meta = assert_traces_equal(tmp_path / "swarm", expected.traces, TRACES + ("active",))
     # A SIGKILLed process takes its own counters with it; everyone else's match exactly.
     want = summarize(expected)["faults"]["per_sat"]
     for sat, row in result["faults"]["per_sat"].items():

@@ -73,7 +73,7 @@ def fly_both(scenario: Scenario, tmp_path):
     expected = run_in_process(scenario)
     result = run_swarm(scenario, tmp_path / "swarm", SwarmOptions(viewer="none"))
     kill_all(processes_with(result["messaging"]["run_id"]))
-    got = assert_traces_equal(tmp_path / "swarm", expected.traces)
+    got, _ = assert_traces_equal(tmp_path / "swarm", expected.traces)
     return expected, result, got
 
 
